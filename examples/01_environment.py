@@ -59,6 +59,7 @@ def main() -> None:
         return
     fig = plot_layout(layout, [runs[i] for i in range(min(n, 24))], color_by="trajectory")
     path = Path(args.out) / "01_environment.png"
+    path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     print("figure:", path)
 

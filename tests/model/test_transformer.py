@@ -270,6 +270,19 @@ def test_kv_cache_matches_a_joint_head_and_text_budget_prompt() -> None:
         assert float((out.offsets[0] - full.offsets[0][:, t]).abs().max()) <= 1e-5
 
 
+def test_the_prefill_bd_embedding_is_reused_only_for_that_bd() -> None:
+    # prefill memoises bd_embedding(bd); a step given another BD must embed that one instead
+    model = loud(LanguageBDTransformer(tiny()), seed=3)
+    data = batch(b=2, length=5, steps=3, seed=4)
+    other = {**data, "bd": data["bd"].flip(0)}
+    full = run(model, other)
+    cache = model.prefill(data["text_ids"], data["text_mask"], data["bd"])  # memo for the first BD
+    for t in range(3):
+        prev = None if t == 0 else other["actions"][:, t - 1]
+        out = model.step(cache, other["bd"], other["obs"][:, t], prev, t)
+        assert float((out.logits[0] - full.logits[0][:, t]).abs().max()) <= 1e-5
+
+
 def test_step_checks_its_arguments() -> None:
     model = loud(LanguageBDTransformer(tiny()))
     data = batch(steps=3)

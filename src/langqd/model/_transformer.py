@@ -308,6 +308,8 @@ class KVCache:
     n_text: int
     length: int = 0  # filled slots
     next_step: int = 0  # the step the next call to step() must process
+    bd: Tensor | None = None  # (B, bd_dim) the BD given to prefill, whose embedding is memoised
+    bd_embedded: Tensor | None = None  # (B, E) bd_embedding(bd): the BD is the same at every step
 
     @property
     def batch_size(self) -> int:
@@ -517,8 +519,9 @@ class LanguageBDTransformer(nn.Module):
     def prefill(self, text_ids: Tensor, text_mask: Tensor | None, bd: Tensor | None = None) -> KVCache:
         """Encode the text prefix once and return a :class:`KVCache` ready for step 0.
 
-        ``bd`` is accepted for symmetry with :meth:`step` (which embeds it at every step) and
-        only checked. Runs under ``torch.inference_mode``; put the model in ``eval()`` first
+        ``bd``, when given, is embedded here once: a step whose ``bd`` equals it reuses that
+        embedding (the target is constant over an episode) instead of running the BD MLP
+        again. Runs under ``torch.inference_mode``; put the model in ``eval()`` first
         for outputs equal to ``forward`` (dropout is otherwise active).
         """
         cfg = self.config
@@ -541,6 +544,9 @@ class LanguageBDTransformer(nn.Module):
                 text_valid=key_valid,
                 n_text=n_text,
             )
+            if bd is not None:
+                cache.bd = bd.clone()
+                cache.bd_embedded = self.bd_embedding(bd)  # (B, E)
             x = self.embed_drop(self._embed_text(text_ids))  # (B, L, E)
             mask = self._full_mask(key_valid, n_text, 0, x.device)
             for block, k, v in zip(self.blocks, cache.keys, cache.values, strict=True):
@@ -577,7 +583,10 @@ class LanguageBDTransformer(nn.Module):
                 )
             device = cache.slot_step.device
             now = self.timestep_embedding(torch.tensor([t], device=device))  # (1, E)
-            new = [self.bd_embedding(bd) + now, self.obs_embedding(obs_t) + now]  # (B, E) each
+            bd_e = cache.bd_embedded
+            if bd_e is None or cache.bd is None or not torch.equal(bd, cache.bd):
+                bd_e = self.bd_embedding(bd)
+            new = [bd_e + now, self.obs_embedding(obs_t) + now]  # (B, E) each
             new_steps = [t, t]
             if prev_action is not None:
                 if prev_action.shape != (b, cfg.action_dim):
