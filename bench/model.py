@@ -217,6 +217,8 @@ def main() -> None:
     parser.add_argument("--skip-full-64", action="store_true", help="skip the (slow) full recompute at batch 64")
     parser.add_argument("--train-batch", type=int, default=4, help="trajectories per training step")
     parser.add_argument("--train-steps", type=int, default=2, help="training steps timed per precision")
+    parser.add_argument("--episodes-512", type=int, default=1, help="bf16 KV-cache episodes timed at batch 512")
+    parser.add_argument("--skip-bf16-deploy", action="store_true", help="skip the bf16-weight deployment rows")
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: physical cores)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads or physical_cores())
@@ -252,6 +254,16 @@ def main() -> None:
             f"| {batch} | {kv:.3g} | {full:.3g} | {kv / full:.0f}x | {4500 / kv / 60:.1f} min | "
             f"{4500 / full / 3600:.1f} h |"
         )
+
+    if not args.skip_bf16_deploy:
+        # the same policy with its weights (and so its KV cache) in bf16: half the bytes read per step at
+        # batch 1, AMX matrix products at large batches; the protocol in chunks of 512 robots
+        print("\n| batch | KV cache, bf16 weights, rollouts/s | 4500 episodes |")
+        print("|---:|---:|---:|")
+        half = TransformerPolicy(LanguageBDTransformer(cfg, seed=0).to(torch.bfloat16).eval(), tokenizer, codec, seed=0)
+        for batch, episodes in ((1, args.episodes_1), (64, args.episodes_64), (512, args.episodes_512)):
+            kv = kv_rollouts_per_s(half, batch, episodes)
+            print(f"| {batch} | {kv:.3g} | {4500 / kv / 60:.1f} min |")
 
     print(f"\n## Training (batch {args.train_batch} x 400 steps, one optimiser step)\n")
     print("| precision | dropout | s/step | traj/s | executed GFLOP | analytic fwd | GFLOP/s | matmul peak | of peak |")

@@ -146,6 +146,7 @@ def stage_train(out: Path, args: argparse.Namespace) -> None:
         checkpoint_every=max(1, args.max_steps // 20),
         log_every=50,
         seed=args.seed,
+        num_threads=args.threads or None,
     )
     _log(f"train: {model.num_parameters():,} parameters, {len(train)} examples, {config.max_steps} steps")
     start = time.perf_counter()
@@ -323,7 +324,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--n-cases", type=int, default=0, help="0: all test rows")
     parser.add_argument("--n-uniform", type=int, default=300)
     parser.add_argument("--deploy-batch", type=int, default=1500)
-    parser.add_argument("--threads", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=0, help="torch threads for training and deployment (0: default)")
     args = parser.parse_args(argv)
     out = Path(args.out)
     info: dict[str, Any] = {}

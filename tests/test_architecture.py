@@ -11,8 +11,10 @@ from pathlib import Path
 import pytest
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "langqd"
-ORDER = ["envs", "qd", "annotate", "llm", "model", "evaluate"]
-HEAVY = {"torch", "tokenizers", "sklearn"}  # allowed only in langqd.model (and the demo/CLI)
+ORDER = ["envs", "qd", "annotate", "llm", "model", "evaluate", "pipeline"]
+HEAVY = {"torch", "tokenizers", "sklearn"}  # allowed only in langqd.model (the pipeline reaches torch through it)
+#: Allowed direct torch use outside langqd.model: the deploy stage sets the torch thread count.
+TORCH_ALLOWED = {"pipeline/_deploy.py"}
 
 
 def _imports(path: Path) -> set[str]:
@@ -38,8 +40,26 @@ def test_no_stage_imports_a_later_stage(stage: str, path: Path) -> None:
         if parts[0] == "langqd" and len(parts) > 1:
             assert parts[1] not in later, f"{path.name} ({stage}) imports later stage {name}"
             assert parts[1] != "demo" and parts[1] != "cli", f"{path.name} imports the CLI/demo"
-        if stage != "model":
+        if stage != "model" and path.relative_to(SRC).as_posix() not in TORCH_ALLOWED:
             assert parts[0] not in HEAVY, f"{path.name} ({stage}) imports {parts[0]}: only langqd.model may"
+
+
+def test_cli_and_demo_sit_on_top_of_everything() -> None:
+    """Nothing imports the CLI or the demo (but ``__main__`` and the CLI); the demo uses the pipeline's public API."""
+    for path in SRC.rglob("*.py"):
+        rel = path.relative_to(SRC).as_posix()
+        for name in _imports(path):
+            if name in ("langqd.cli", "langqd.demo"):
+                assert (rel, name) in {("__main__.py", "langqd.cli"), ("cli.py", "langqd.demo")}, (
+                    f"{rel} imports {name}"
+                )
+    for name in _imports(SRC / "demo.py"):
+        parts = name.split(".")
+        if parts[0] == "langqd" and len(parts) > 2:
+            assert parts[1] == "_core", f"demo.py imports the private module {name}: use the public API"
+    pipeline_imports = {n for p in (SRC / "pipeline").rglob("*.py") for n in _imports(p)}
+    for stage in ORDER[:-1]:
+        assert any(n == f"langqd.{stage}" for n in pipeline_imports), f"the pipeline never uses langqd.{stage}"
 
 
 def test_core_uses_only_stdlib_and_numpy() -> None:
@@ -64,7 +84,10 @@ def _is_submodule(value: object, stage: str) -> bool:
 
 
 def test_import_langqd_is_lazy_and_never_pulls_torch() -> None:
-    code = "import sys, langqd, langqd.envs; assert 'torch' not in sys.modules, 'torch imported'; print('ok')"
+    code = (
+        "import sys, langqd, langqd.envs, langqd.pipeline, langqd.cli; langqd.cli.build_parser(); "
+        "assert 'torch' not in sys.modules, 'torch imported'; print('ok')"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
     assert out.returncode == 0, out.stderr
     code = (

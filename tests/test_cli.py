@@ -1,74 +1,203 @@
-"""The command line: demo (quick), config show, clear errors with exit code 2."""
+"""The command line: every stage subcommand, config show, exit code 2 before any work, the quick demo with resume."""
 
 from __future__ import annotations
 
 import json
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 import tomllib
 
-from langqd.cli import main
+from langqd.cli import COMMANDS, build_parser, main
+from langqd.pipeline import STAGES, RepertoireStageConfig, read_manifest
 from langqd.qd import NoveltySearchConfig, Repertoire
 
+TINY_NS = "[repertoire]\npop_size = 8\noffspring = 8\narchive_add = 2\nepisode_steps = 60\n"
 
-def test_config_show_prints_the_defaults_as_toml(capsys: pytest.CaptureFixture[str]) -> None:
+
+def test_every_stage_has_a_subcommand_and_the_help_shows_examples(capsys: pytest.CaptureFixture[str]) -> None:
+    assert [c.stage for c in COMMANDS] == list(STAGES)
+    with pytest.raises(SystemExit) as info:
+        main(["--help"])
+    assert info.value.code == 0
+    text = capsys.readouterr().out
+    assert "examples:" in text and "langqd train      --descriptions runs/x/describe" in text
+    for command in [*STAGES, "demo", "config"]:
+        assert command in text
+    with pytest.raises(SystemExit):
+        main(["deploy", "--help"])
+    text = capsys.readouterr().out
+    for flag in ("--train DIR", "--out DIR", "--config FILE.toml", "--preset", "--seed", "--resume", "--quiet"):
+        assert flag in text
+    assert "langqd config show deploy" in text
+    assert build_parser().prog == "langqd"
+
+
+@pytest.mark.parametrize("stage", list(STAGES))
+def test_config_show_prints_the_settings_as_toml(stage: str, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["config", "show", stage]) == 0
+    parsed = tomllib.loads(capsys.readouterr().out)
+    assert STAGES[stage].from_toml(parsed) == STAGES[stage]()
+    assert main(["config", "show", stage, "--preset", "cpu"]) == 0
+    assert STAGES[stage].from_toml(tomllib.loads(capsys.readouterr().out)) == STAGES[stage].cpu()
+
+
+def test_config_show_of_the_repertoire_holds_the_novelty_search(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["config", "show", "repertoire"]) == 0
     parsed = tomllib.loads(capsys.readouterr().out)["repertoire"]
-    assert NoveltySearchConfig(**parsed) == NoveltySearchConfig()
-    assert parsed["pop_size"] == 50 and parsed["k"] == 15
+    assert RepertoireStageConfig(**parsed).novelty_search() == NoveltySearchConfig()
+    assert parsed["pop_size"] == 50 and parsed["k"] == 15 and parsed["runs"] == 5
+    assert main(["config", "show", "env"]) == 0
+    assert tomllib.loads(capsys.readouterr().out)["env"]["episode_steps"] == 400
 
 
-def test_unknown_stage_is_exit_code_2(capsys: pytest.CaptureFixture[str]) -> None:
+def test_unknown_stage_and_misplaced_preset_are_exit_code_2(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["config", "show", "nope"]) == 2
     assert "unknown stage 'nope'" in capsys.readouterr().err
+    assert main(["config", "show", "env", "--preset", "cpu"]) == 2
+    assert "env has no presets" in capsys.readouterr().err
 
 
-def test_bad_config_value_fails_before_any_work(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    cfg = tmp_path / "ns.toml"
-    cfg.write_text("[repertoire]\npop_size = -3\n")
-    with pytest.raises(SystemExit) as info:
-        main(["repertoire", "--out", str(tmp_path / "out"), "--config", str(cfg)])
-    assert info.value.code == 2
+@pytest.mark.parametrize(
+    ("stage", "toml", "expected"),
+    [
+        ("repertoire", "[repertoire]\npop_size = -3\n", ["repertoire.pop_size = -3", "greater than or equal to 1"]),
+        ("deploy", '[deploy]\npolicy = "gpt"\n', ["deploy.policy = 'gpt'", "'transformer', 'retrieval' or 'random'"]),
+        ("train", "[train.transformer]\nn_embd = 0\n", ["transformer.n_embd = 0", "greater than 0"]),
+        ("describe", '[describe]\nbackend = "ollama"\n', ["needs model"]),
+    ],
+)
+def test_bad_config_value_fails_before_any_work(
+    stage: str, toml: str, expected: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text(toml)
+    inputs = [f for c in COMMANDS if c.stage == stage for f in c.inputs if f.required]
+    args = [stage, "--out", str(tmp_path / "out"), "--config", str(cfg)]
+    for item in inputs:
+        args += [item.flag, str(tmp_path / "missing-input")]  # never read: the config fails first
+    assert main(args) == 2
     err = capsys.readouterr().err
-    assert "pop_size = -3" in err and "greater than or equal to 1" in err
+    assert err.startswith(f"langqd: error: invalid [{stage}] config:")
+    for part in expected:
+        assert part in err, err
     assert not (tmp_path / "out").exists()
 
 
-def test_repertoire_command_writes_a_loadable_repertoire(tmp_path: Path) -> None:
+def test_missing_arguments_and_inputs_are_exit_code_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as info:
+        main(["annotate", "--out", str(tmp_path / "a")])  # no --repertoire
+    assert info.value.code == 2
+    assert "--repertoire" in capsys.readouterr().err
+    assert main(["annotate", "--repertoire", str(tmp_path / "nothing"), "--out", str(tmp_path / "a")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert not (tmp_path / "a").exists()
+
+
+def test_stage_commands_chain_and_resume(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     cfg = tmp_path / "ns.toml"
-    cfg.write_text("[repertoire]\npop_size = 8\noffspring = 8\narchive_add = 2\n")
-    out = tmp_path / "ns"
-    assert main(["repertoire", "--out", str(out), "--config", str(cfg), "--generations", "3", "--quiet"]) == 0
-    rep = Repertoire.load(out / "repertoire")
-    assert len(rep) >= 4 and rep.observations.shape[1:] == (400, 5)
+    cfg.write_text(TINY_NS)
+    rep, ann, desc = tmp_path / "rep", tmp_path / "ann", tmp_path / "desc"
+    args = ["repertoire", "--out", str(rep), "--config", str(cfg), "--preset", "cpu", "--generations", "3"]
+    assert main([*args, "--quiet"]) == 0
+    assert capsys.readouterr().out == ""
+    loaded = Repertoire.load(rep / "repertoire")
+    assert len(loaded) >= 4 and loaded.observations.shape[1:] == (60, 5)
+    assert read_manifest(rep).config["generations"] == 3 and read_manifest(rep).config["runs"] == 1
+    assert main(["annotate", "--repertoire", str(rep), "--out", str(ann)]) == 0
+    out = capsys.readouterr().out
+    assert f"annotations={len(loaded)}" in out and f"annotate directory: {ann}" in out
+    assert main(["describe", "--annotations", str(ann), "--out", str(desc), "--seed", "4", "--quiet"]) == 0
+    assert read_manifest(desc).seed == 4 and read_manifest(desc).summary["backend"] == "template:train:4"
+    # the same command again needs --resume, and then has nothing to do
+    assert main(["describe", "--annotations", str(ann), "--out", str(desc), "--seed", "4", "--quiet"]) == 2
+    assert "--resume" in capsys.readouterr().err
+    assert main(["describe", "--annotations", str(ann), "--out", str(desc), "--seed", "4", "--resume", "--quiet"]) == 0
+    assert main(["describe", "--annotations", str(ann), "--out", str(desc), "--seed", "5", "--resume"]) == 2
+    assert "seed: 4 in the directory, 5 now" in capsys.readouterr().err
 
 
-def test_demo_quick_runs_writes_a_report_and_resumes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_a_missing_api_key_is_exit_code_2_before_any_work(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.delenv("LANGQD_CLI_TEST_KEY", raising=False)
+    cfg = tmp_path / "describe.toml"
+    cfg.write_text(
+        '[describe]\nbackend = "openai-compatible"\nbase_url = "http://127.0.0.1:9/v1"\nmodel = "m"\n'
+        'api_key_env = "LANGQD_CLI_TEST_KEY"\n'
+    )
+    rep = tmp_path / "rep"
+    ns = tmp_path / "ns.toml"
+    ns.write_text(TINY_NS)
+    assert main(["repertoire", "--out", str(rep), "--config", str(ns), "--generations", "2", "--quiet"]) == 0
+    assert main(["annotate", "--repertoire", str(rep), "--out", str(tmp_path / "ann"), "--quiet"]) == 0
+    args = ["describe", "--annotations", str(tmp_path / "ann"), "--out", str(tmp_path / "d"), "--config", str(cfg)]
+    assert main(args) == 2
+    assert "LANGQD_CLI_TEST_KEY is not set" in capsys.readouterr().err
+    assert not (tmp_path / "d").exists()
+
+
+def test_demo_quick_runs_resumes_after_an_interrupt_and_refuses_other_settings(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
     out = tmp_path / "demo"
     assert main(["demo", "--quick", "--out", str(out), "--quiet"]) == 0
-    report = json.loads((out / "report.json").read_text())
-    assert report["elites"] > 100 and 0.05 < report["coverage"] <= 1.0
-    assert report["descriptions"] == report["elites"] == report["descriptions_valid"]
-    assert set(report["styles"]) == {"request", "instruction", "narrative"}
-    assert "## Example descriptions" in (out / "report.md").read_text()
-    # held-out cases deployed with the retrieval baseline and judged by the event judge
-    assert report["test_cases"] > 0
-    assert 0.0 <= report["retrieval_median_bd_error"] < 0.2
-    assert 0.0 <= report["retrieval_median_event_score"] <= 1.0
-    assert (out / "evaluate" / "report.json").exists()
-    assert (out / "report.md").read_text().startswith("# langqd demo")
-    assert sorted(p.name for p in (out / "figures").iterdir()) == sorted(report["figures"])
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["elites"] > 100 and 0.05 < summary["coverage"] <= 1.0
+    assert summary["descriptions"] == summary["elites"] == summary["descriptions_valid"]
+    assert set(summary["styles"]) == {"request", "instruction", "narrative"}
+    assert summary["train_steps"] == 12 and summary["parameters"] > 500_000  # the cpu preset
+    for policy in ("transformer", "retrieval"):
+        numbers = summary["policies"][policy]
+        assert numbers["cases"] == 6 and numbers["rollouts"] == 2
+        assert 0.0 <= numbers["median_best_bd_error"] < 1.0
+        assert 0.0 <= numbers["median_event_score"] <= 1.0 and 0.0 <= numbers["median_path_score"] <= 1.0
+    assert summary["policies"]["retrieval"]["median_best_bd_error"] < 0.2  # it replays the nearest elite
+    report = out / "report"
+    assert (report / "report.md").read_text().startswith("# langqd demo")
+    assert json.loads((report / "report.json").read_text())["format"] == "langqd.pipeline-report"
+    assert len(summary["figures"]) >= 5 and all((out / f).is_file() for f in summary["figures"])
+    for stage in ("repertoire", "annotate", "describe", "train", "deploy", "deploy-retrieval", "evaluate", "report"):
+        assert read_manifest(out / stage).complete
+    assert read_manifest(out).stage == "demo" and read_manifest(out).complete
     # a second run into the same directory must be asked for explicitly
     assert main(["demo", "--quick", "--out", str(out), "--quiet"]) == 2
     assert "--resume" in capsys.readouterr().err
-    # simulate a crash after the last checkpoint: the final repertoire and later stages are gone
-    shutil.rmtree(out / "repertoire" / "final")
-    shutil.rmtree(out / "annotate")
-    (out / "report.json").unlink()
-    assert main(["demo", "--quick", "--out", str(out), "--quiet", "--resume"]) == 0
-    again = json.loads((out / "report.json").read_text())
-    assert again["elites"] == report["elites"] and again["coverage"] == report["coverage"]
+    # interrupted right after the train stage (Ctrl-C), then resumed: the same result
+    import langqd.demo
+
+    interrupted = tmp_path / "interrupted"
+
+    def stop(*args: object, **kwargs: object) -> Path:
+        raise KeyboardInterrupt
+
+    with monkeypatch.context() as patch:
+        patch.setattr(langqd.demo, "run_deploy", stop)
+        assert main(["demo", "--quick", "--out", str(interrupted), "--quiet"]) == 130
+    assert "--resume" in capsys.readouterr().err
+    assert read_manifest(interrupted / "train").complete and not (interrupted / "deploy").exists()
+    assert not read_manifest(interrupted).complete
+    assert main(["demo", "--quick", "--out", str(interrupted), "--quiet", "--resume"]) == 0
+    again = json.loads((interrupted / "summary.json").read_text())
+    for key in ("elites", "coverage", "descriptions", "best_val_loss", "policies", "styles"):
+        assert again[key] == summary[key], key
     # resuming with other settings is refused
-    assert main(["demo", "--out", str(out), "--quiet", "--resume", "--seed", "3", "--quick"]) == 2
+    assert main(["demo", "--quick", "--out", str(interrupted), "--quiet", "--resume", "--seed", "3"]) == 2
+    assert "seed: 0 in the directory, 3 now" in capsys.readouterr().err
+    assert main(["demo", "--out", str(interrupted), "--quiet", "--resume"]) == 2
+    assert "config.quick: True in the directory, False now" in capsys.readouterr().err
+    shutil.rmtree(interrupted)
+
+
+def test_python_dash_m_langqd_runs_the_cli() -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "langqd", "config", "show", "deploy", "--preset", "cpu"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert tomllib.loads(proc.stdout)["deploy"]["max_cases"] == 100

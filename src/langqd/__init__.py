@@ -2,7 +2,8 @@
 
 The pipeline lives in subpackages, one per stage, in dependency order:
 ``envs`` (semantic maze), ``qd`` (repertoires), ``annotate``, ``llm``, ``model``
-and ``evaluate``. Subpackages load lazily (PEP 562), so ``import langqd`` is fast
+and ``evaluate``; ``pipeline`` runs them as stages on disk (what the ``langqd``
+command calls). Subpackages load lazily (PEP 562), so ``import langqd`` is fast
 and never imports torch.
 """
 
@@ -13,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 __version__ = "0.1.0.dev0"
 
-_SUBPACKAGES = ("envs", "qd", "annotate", "llm", "model", "evaluate", "errors")
+_SUBPACKAGES = ("envs", "qd", "annotate", "llm", "model", "evaluate", "pipeline", "errors")
 
 __all__ = ["__version__", *_SUBPACKAGES]
 

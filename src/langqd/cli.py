@@ -1,58 +1,183 @@
-"""The ``langqd`` command line: ``langqd demo``, ``langqd repertoire``, ``langqd config show``."""
+"""The ``langqd`` command line: one subcommand per pipeline stage, ``demo`` and ``config show``.
+
+Every stage subcommand reads its settings from the ``[<stage>]`` table of ``--config FILE``
+over ``--preset`` (default: the paper's settings), checks them before any work (a bad value
+exits with status 2 and a message naming the field, the value and what is allowed), reads
+the previous stage's directory and writes its own into ``--out``. The parser is built from
+the table :data:`COMMANDS`, so a new subcommand is one more entry.
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import tomllib
-from pydantic import BaseModel, ValidationError
+from langqd.errors import ConfigError, InputError, LangQDError
 
-from langqd.errors import LangQDError
-
-__all__ = ["main"]
+__all__ = ["COMMANDS", "InputFlag", "StageCommand", "build_parser", "main"]
 
 _EPILOG = """examples:
-  langqd demo                     the whole pipeline on embedded defaults
-  langqd demo --quick --out runs/q  a reduced run (what the tests use)
-  langqd demo --out runs/q --resume continue an interrupted run
-  langqd repertoire --out runs/ns --config ns.toml
-  langqd config show repertoire   print the defaults as TOML
+  langqd demo                                   the whole pipeline on embedded defaults (CPU, offline)
+  langqd demo --quick --out runs/q              a reduced run in under two minutes
+  langqd demo --out runs/q --resume             continue an interrupted run
+  langqd config show train --preset cpu         print a stage's settings as TOML
+
+  a pipeline, stage by stage (each --out is the next stage's input):
+  langqd repertoire --preset cpu --out runs/x/repertoire
+  langqd annotate   --repertoire runs/x/repertoire  --out runs/x/annotate
+  langqd describe   --annotations runs/x/annotate   --out runs/x/describe
+  langqd train      --descriptions runs/x/describe  --out runs/x/train --preset cpu
+  langqd deploy     --train runs/x/train            --out runs/x/deploy --preset cpu
+  langqd evaluate   --deployment runs/x/deploy      --out runs/x/evaluate
+  langqd report     --evaluation runs/x/evaluate    --out runs/x/report
+
+exit status: 0 done, 1 failed, 2 bad arguments or configuration, 130 interrupted (--resume continues)
 """
 
 
-def _config_models() -> dict[str, type[BaseModel]]:
-    from langqd.envs import MazeConfig
-    from langqd.qd import MapElitesConfig, NoveltySearchConfig
+@dataclass(frozen=True, slots=True)
+class InputFlag:
+    """A command-line input of a stage: ``--flag DIR``, the stage it must come from, passed as ``keyword``."""
 
-    return {"env": MazeConfig, "repertoire": NoveltySearchConfig, "map-elites": MapElitesConfig}
-
-
-def _load_config(model: type[BaseModel], path: Path | None, table: str) -> BaseModel:
-    """Read ``[table]`` of a TOML file into ``model``; bad values fail before any work."""
-    values: dict[str, Any] = {}
-    if path is not None:
-        try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except (OSError, tomllib.TOMLDecodeError) as exc:
-            raise SystemExit(_fail(f"cannot read config {path}: {exc}")) from None
-        values = dict(data.get(table, {}))
-    try:
-        return model(**values)
-    except ValidationError as exc:
-        problems = "; ".join(
-            f"{'.'.join(str(p) for p in err['loc'])} = {err.get('input')!r}: {err['msg']}" for err in exc.errors()
-        )
-        raise SystemExit(_fail(f"invalid [{table}] config: {problems}")) from None
+    flag: str
+    stage: str
+    help: str
+    keyword: str | None = None  # None: passed positionally (the stage's main input)
+    required: bool = True
+    many: bool = False
 
 
-def _fail(message: str) -> int:
+@dataclass(frozen=True, slots=True)
+class StageCommand:
+    """One stage subcommand: its help text, its inputs and an example."""
+
+    stage: str
+    help: str
+    inputs: tuple[InputFlag, ...]
+    example: str
+
+
+#: The stage subcommands, in pipeline order.
+COMMANDS: tuple[StageCommand, ...] = (
+    StageCommand(
+        "repertoire",
+        "build a Novelty Search repertoire of MLP policies (one or several runs, merged)",
+        (),
+        "langqd repertoire --preset cpu --generations 200 --out runs/x/repertoire",
+    ),
+    StageCommand(
+        "annotate",
+        "annotate every trajectory of a repertoire (objects and tiles near the path)",
+        (InputFlag("--repertoire", "repertoire", "the repertoire stage directory"),),
+        "langqd annotate --repertoire runs/x/repertoire --out runs/x/annotate",
+    ),
+    StageCommand(
+        "describe",
+        "describe every annotated trajectory in words (offline grammar or an LLM server)",
+        (InputFlag("--annotations", "annotate", "the annotate stage directory"),),
+        "langqd describe --annotations runs/x/annotate --out runs/x/describe --config describe.toml",
+    ),
+    StageCommand(
+        "train",
+        "split the rows, fit tokenizer and action codec, train the transformer policy",
+        (
+            InputFlag("--descriptions", "describe", "the describe stage directory"),
+            InputFlag(
+                "--repertoire",
+                "repertoire",
+                "the repertoire stage directory (default: the one the descriptions came from)",
+                keyword="repertoire",
+                required=False,
+            ),
+        ),
+        "langqd train --descriptions runs/x/describe --preset cpu --out runs/x/train",
+    ),
+    StageCommand(
+        "deploy",
+        "roll a policy (transformer, retrieval or random) out on the held-out test cases",
+        (InputFlag("--train", "train", "the train stage directory (its test split, its model)"),),
+        "langqd deploy --train runs/x/train --preset cpu --out runs/x/deploy",
+    ),
+    StageCommand(
+        "evaluate",
+        "score the best rollout of every test case with the judges",
+        (InputFlag("--deployment", "deploy", "the deploy stage directory"),),
+        "langqd evaluate --deployment runs/x/deploy --out runs/x/evaluate",
+    ),
+    StageCommand(
+        "report",
+        "write the Markdown + JSON report and figures of one or several evaluations",
+        (InputFlag("--evaluation", "evaluate", "an evaluate stage directory (repeat to compare)", many=True),),
+        "langqd report --evaluation runs/x/evaluate --evaluation runs/x/evaluate-retrieval --out runs/x/report",
+    ),
+)
+
+
+def _fail(message: str, status: int = 2) -> int:
     print(f"langqd: error: {message}", file=sys.stderr)
-    return 2
+    return status
+
+
+def _extra_models() -> dict[str, Any]:
+    """Configurations of the building blocks (not stages) that ``config show`` also prints."""
+    from langqd.envs import MazeConfig
+    from langqd.qd import MapElitesConfig
+
+    return {"env": MazeConfig, "map-elites": MapElitesConfig}
+
+
+def _runner(stage: str) -> Callable[..., Path]:
+    from langqd import pipeline
+
+    runner: Callable[..., Path] = getattr(pipeline, f"run_{stage}")
+    return runner
+
+
+def _load_stage_config(stage: str, args: argparse.Namespace) -> Any:
+    from langqd.pipeline import STAGES, load_config
+
+    config = load_config(stage, Path(args.config) if args.config else None, preset=args.preset)
+    overrides = {"generations": getattr(args, "generations", None)}
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    if overrides:
+        config = STAGES[stage].create(**{**config.to_json(), **overrides})
+    return config
+
+
+def _print_summary(stage: str, out: Path) -> None:
+    from langqd.pipeline import read_manifest
+
+    manifest = read_manifest(out)
+    shown = {k: v for k, v in manifest.summary.items() if isinstance(v, (int, float, str)) and not isinstance(v, bool)}
+    parts = [f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in list(shown.items())[:8]]
+    print(f"{stage}: done ({manifest.elapsed_s:.1f} s)  " + "  ".join(parts))
+    print(f"{stage} directory: {out}")
+
+
+def _cmd_stage(command: StageCommand, args: argparse.Namespace) -> int:
+    config = _load_stage_config(command.stage, args)  # every value checked before any work
+    positional: list[Any] = []
+    keywords: dict[str, Any] = {}
+    for item in command.inputs:
+        value = getattr(args, item.flag.lstrip("-").replace("-", "_"))
+        if value is None:
+            continue
+        paths: Any = [Path(v) for v in value] if item.many else Path(value)
+        if item.keyword is None:
+            positional.append(paths)
+        else:
+            keywords[item.keyword] = paths
+    out = _runner(command.stage)(
+        config, *positional, out=Path(args.out), seed=args.seed, resume=args.resume, progress=not args.quiet, **keywords
+    )
+    if not args.quiet:
+        _print_summary(command.stage, out)
+    return 0
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -63,84 +188,101 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_repertoire(args: argparse.Namespace) -> int:
-    from langqd.qd import NoveltySearch, NoveltySearchConfig, coverage, run
-
-    config = _load_config(NoveltySearchConfig, Path(args.config) if args.config else None, "repertoire")
-    assert isinstance(config, NoveltySearchConfig)
-    out = Path(args.out)
-    if out.exists() and any(out.iterdir()) and not args.resume:
-        return _fail(f"{out} is not empty: pass --resume to continue it, or a new --out")
-    result = run(
-        NoveltySearch(config, seed=args.seed),
-        generations=args.generations or config.generations,
-        checkpoint_dir=out / "checkpoint",
-        progress=not args.quiet,
-    )
-    path = result.repertoire.save(out / "repertoire")
-    if not args.quiet:
-        from langqd.envs import paper_layout
-
-        print(f"{len(result.repertoire)} elites, coverage {coverage(result.repertoire, paper_layout()):.1%}")
-        print(f"repertoire: {path}")
-    return 0
-
-
 def _cmd_config_show(args: argparse.Namespace) -> int:
     from langqd._core._toml import dumps_toml
+    from langqd.pipeline import STAGES, load_config
 
-    models = _config_models()
-    if args.stage not in models:
-        return _fail(f"unknown stage {args.stage!r}; choose from {sorted(models)}")
-    print(dumps_toml({args.stage: models[args.stage]().model_dump(mode="json")}), end="")
-    return 0
+    extras = _extra_models()
+    if args.stage in STAGES:
+        print(load_config(args.stage, preset=args.preset).to_toml(), end="")
+        return 0
+    if args.stage in extras:
+        if args.preset is not None:
+            return _fail(f"{args.stage} has no presets; --preset applies to the stages {list(STAGES)}")
+        print(dumps_toml({args.stage: extras[args.stage]().model_dump(mode="json")}), end="")
+        return 0
+    return _fail(f"unknown stage {args.stage!r}; choose from {[*STAGES, *extras]}")
+
+
+def _common(p: argparse.ArgumentParser, *, out_required: bool) -> None:
+    p.add_argument(
+        "--out", required=out_required, metavar="DIR", help="output directory (created; must be empty unless --resume)"
+    )
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out (same settings)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars or summary")
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (exposed for documentation and tests)."""
     parser = argparse.ArgumentParser(
         prog="langqd",
-        description="Language-grounded generative Quality-Diversity.",
+        description="Language-grounded generative Quality-Diversity: the pipeline as command-line stages.",
         epilog=_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    sub = parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    def common(p: argparse.ArgumentParser) -> None:
-        p.add_argument("--out", help="run directory (created)")
-        p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-        p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
-        p.add_argument("--quiet", action="store_true", help="no progress bars or summary")
-
-    demo = sub.add_parser("demo", help="run the pipeline end to end on embedded defaults", epilog=_EPILOG)
-    common(demo)
+    demo = sub.add_parser(
+        "demo",
+        help="run the whole pipeline on embedded defaults (no network, no key, no GPU)",
+        description="Run every stage on embedded defaults into one run directory and print a summary.",
+        epilog="examples:\n  langqd demo --out runs/demo\n  langqd demo --quick --out runs/q\n"
+        "  langqd demo --out runs/demo --resume",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    _common(demo, out_required=False)
     demo.add_argument("--quick", action="store_true", help="a reduced run that finishes in under two minutes")
     demo.set_defaults(func=_cmd_demo)
 
-    rep = sub.add_parser("repertoire", help="build a Novelty Search repertoire of MLP policies")
-    common(rep)
-    rep.add_argument("--config", help="TOML file with a [repertoire] table (see `langqd config show repertoire`)")
-    rep.add_argument("--generations", type=int, default=None, help="override the config's generations")
-    rep.set_defaults(func=_cmd_repertoire)
+    for command in COMMANDS:
+        p = sub.add_parser(
+            command.stage,
+            help=command.help,
+            description=command.help[0].upper() + command.help[1:] + ".",
+            epilog=f"example:\n  {command.example}\n\nsee the settings: langqd config show {command.stage}",
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
+        for item in command.inputs:
+            kwargs: dict[str, Any] = {"metavar": "DIR", "help": item.help}
+            if item.many:
+                kwargs["action"] = "append"
+            p.add_argument(item.flag, required=item.required, **kwargs)
+        _common(p, out_required=True)
+        p.add_argument(
+            "--config", metavar="FILE.toml", help=f"TOML file with a [{command.stage}] table (over the preset)"
+        )
+        p.add_argument(
+            "--preset", choices=("paper", "cpu"), default=None, help="start from this preset (default: paper)"
+        )
+        if command.stage == "repertoire":
+            p.add_argument("--generations", type=int, default=None, help="override the config's generations")
+        p.set_defaults(func=lambda args, c=command: _cmd_stage(c, args))
 
     cfg = sub.add_parser("config", help="inspect configurations")
-    cfg_sub = cfg.add_subparsers(dest="config_command", required=True)
-    show = cfg_sub.add_parser("show", help="print a stage's defaults as TOML")
-    show.add_argument("stage", help="env, repertoire or map-elites")
+    cfg_sub = cfg.add_subparsers(dest="config_command", required=True, metavar="ACTION")
+    show = cfg_sub.add_parser(
+        "show",
+        help="print a stage's settings as TOML",
+        epilog="examples:\n  langqd config show train --preset cpu > train.toml\n  langqd config show env",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    show.add_argument("stage", help="a stage (repertoire, annotate, ..., report), env or map-elites")
+    show.add_argument("--preset", choices=("paper", "cpu"), default=None, help="the preset to show (default: paper)")
     show.set_defaults(func=_cmd_config_show)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``langqd`` command; returns the exit status (2 for bad input)."""
+    """Entry point of the ``langqd`` command; returns the exit status (2 for bad arguments or configuration)."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    if getattr(args, "command", None) == "repertoire" and not args.out:
-        parser.error("repertoire needs --out DIR")
     try:
         return int(args.func(args))
+    except (ConfigError, InputError) as exc:
+        return _fail(str(exc), 2)
     except LangQDError as exc:
-        return _fail(str(exc))
+        return _fail(str(exc), 1)
     except KeyboardInterrupt:
         print("\ninterrupted: run again with --resume to continue", file=sys.stderr)
         return 130

@@ -1,36 +1,64 @@
 """The end-to-end demo on embedded defaults: ``langqd demo`` or ``python -m langqd demo``.
 
-It composes the pipeline from the public API only, stage by stage, each writing into its own
-folder of the run directory so that an interrupted run resumes (``--resume``). The stages
-available in this version: the paper's maze, Novelty Search (checkpointed), the repertoire
-on disk, coverage, semantic annotation, offline descriptions in the three styles
-(resumable results log), held-out test cases deployed with the retrieval baseline and
-scored by the event judge, figures and a Markdown + JSON report.
+It runs every stage of :mod:`langqd.pipeline` into one run directory, each stage in its own
+folder with its ``manifest.json``, on a CPU, without network, key or GPU:
+
+1. ``repertoire/``: Novelty Search on the paper's maze (one run of 1000 generations);
+2. ``annotate/``: the semantic annotation of every trajectory;
+3. ``describe/``: offline descriptions in the three styles (request, instruction, narrative);
+4. ``train/``: the ``cpu`` transformer preset, trained for a few minutes (800 steps);
+5. ``deploy/``: the transformer on held-out test cases, 5 rollouts each;
+   ``deploy-retrieval/``: the retrieval baseline on the same cases, for comparison;
+6. ``evaluate/``, ``evaluate-retrieval/``: the event and path judges;
+7. ``report/``: Markdown + JSON report and PNG figures.
+
+``--resume`` continues an interrupted run (every stage resumes or is skipped when done) and
+ends with the same result as an uninterrupted run; ``--quick`` shrinks every budget so that
+the whole demo takes well under two minutes (what the tests run).
 """
 
 from __future__ import annotations
 
-import json
-import platform
-import sys
 import time
-from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
-import numpy as np
+from pydantic import Field
 
-from langqd import __version__
-from langqd._core._io import atomic_write_json, atomic_write_text
-from langqd.annotate import Annotation, Annotator
-from langqd.envs import paper_layout
-from langqd.errors import ConfigError
-from langqd.evaluate import EventJudge, RetrievalPolicy, build_report, cases_from_split, deploy, write_report
-from langqd.llm import DescribeResult, TemplateBackend, describe
-from langqd.qd import NoveltySearch, NoveltySearchConfig, Repertoire, coverage, run, split_rows
+from langqd._core._io import atomic_write_json
+from langqd.errors import LangQDError
+from langqd.pipeline import (
+    MANIFEST_FILE,
+    AnnotateStageConfig,
+    DeployStageConfig,
+    DescribeStageConfig,
+    EvaluateStageConfig,
+    RepertoireStageConfig,
+    ReportStageConfig,
+    StageConfig,
+    StageRun,
+    TrainStageConfig,
+    read_manifest,
+    run_annotate,
+    run_deploy,
+    run_describe,
+    run_evaluate,
+    run_repertoire,
+    run_report,
+    run_train,
+)
 
 __all__ = ["DemoSettings", "run_demo"]
+
+
+class _DemoConfig(StageConfig):
+    """What a demo run directory was made with (its manifest's configuration)."""
+
+    stage: ClassVar[str] = "demo"
+
+    quick: bool = False
+    stages: dict[str, Any] = Field(default_factory=dict)
 
 
 @dataclass(frozen=True, slots=True)
@@ -48,203 +76,203 @@ class DemoSettings:
         """Novelty Search generations (the paper's 1000, or 40 when quick)."""
         return 40 if self.quick else 1000
 
+    def configs(self) -> dict[str, StageConfig]:
+        """The configuration of every stage directory of the run, by directory name, in running order."""
+        if self.quick:
+            trainer: dict[str, Any] = {
+                "max_steps": 12,
+                "warmup_steps": 4,
+                "batch_size": 8,
+                "eval_every": 12,
+                "checkpoint_every": 6,
+                "log_every": 3,
+                "num_threads": 1,
+            }
+            cases, rollouts, val_rows, batch = 6, 2, 8, None
+        else:
+            trainer = {
+                "max_steps": 800,
+                "warmup_steps": 50,
+                "batch_size": 16,
+                "eval_every": 400,
+                "checkpoint_every": 100,
+                "log_every": 10,
+                "num_threads": 1,
+            }
+            cases, rollouts, val_rows, batch = 40, 5, 40, 50
+        deploy = {"max_cases": cases, "n_rollouts": rollouts, "batch_size": batch, "num_threads": 1}
+        return {
+            "repertoire": RepertoireStageConfig.cpu(generations=self.generations),
+            "annotate": AnnotateStageConfig.cpu(),
+            "describe": DescribeStageConfig.cpu(),
+            "train": TrainStageConfig.cpu(max_val_rows=val_rows, trainer=trainer),
+            "deploy": DeployStageConfig.cpu(**deploy),
+            "deploy-retrieval": DeployStageConfig.cpu(policy="retrieval", **deploy),
+            "evaluate": EvaluateStageConfig.cpu(),
+            "evaluate-retrieval": EvaluateStageConfig.cpu(),
+            "report": ReportStageConfig.cpu(title="langqd demo", gallery=3 if self.quick else 6),
+        }
+
+
+_WHAT = {
+    "repertoire": "Novelty Search on the paper maze (checkpointed)",
+    "annotate": "objects and tiles near each path, every 40 steps (SPEC section 4)",
+    "describe": "offline grammar backend, three styles (resumable log)",
+    "train": "the cpu transformer preset on the training rows",
+    "deploy": "the transformer on held-out test cases",
+    "deploy-retrieval": "the retrieval baseline on the same cases",
+    "evaluate": "event and path judges of the transformer's best rollouts",
+    "evaluate-retrieval": "event and path judges of the retrieval baseline",
+    "report": "Markdown + JSON report and PNG figures",
+}
+
 
 def _say(settings: DemoSettings, message: str) -> None:
     if not settings.quiet:
         print(message, flush=True)
 
 
-def _prepare(settings: DemoSettings) -> None:
+def _complete(folder: Path) -> bool:
+    try:
+        return (folder / MANIFEST_FILE).is_file() and read_manifest(folder).complete
+    except LangQDError:  # a damaged manifest: the stage itself reports it
+        return False
+
+
+def _run_stage(name: str, config: StageConfig, settings: DemoSettings) -> Path:
     out = settings.out
-    if out.exists() and any(out.iterdir()) and not settings.resume:
-        raise ConfigError(f"run directory {out} is not empty: pass --resume to continue it, or a new --out")
-    out.mkdir(parents=True, exist_ok=True)
-    manifest_path = out / "manifest.json"
-    manifest: dict[str, Any] = {
-        "langqd": __version__,
-        "python": sys.version.split()[0],
-        "numpy": np.__version__,
-        "platform": platform.platform(),
+    common: dict[str, Any] = {
+        "out": out / name,
         "seed": settings.seed,
-        "quick": settings.quick,
-        "stages": {"repertoire": {"generations": settings.generations}},
+        "resume": settings.resume,
+        "progress": not settings.quiet,
     }
-    if manifest_path.exists():
-        previous = json.loads(manifest_path.read_text(encoding="utf-8"))
-        if previous.get("seed") != settings.seed or previous.get("quick") != settings.quick:
-            raise ConfigError(
-                f"{out} was started with seed={previous.get('seed')} quick={previous.get('quick')}; "
-                "resume it with the same settings or use a new --out"
-            )
-    atomic_write_json(manifest_path, manifest)
+    if isinstance(config, RepertoireStageConfig):
+        return run_repertoire(config, **common)
+    if isinstance(config, AnnotateStageConfig):
+        return run_annotate(config, out / "repertoire", **common)
+    if isinstance(config, DescribeStageConfig):
+        return run_describe(config, out / "annotate", **common)
+    if isinstance(config, TrainStageConfig):
+        return run_train(config, out / "describe", **common)
+    if isinstance(config, DeployStageConfig):
+        return run_deploy(config, out / "train", **common)
+    if isinstance(config, EvaluateStageConfig):
+        return run_evaluate(config, out / name.replace("evaluate", "deploy"), **common)
+    assert isinstance(config, ReportStageConfig)
+    return run_report(config, [out / "evaluate", out / "evaluate-retrieval"], **common)
 
 
-def _stage_repertoire(settings: DemoSettings) -> tuple[Repertoire, list[float], float]:
-    stage = settings.out / "repertoire"
-    final = stage / "final"
-    config = NoveltySearchConfig(generations=settings.generations)
-    start = time.perf_counter()
-    if (final / "repertoire.json").exists():
-        _say(settings, f"[1/5] repertoire: done already, loading {final}")
-        history = json.loads((stage / "history.json").read_text(encoding="utf-8"))
-        return Repertoire.load(final), [float(h) for h in history["fill"]], float(history["seconds"])
-    _say(settings, f"[1/5] repertoire: Novelty Search, {settings.generations} generations (checkpointed)")
-    result = run(
-        NoveltySearch(config, seed=settings.seed),
-        generations=settings.generations,
-        checkpoint_dir=stage / "checkpoint",
-        checkpoint_every=10,
-        progress=not settings.quiet,
-    )
-    seconds = time.perf_counter() - start
-    result.repertoire.save(final)
-    fill = [float(s.fill) for s in result.history]
-    atomic_write_json(stage / "history.json", {"fill": fill, "seconds": seconds})
-    return result.repertoire, fill, seconds
+def _judge_median(summary: dict[str, Any], prefix: str) -> float | None:
+    for name, values in summary.get("judges", {}).items():
+        if name.startswith(prefix):
+            median = values.get("median")
+            return None if median is None else float(median)
+    return None
 
 
-def _stage_annotate(settings: DemoSettings, repertoire: Repertoire) -> list[Annotation]:
-    path = settings.out / "annotate" / "annotations.jsonl"
-    if path.exists():
-        _say(settings, f"[2/5] annotate: done already, loading {path}")
-        lines = path.read_text(encoding="utf-8").splitlines()
-        return [Annotation.from_dict(json.loads(line)) for line in lines if line.strip()]
-    _say(settings, f"[2/5] annotate: {len(repertoire)} trajectories, every 40 steps (SPEC section 4)")
-    annotations = Annotator(layout=paper_layout()).annotate_many(repertoire)
-    text = "".join(json.dumps(a.to_dict(), sort_keys=True) + "\n" for a in annotations)
-    atomic_write_text(path, text)
-    return annotations
-
-
-def _stage_describe(settings: DemoSettings, annotations: Sequence[Annotation]) -> DescribeResult:
-    log = settings.out / "describe" / "descriptions.jsonl"
-    _say(settings, "[3/5] describe: offline grammar backend, three styles (resumable log)")
-    return describe(
-        annotations,
-        TemplateBackend(seed=settings.seed),
-        log_path=log,
-        seed=settings.seed,
-        layout=paper_layout(),
-        progress=not settings.quiet,
-    )
-
-
-def _stage_evaluate(
-    settings: DemoSettings, repertoire: Repertoire, described: DescribeResult
-) -> tuple[float, float, int]:
-    """Held-out cases, deployed with the retrieval baseline, judged by the event judge.
-
-    The transformer policy (the model stage) is not in the demo yet; the retrieval baseline
-    (replay the training elite nearest to the target BD, prompt ignored) shows the evaluation
-    stage end to end and is the reference a generative policy must beat.
-    """
-    _say(settings, "[4/5] evaluate: held-out cases, retrieval baseline, event judge")
-    train_rows, _, test_rows = split_rows(len(repertoire), (0.9, 0.05, 0.05), seed=settings.seed)
-    cases = cases_from_split(repertoire, described.descriptions, test_rows)
-    deployment = deploy(RetrievalPolicy(repertoire.select(train_rows)), cases, n_rollouts=1, progress=False)
-    annotator = Annotator(layout=paper_layout())
-    judge = EventJudge(paper_layout())
-    judgements = [
-        judge.judge(case.prompt, annotator.annotate(best.trajectory))
-        for case, best in zip(cases, deployment.best(), strict=True)
-    ]
-    report = build_report(deployment, {"event": judgements})
-    try:
-        write_report(report, settings.out / "evaluate", figures=True)
-    except ImportError:
-        write_report(report, settings.out / "evaluate", figures=False)
-    summary = deployment.summary()
-    scores = [j.score for j in judgements if j.parsed]
-    median_score = float(np.median(scores)) if scores else float("nan")
-    return float(summary.median_best), median_score, len(cases)
-
-
-def _figures(settings: DemoSettings, repertoire: Repertoire, fill: Sequence[float]) -> list[str]:
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        from langqd.envs.plots import plot_layout
-        from langqd.qd.plots import plot_coverage_history, plot_repertoire
-    except ImportError:
-        _say(settings, "      (figures skipped: pip install 'langqd[plot]')")
-        return []
-    figures = settings.out / "figures"
-    figures.mkdir(exist_ok=True)
-    names = []
-    layout = paper_layout()
-    fig = plot_repertoire(repertoire, layout)
-    fig.savefig(figures / "repertoire_bds.png", dpi=120)
-    plt.close(fig)
-    fig = plot_coverage_history(list(fill))
-    fig.savefig(figures / "archive_fill.png", dpi=120)
-    plt.close(fig)
-    rng = np.random.default_rng(settings.seed)
-    picks = rng.choice(len(repertoire), size=min(12, len(repertoire)), replace=False)
-    fig = plot_layout(layout, repertoire.select(np.sort(picks)).trajectories(), color_by="trajectory")
-    fig.savefig(figures / "trajectories.png", dpi=120)
-    plt.close(fig)
-    names += ["repertoire_bds.png", "archive_fill.png", "trajectories.png"]
-    return names
+def _fmt(value: float | None, pct: bool = False) -> str:
+    if value is None:
+        return "n/a"
+    return f"{100 * value:.1f} %" if pct else f"{value:.2f}"
 
 
 def run_demo(settings: DemoSettings) -> dict[str, Any]:
-    """Run every available stage into ``settings.out``; return the summary written to ``report.json``."""
-    _prepare(settings)
-    _say(settings, f"langqd demo -> {settings.out}")
-    repertoire, fill, seconds = _stage_repertoire(settings)
-    layout = paper_layout()
-    cov = coverage(repertoire, layout)
-    annotations = _stage_annotate(settings, repertoire)
-    described = _stage_describe(settings, annotations)
-    median_bd, median_event, n_cases = _stage_evaluate(settings, repertoire, described)
-    _say(settings, "[5/5] report: coverage, descriptions, evaluation, figures, summary")
-    figures = _figures(settings, repertoire, fill)
-    styles: dict[str, int] = {}
-    for d in described.descriptions:
-        styles[d.style] = styles.get(d.style, 0) + 1
-    summary: dict[str, Any] = {
-        "generations": settings.generations,
-        "elites": len(repertoire),
-        "coverage": cov,
-        "repertoire_seconds": seconds,
-        "robot_steps": settings.generations * 50 * 400,
-        "descriptions": len(described.descriptions),
-        "descriptions_valid": described.stats.n_valid,
-        "descriptions_failed": described.stats.n_failed,
-        "styles": styles,
-        "test_cases": n_cases,
-        "retrieval_median_bd_error": median_bd,
-        "retrieval_median_event_score": median_event,
-        "figures": figures,
-    }
-    atomic_write_json(settings.out / "report.json", summary)
-    rows = [
-        ("Novelty Search generations", f"{settings.generations}"),
-        ("elites in the archive", f"{len(repertoire)}"),
-        ("coverage of reachable 20x20 cells", f"{cov:.1%}"),
-        ("repertoire wall time", f"{seconds:.1f} s"),
-        ("descriptions (valid / all)", f"{described.stats.n_valid} / {len(described.descriptions)}"),
-        ("styles", ", ".join(f"{k} {v}" for k, v in sorted(styles.items()))),
-        ("held-out test cases", f"{n_cases}"),
-        ("retrieval baseline: median BD error", f"{median_bd:.1%} of the diagonal"),
-        ("retrieval baseline: median event-judge score", f"{median_event:.2f}"),
-    ]
-    table = "| quantity | value |\n|---|---|\n" + "\n".join(f"| {k} | {v} |" for k, v in rows)
-    examples = "\n".join(
-        f"- *{d.style}* (trajectory {d.trajectory_index}): {d.text}"
-        for d in described.descriptions[:: max(1, len(described.descriptions) // 6)][:6]
-    )
-    figs = "\n".join(f"![{f}](figures/{f})" for f in figures)
-    atomic_write_text(
-        settings.out / "report.md", f"# langqd demo\n\n{table}\n\n## Example descriptions\n\n{examples}\n\n{figs}\n"
-    )
+    """Run every stage into ``settings.out``; return the summary (also written to ``summary.json``)."""
+    configs = settings.configs()
+    demo_config = _DemoConfig(quick=settings.quick, stages={k: c.to_json() for k, c in configs.items()})
+    run = StageRun.prepare("demo", demo_config, out=settings.out, seed=settings.seed, resume=settings.resume)
+    if not run.done:
+        run.start()
+    _say(settings, f"langqd demo -> {settings.out}" + (" (quick)" if settings.quick else ""))
+    started = time.perf_counter()
+    for k, (name, config) in enumerate(configs.items(), start=1):
+        folder = settings.out / name
+        if _complete(folder):
+            _say(settings, f"[{k}/{len(configs)}] {name}: done already ({folder})")
+            continue
+        _say(settings, f"[{k}/{len(configs)}] {name}: {_WHAT[name]}")
+        _run_stage(name, config, settings)
+        _say(settings, f"      {name}: {read_manifest(folder).elapsed_s:.1f} s")
+    summary = _summary(settings)
+    atomic_write_json(settings.out / "summary.json", summary)
+    if not run.done:
+        run.complete({"report": "report/report.md", "summary": "summary.json"}, summary)
     if not settings.quiet:
-        width = max(len(k) for k, _ in rows)
-        print()
-        for key, value in rows:
-            print(f"  {key:<{width}}  {value}")
-        print(f"\nreport: {settings.out / 'report.md'}")
+        _print_table(summary, time.perf_counter() - started)
+        print(f"\nreport: {settings.out / 'report' / 'report.md'}")
     return summary
+
+
+def _summary(settings: DemoSettings) -> dict[str, Any]:
+    out = settings.out
+    m = {name: read_manifest(out / name) for name in settings.configs()}
+    rep, desc, train = m["repertoire"].summary, m["describe"].summary, m["train"].summary
+    policies = {}
+    for label, name in (("transformer", "evaluate"), ("retrieval", "evaluate-retrieval")):
+        s = m[name].summary
+        policies[label] = {
+            "cases": s["cases"],
+            "rollouts": s["rollouts"],
+            "median_best_bd_error": s["median_best_bd_error"],
+            "mean_all_bd_error": s["mean_all_bd_error"],
+            "median_event_score": _judge_median(s, "event"),
+            "median_path_score": _judge_median(s, "path"),
+        }
+    report = m["report"]
+    return {
+        "seed": settings.seed,
+        "quick": settings.quick,
+        "generations": rep["generations"],
+        "elites": rep["elites"],
+        "coverage": rep["coverage"],
+        "descriptions": desc["descriptions"],
+        "descriptions_valid": desc["valid"],
+        "styles": desc["styles"],
+        "train_steps": train["steps"],
+        "parameters": train["parameters"],
+        "best_val_loss": train["best_val_loss"],
+        "test_rows": train["test_rows"],
+        "policies": policies,
+        "report": str(report.output("markdown")),
+        "figures": [f"report/{f}" for f in _report_figures(report.output("report"))],
+        "notes": report.summary.get("notes", []),
+        "stage_seconds": {name: mf.elapsed_s for name, mf in m.items()},
+    }
+
+
+def _report_figures(path: Path) -> list[str]:
+    import json
+
+    return [str(f) for f in json.loads(path.read_text(encoding="utf-8")).get("figures", [])]
+
+
+def _print_table(summary: dict[str, Any], seconds: float) -> None:
+    t, r = summary["policies"]["transformer"], summary["policies"]["retrieval"]
+    rows = [
+        ("Novelty Search generations", str(summary["generations"])),
+        ("elites in the archive", str(summary["elites"])),
+        ("coverage of reachable 20x20 cells", f"{summary['coverage']:.1%}"),
+        ("descriptions (valid / all)", f"{summary['descriptions_valid']} / {summary['descriptions']}"),
+        ("styles", ", ".join(f"{k} {v}" for k, v in summary["styles"].items())),
+        (
+            "transformer (cpu preset)",
+            f"{summary['parameters']:,} parameters, {summary['train_steps']} steps, "
+            f"best val {_fmt(summary['best_val_loss'])}",
+        ),
+        ("held-out test cases", f"{t['cases']} x {t['rollouts']} rollouts"),
+        ("", "transformer | retrieval"),
+        (
+            f"median BD error, best of {t['rollouts']}",
+            f"{_fmt(t['median_best_bd_error'], True)} | {_fmt(r['median_best_bd_error'], True)}",
+        ),
+        ("median event-judge score", f"{_fmt(t['median_event_score'])} | {_fmt(r['median_event_score'])}"),
+        ("median path-judge score", f"{_fmt(t['median_path_score'])} | {_fmt(r['median_path_score'])}"),
+        ("wall time of this session", f"{seconds:.0f} s"),
+    ]
+    width = max(len(k) for k, _ in rows)
+    print()
+    for key, value in rows:
+        print(f"  {key:<{width}}  {value}")
+    for note in summary["notes"]:
+        print(f"  ({note})")

@@ -19,6 +19,8 @@
   ``torchrun ... -m langqd.model._ddp`` (data-parallel on CPU).
 * :func:`save_checkpoint`, :func:`load_checkpoint`, :class:`LoadedCheckpoint`, :class:`CheckpointMeta`:
   checkpoints as safetensors + JSON, never pickle.
+* :func:`load_pretrained`, :func:`pretrained_policy`, :func:`available_pretrained`,
+  :func:`pretrained_path`: the checkpoints shipped in the package (``"paper-maze"``).
 """
 
 from langqd.model._action_codec import KMeansActionCodec
@@ -36,6 +38,7 @@ from langqd.model._dataset import (
 )
 from langqd.model._loss import LossParts, action_loss, focal_loss, validation_criterion
 from langqd.model._policy import ConditionedPolicy, TransformerPolicy
+from langqd.model._pretrained import available_pretrained, load_pretrained, pretrained_path, pretrained_policy
 from langqd.model._tokenizer import TextTokenizer
 from langqd.model._train import (
     DDPJob,
@@ -73,16 +76,20 @@ __all__ = [
     "TransformerConfig",
     "TransformerPolicy",
     "action_loss",
+    "available_pretrained",
     "collate",
     "denormalise_bd",
     "focal_loss",
     "latest_checkpoint",
     "load_checkpoint",
+    "load_pretrained",
     "lookup_centres",
     "lr_at",
     "normalise_bd",
     "normalise_obs",
     "physical_cores",
+    "pretrained_path",
+    "pretrained_policy",
     "read_metrics",
     "save_checkpoint",
     "split_rows",

@@ -1,0 +1,129 @@
+"""``langqd generate``: roll out a trained policy for one prompt and one target, save the figure.
+
+The pretrained ``paper-maze`` policy (or any checkpoint directory) is conditioned on the
+prompt and the world-frame target, rolled out ``rollouts`` times in the paper's maze, and
+every rollout is drawn with the target and its BD error; the best rollout (smallest BD
+error, the paper's protocol) is scored by the deterministic event judge.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from langqd._core._io import atomic_write_json
+from langqd.errors import InputError
+
+__all__ = ["GenerateResult", "generate"]
+
+
+@dataclass(frozen=True, slots=True)
+class GenerateResult:
+    """What :func:`generate` produced: the BD error of every rollout, the best one's event-judge score, files."""
+
+    prompt: str
+    target: tuple[float, float]
+    bd_errors: tuple[float, ...]  # fraction of the maze diagonal, one per rollout
+    best: int
+    final_position: tuple[float, float]  # of the best rollout, world frame
+    event_score: float
+    figure: Path | None
+    summary: Path
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """The record as JSON-ready values (paths as strings)."""
+        return {
+            "prompt": self.prompt,
+            "target": list(self.target),
+            "bd_errors": list(self.bd_errors),
+            "best": self.best,
+            "final_position": list(self.final_position),
+            "event_score": self.event_score,
+            "figure": None if self.figure is None else str(self.figure),
+        }
+
+
+def generate(
+    prompt: str,
+    target: tuple[float, float] | list[float] | np.ndarray,
+    *,
+    out: str | os.PathLike[str],
+    checkpoint: str | os.PathLike[str] | None = None,
+    pretrained: str = "paper-maze",
+    rollouts: int = 5,
+    sampling: str = "sample",
+    seed: int = 0,
+    figure: bool = True,
+) -> GenerateResult:
+    """Roll out a policy for ``prompt`` towards ``target`` (world frame); write ``out/generate.{png,json}``.
+
+    ``checkpoint``: a checkpoint directory of :func:`~langqd.model.save_checkpoint` (e.g. a
+    training run's ``best``); None uses the shipped ``pretrained`` one. ``figure=False`` (or
+    no matplotlib) writes only the JSON summary.
+    """
+    from langqd.annotate import Annotator
+    from langqd.envs import paper_layout
+    from langqd.evaluate import EvalCase, EventJudge, deploy
+    from langqd.model import NORMALISATION, TransformerPolicy, load_checkpoint, load_pretrained
+
+    if not isinstance(prompt, str) or not prompt.strip():
+        raise InputError(f"the prompt must be a non-empty string, got {prompt!r}")
+    xy = np.asarray(target, dtype=np.float64)
+    if xy.shape != (2,) or not np.isfinite(xy).all():
+        raise InputError(f"the target must be two finite numbers X Y (world frame), got {target!r}")
+    if isinstance(rollouts, bool) or not isinstance(rollouts, int) or rollouts < 1:
+        raise InputError(f"rollouts must be a positive int, got {rollouts!r}")
+    loaded = load_checkpoint(checkpoint) if checkpoint is not None else load_pretrained(pretrained)
+    model, tokenizer, codec, meta = loaded
+    policy = TransformerPolicy(
+        model.eval(),
+        tokenizer,
+        codec,
+        sampling=sampling,  # type: ignore[arg-type]  # validated by the policy
+        seed=seed,
+        overflow="truncate",
+        normalisation=meta.normalisation or NORMALISATION,
+    )
+    layout = paper_layout()
+    case = EvalCase(prompt, xy, case_id="prompt")
+    deployment = deploy(policy, [case], n_rollouts=rollouts, seed=seed, layout=layout, progress=False)
+    best = deployment.best()[0]
+    judgement = EventJudge(layout).judge(prompt, Annotator(layout=layout).annotate(best.trajectory))
+    directory = Path(out)
+    directory.mkdir(parents=True, exist_ok=True)
+    png: Path | None = None
+    if figure:
+        try:
+            import matplotlib
+
+            matplotlib.use("Agg")
+            import matplotlib.pyplot as plt
+
+            from langqd.evaluate.plots import plot_gallery
+        except ImportError:
+            png = None
+        else:
+            fig = plot_gallery(layout, list(deployment.rollouts[0]), ncols=min(rollouts, 5), max_items=None)
+            fig.suptitle(f"best rollout {int(deployment.best_index[0]) + 1}: event-judge score {judgement.score:.2f}")
+            png = directory / "generate.png"
+            tmp = directory / ".generate.png.tmp"
+            fig.savefig(tmp, dpi=110, format="png")
+            plt.close(fig)
+            tmp.replace(png)
+    final = best.trajectory.positions[-1]
+    result = GenerateResult(
+        prompt=prompt,
+        target=(float(xy[0]), float(xy[1])),
+        bd_errors=tuple(float(e) for e in deployment.bd_errors[0]),
+        best=int(deployment.best_index[0]),
+        final_position=(float(final[0]), float(final[1])),
+        event_score=float(judgement.score),
+        figure=png,
+        summary=directory / "generate.json",
+    )
+    atomic_write_json(result.summary, result.to_json_dict())
+    return result

@@ -1,0 +1,88 @@
+"""The pipeline as stages on disk: one configuration and one ``run_<stage>`` function per step.
+
+Each stage reads the previous stage's output directory and writes its own, with a
+``manifest.json`` (configuration, seed, versions, SHA-256 of its inputs, times, outputs and a
+summary) so that the next stage finds what it needs and an interrupted stage resumes:
+
+====================  ==========================  ====================================================
+stage                 configuration               function (inputs)
+====================  ==========================  ====================================================
+``repertoire``        :class:`RepertoireStageConfig`  :func:`run_repertoire` (none)
+``annotate``          :class:`AnnotateStageConfig`    :func:`run_annotate` (repertoire dir)
+``describe``          :class:`DescribeStageConfig`    :func:`run_describe` (annotate dir)
+``train``             :class:`TrainStageConfig`       :func:`run_train` (describe dir)
+``deploy``            :class:`DeployStageConfig`      :func:`run_deploy` (train dir)
+``evaluate``          :class:`EvaluateStageConfig`    :func:`run_evaluate` (deploy dir)
+``report``            :class:`ReportStageConfig`      :func:`run_report` (evaluate dirs)
+====================  ==========================  ====================================================
+
+Configurations are frozen pydantic models whose defaults are the paper's, with the presets
+``paper()`` and ``cpu()``, read from TOML tables (:meth:`StageConfig.from_toml`) and written
+back (:meth:`StageConfig.to_toml`). :data:`STAGES` maps each stage name to its configuration
+class and :func:`load_config` reads one with its preset. :class:`Manifest`,
+:func:`read_manifest`, :func:`require_stage` and :func:`find_upstream` read the directories
+(:class:`StageRun` and :class:`StageInput` are the bookkeeping a new stage reuses); :func:`load_deployment`,
+:func:`read_annotations`, :func:`read_split` and :func:`read_judgements` read their outputs;
+:func:`make_backend` and :func:`probe_backend` build and check the LLM backend of a stage.
+The command line (``langqd <stage> ...``) and the demo are thin layers over these functions.
+"""
+
+from __future__ import annotations
+
+from langqd.pipeline._annotate import AnnotateStageConfig, read_annotations, run_annotate
+from langqd.pipeline._backend import make_backend, probe_backend
+from langqd.pipeline._config import PRESETS, BackendSettings, StageConfig
+from langqd.pipeline._deploy import DeployStageConfig, load_deployment, run_deploy
+from langqd.pipeline._describe import DescribeStageConfig, run_describe
+from langqd.pipeline._evaluate import EvaluateStageConfig, read_judgements, run_evaluate
+from langqd.pipeline._manifest import (
+    MANIFEST_FILE,
+    MANIFEST_FORMAT,
+    Manifest,
+    StageInput,
+    StageRun,
+    find_upstream,
+    read_manifest,
+    require_stage,
+)
+from langqd.pipeline._registry import STAGES, load_config
+from langqd.pipeline._repertoire import RepertoireStageConfig, run_repertoire
+from langqd.pipeline._report import PIPELINE_REPORT_FORMAT, ReportStageConfig, run_report
+from langqd.pipeline._train import TrainStageConfig, read_split, run_train
+
+__all__ = [
+    "MANIFEST_FILE",
+    "MANIFEST_FORMAT",
+    "PIPELINE_REPORT_FORMAT",
+    "PRESETS",
+    "STAGES",
+    "AnnotateStageConfig",
+    "BackendSettings",
+    "DeployStageConfig",
+    "DescribeStageConfig",
+    "EvaluateStageConfig",
+    "Manifest",
+    "RepertoireStageConfig",
+    "ReportStageConfig",
+    "StageConfig",
+    "StageInput",
+    "StageRun",
+    "TrainStageConfig",
+    "find_upstream",
+    "load_config",
+    "load_deployment",
+    "make_backend",
+    "probe_backend",
+    "read_annotations",
+    "read_judgements",
+    "read_manifest",
+    "read_split",
+    "require_stage",
+    "run_annotate",
+    "run_deploy",
+    "run_describe",
+    "run_evaluate",
+    "run_repertoire",
+    "run_report",
+    "run_train",
+]

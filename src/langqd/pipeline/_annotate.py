@@ -1,0 +1,96 @@
+"""Stage ``annotate``: the semantic annotation (SPEC section 4) of every trajectory of a repertoire."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import ClassVar
+
+from langqd._core._io import atomic_write_text
+from langqd._core._jsonl import read_jsonl
+from langqd.annotate import Annotation, Annotator, AnnotatorConfig, event_program
+from langqd.envs import paper_layout
+from langqd.errors import FormatError
+from langqd.pipeline._config import StageConfig
+from langqd.pipeline._manifest import StageInput, StageRun, require_stage
+from langqd.qd import Repertoire
+
+__all__ = ["AnnotateStageConfig", "read_annotations", "run_annotate"]
+
+_REPERTOIRE_FILES = ("repertoire/repertoire.json", "repertoire/repertoire.npz")
+
+
+class AnnotateStageConfig(StageConfig, AnnotatorConfig):
+    """Settings of the ``annotate`` stage: the :class:`~langqd.annotate.AnnotatorConfig` fields (SPEC section 4).
+
+    Sampling every ``every`` steps (40) plus the last one, objects within ``radius`` (30)
+    annotation units, axis tolerance ``align_tol`` (6). The presets are the defaults.
+    """
+
+    stage: ClassVar[str] = "annotate"
+
+    def annotator(self) -> AnnotatorConfig:
+        """The :class:`~langqd.annotate.AnnotatorConfig` of these settings."""
+        return AnnotatorConfig(**{name: getattr(self, name) for name in AnnotatorConfig.model_fields})
+
+
+def load_repertoire(directory: Path) -> Repertoire:
+    """The repertoire of a complete ``repertoire`` stage directory."""
+    return Repertoire.load(require_stage(directory, "repertoire").output("repertoire"))
+
+
+def read_annotations(path: str | os.PathLike[str]) -> list[Annotation]:
+    """The annotations of an ``annotations.jsonl`` file (or of the ``annotate`` stage directory holding it)."""
+    source = Path(path)
+    if source.is_dir():
+        source = require_stage(source, "annotate").output("annotations")
+    if not source.is_file():
+        raise FormatError(f"annotations file not found: {source}")
+    return [Annotation.from_dict(record) for record in read_jsonl(source, what="annotations file")]
+
+
+def run_annotate(
+    config: AnnotateStageConfig,
+    repertoire: str | os.PathLike[str],
+    *,
+    out: str | os.PathLike[str],
+    seed: int = 0,
+    resume: bool = False,
+    progress: bool = True,
+) -> Path:
+    """Annotate every trajectory of the ``repertoire`` stage directory into ``out``; return ``out``.
+
+    Writes ``annotations.jsonl`` (one :meth:`~langqd.annotate.Annotation.to_dict` envelope per
+    line, in repertoire row order) and ``manifest.json``. The stage has no randomness; ``seed``
+    is only recorded. ``progress`` is accepted for uniformity (the stage takes about a second
+    for 16 000 trajectories).
+    """
+    source = Path(repertoire)
+    require_stage(source, "repertoire", what="the repertoire input")
+    stage = StageRun.prepare(
+        "annotate",
+        config,
+        out=out,
+        seed=seed,
+        resume=resume,
+        inputs={"repertoire": StageInput(source, _REPERTOIRE_FILES)},
+    )
+    if stage.done:
+        return stage.out
+    stage.start()
+    rep = load_repertoire(source)
+    annotations = Annotator(config.annotator(), layout=paper_layout()).annotate_many(rep)
+    text = "".join(json.dumps(a.to_dict(), sort_keys=True, separators=(",", ":")) + "\n" for a in annotations)
+    atomic_write_text(stage.out / "annotations.jsonl", text)
+    programs = [event_program(a) for a in annotations]
+    idle = sum(1 for p in programs if p.idle)
+    objects = sorted({o for p in programs for o in p.objects})
+    summary = {
+        "annotations": len(annotations),
+        "points_per_annotation": len(annotations[0]) if annotations else 0,
+        "idle": idle,
+        "objects_visited": objects,
+    }
+    stage.complete({"annotations": "annotations.jsonl"}, summary)
+    return stage.out

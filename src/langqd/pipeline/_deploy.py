@@ -1,0 +1,234 @@
+"""Stage ``deploy``: roll a policy out on the held-out test cases, n rollouts each (SPEC section 7)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any, ClassVar, Literal
+
+import numpy as np
+from pydantic import Field
+
+from langqd._core._io import atomic_write_json, atomic_write_npz, check_header, read_json, read_npz
+from langqd.envs import MazeConfig, paper_layout
+from langqd.errors import ConfigError, FormatError
+from langqd.evaluate import (
+    Deployment,
+    GenerativePolicy,
+    RandomMLPPolicy,
+    RetrievalPolicy,
+    cases_from_split,
+    deploy,
+    load_cases,
+    save_cases,
+)
+from langqd.llm import read_descriptions
+from langqd.pipeline._annotate import load_repertoire
+from langqd.pipeline._config import StageConfig
+from langqd.pipeline._manifest import StageInput, StageRun, find_upstream, require_stage
+from langqd.pipeline._train import read_split
+
+__all__ = ["DeployStageConfig", "load_deployment", "run_deploy"]
+
+_FORMAT = "langqd.pipeline-deployment"
+_VERSION = 1
+_REPERTOIRE_FILES = ("repertoire/repertoire.json", "repertoire/repertoire.npz")
+
+
+class DeployStageConfig(StageConfig):
+    """Settings of the ``deploy`` stage.
+
+    * ``policy``: ``"transformer"`` (the trained model of the train stage), ``"retrieval"``
+      (replays the training elite nearest to the target BD, prompt ignored) or ``"random"``
+      (a fresh random MLP per robot: chance level);
+    * ``checkpoint``: the transformer's ``"best"`` (by validation loss) or ``"final"`` weights;
+    * ``n_rollouts``: rollouts per test case (the paper: 5, the best one by BD error is scored);
+    * ``sampling``, ``temperature``, ``top_p``: how the transformer picks action clusters
+      (``"sample"``, the paper; ``"argmax"``; ``"nucleus"``);
+    * ``max_cases``: deploy on at most this many test cases, evenly spaced over the test set
+      (None: all; ``cpu()``: 100);
+    * ``batch_size``: robots simulated at once (None: all), ``device``: where the model runs,
+      ``num_threads``: torch threads while deploying (None: torch's choice).
+    """
+
+    stage: ClassVar[str] = "deploy"
+    CPU_PRESET: ClassVar[dict[str, Any]] = {"max_cases": 100}
+
+    policy: Literal["transformer", "retrieval", "random"] = Field("transformer", description="the policy deployed")
+    checkpoint: Literal["best", "final"] = Field("best", description="which transformer weights")
+    n_rollouts: int = Field(5, ge=1, description="rollouts per test case")
+    sampling: Literal["sample", "argmax", "nucleus"] = Field("sample", description="cluster choice of the transformer")
+    temperature: float = Field(1.0, gt=0, allow_inf_nan=False, description="softmax temperature")
+    top_p: float = Field(0.9, gt=0, le=1, description="nucleus mass")
+    max_cases: int | None = Field(None, ge=1, description="at most this many test cases (None: all)")
+    batch_size: int | None = Field(None, ge=1, description="robots per simulated batch (None: all at once)")
+    device: str = Field("cpu", min_length=1, description="torch device of the transformer")
+    num_threads: int | None = Field(None, ge=1, description="torch threads while deploying (None: unchanged)")
+
+
+def _case_row(case_id: str) -> int:
+    return int(case_id.split(":", 1)[0])
+
+
+def _policy(
+    config: DeployStageConfig, train_dir: Path, train_rows: np.ndarray, seed: int, rep: Any
+) -> GenerativePolicy:
+    if config.policy == "retrieval":
+        return RetrievalPolicy(rep.select(train_rows))
+    if config.policy == "random":
+        return RandomMLPPolicy(seed)
+    from langqd.model import TransformerPolicy, load_checkpoint
+    from langqd.pipeline._train import checkpoint_dir
+
+    loaded = load_checkpoint(checkpoint_dir(train_dir, config.checkpoint))
+    normalisation = loaded.meta.normalisation
+    extra: dict[str, Any] = {} if normalisation is None else {"normalisation": normalisation}
+    return TransformerPolicy(
+        loaded.model,
+        loaded.tokenizer,
+        loaded.codec,
+        sampling=config.sampling,
+        temperature=config.temperature,
+        top_p=config.top_p,
+        device=config.device,
+        seed=seed,
+        overflow="truncate",
+        **extra,
+    )
+
+
+def run_deploy(
+    config: DeployStageConfig,
+    train: str | os.PathLike[str],
+    *,
+    out: str | os.PathLike[str],
+    seed: int = 0,
+    resume: bool = False,
+    progress: bool = True,
+) -> Path:
+    """Deploy ``config.policy`` on the test rows of the ``train`` stage directory; return ``out``.
+
+    The test cases are the held-out rows' descriptions and final positions
+    (:func:`~langqd.evaluate.cases_from_split`), at most ``max_cases`` of them. The
+    repertoire and the descriptions are the ones the train stage used (found through the
+    manifests). Writes ``cases.jsonl`` (:func:`~langqd.evaluate.save_cases`), ``rollouts.npz``
+    (``observations`` (C, R, T, 5), ``actions`` (C, R, T, 2), ``poses`` (C, R, T, 3)),
+    ``deployment.json`` (policy, rollouts, seed, the repertoire row of each case) and
+    ``manifest.json``. Read it back with :func:`load_deployment`.
+    """
+    train_dir = Path(train)
+    require_stage(train_dir, "train", what="the train input")
+    rep_dir = find_upstream(train_dir, "repertoire")
+    describe_dir = find_upstream(train_dir, "describe")
+    train_files = ["split.json"]
+    if config.policy == "transformer":
+        manifest = require_stage(train_dir, "train")
+        train_files.append(manifest.outputs["checkpoint" if config.checkpoint == "best" else "final_checkpoint"])
+    stage = StageRun.prepare(
+        "deploy",
+        config,
+        out=out,
+        seed=seed,
+        resume=resume,
+        inputs={
+            "train": StageInput(train_dir, train_files),
+            "repertoire": StageInput(rep_dir, _REPERTOIRE_FILES),
+            "descriptions": StageInput(describe_dir, ("descriptions.jsonl",)),
+        },
+    )
+    if stage.done:
+        return stage.out
+    rep = load_repertoire(rep_dir)
+    train_rows, _, test_rows = read_split(train_dir)
+    if len(test_rows) == 0:
+        raise ConfigError(f"{train_dir} has no test rows: train with a split whose test fraction is > 0")
+    descriptions = read_descriptions(require_stage(describe_dir, "describe").output("descriptions"))
+    cases = cases_from_split(rep, descriptions, test_rows)
+    if config.max_cases is not None and len(cases) > config.max_cases:
+        # evenly spaced over the test cases (rows are in archive order: early and late elites alike)
+        picks = np.unique(np.linspace(0, len(cases) - 1, config.max_cases).round().astype(np.int64))
+        cases = tuple(cases[int(i)] for i in picks)
+    policy = _policy(config, train_dir, train_rows, seed, rep)
+    stage.start()
+    previous_threads: int | None = None
+    if config.policy == "transformer" and config.num_threads is not None:
+        import torch
+
+        previous_threads = torch.get_num_threads()
+        torch.set_num_threads(config.num_threads)
+    try:
+        deployment = deploy(
+            policy,
+            cases,
+            n_rollouts=config.n_rollouts,
+            seed=seed,
+            layout=paper_layout(),
+            config=MazeConfig(episode_steps=rep.steps),
+            batch_size=config.batch_size,
+            progress=progress,
+        )
+    finally:
+        if previous_threads is not None:
+            import torch
+
+            torch.set_num_threads(previous_threads)
+    folder = stage.out
+    save_cases(deployment.cases, folder / "cases.jsonl")
+    atomic_write_npz(
+        folder / "rollouts.npz",
+        {"observations": deployment.observations, "actions": deployment.actions, "poses": deployment.poses},
+    )
+    atomic_write_json(
+        folder / "deployment.json",
+        {
+            "format": _FORMAT,
+            "version": _VERSION,
+            "policy": config.policy,
+            "n_cases": deployment.n_cases,
+            "n_rollouts": deployment.n_rollouts,
+            "seed": seed,
+            "seeded": deployment.seeded,
+            "diagonal": deployment.diagonal,
+            "layout_name": deployment.layout_name,
+            "reference_rows": [_case_row(c.case_id) for c in deployment.cases],
+        },
+    )
+    summary = {"policy": config.policy, **deployment.summary().to_json_dict()}
+    stage.complete({"cases": "cases.jsonl", "rollouts": "rollouts.npz", "deployment": "deployment.json"}, summary)
+    return folder
+
+
+def load_deployment(directory: str | os.PathLike[str]) -> Deployment:
+    """The :class:`~langqd.evaluate.Deployment` stored in a complete ``deploy`` stage directory.
+
+    The cases come back without reference trajectories (``deployment.json`` lists the
+    repertoire row of each case, from which the evaluate stage rebuilds them).
+    """
+    manifest = require_stage(directory, "deploy")
+    meta = read_json(manifest.output("deployment"), what="deployment file")
+    if not isinstance(meta, dict):
+        raise FormatError(f"{manifest.output('deployment')} is not a langqd deployment file")
+    check_header(meta, kind=_FORMAT, versions=(_VERSION,), source=manifest.output("deployment"))
+    arrays = read_npz(manifest.output("rollouts"), what="rollouts file")
+    cases = load_cases(manifest.output("cases"))
+    try:
+        return Deployment(
+            cases,
+            arrays["observations"],
+            arrays["actions"],
+            arrays["poses"],
+            float(meta["diagonal"]),
+            layout_name=str(meta["layout_name"]),
+            seed=meta["seed"],
+            seeded=bool(meta["seeded"]),
+        )
+    except KeyError as exc:
+        raise FormatError(f"{directory} lacks {exc} in its deployment files; re-run the deploy stage") from None
+
+
+def deployment_meta(directory: str | os.PathLike[str]) -> dict[str, Any]:
+    """``deployment.json`` of a complete ``deploy`` stage directory."""
+    data = read_json(require_stage(directory, "deploy").output("deployment"), what="deployment file")
+    if not isinstance(data, dict):
+        raise FormatError(f"{directory}: deployment.json is not a JSON object")
+    return data

@@ -1,0 +1,127 @@
+"""Stage ``describe``: one natural-language description per annotated trajectory (SPEC section 5)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any, ClassVar, Literal
+
+from pydantic import Field, ValidationError, model_validator
+from typing_extensions import Self
+
+from langqd.envs import paper_layout
+from langqd.llm import STYLES, DescribeConfig, describe
+from langqd.pipeline._annotate import read_annotations
+from langqd.pipeline._backend import make_backend, probe_backend
+from langqd.pipeline._config import BackendSettings, StageConfig
+from langqd.pipeline._manifest import StageInput, StageRun, require_stage
+
+__all__ = ["DescribeStageConfig", "run_describe"]
+
+Style = Literal["request", "instruction", "narrative"]
+
+
+class DescribeStageConfig(StageConfig, BackendSettings):
+    """Settings of the ``describe`` stage: the backend (:class:`BackendSettings`) and the job.
+
+    The job fields are those of :class:`~langqd.llm.DescribeConfig`: ``styles`` and
+    ``style_weights`` (one style drawn per trajectory; None: uniform), ``temperature`` (0.2),
+    ``max_tokens``, ``max_attempts``, ``concurrency``, ``drop_invalid``, ``reask_invalid``,
+    ``idle_radius`` and ``durability``. ``wording`` picks the offline grammar's phrasing split
+    (``"train"``, ``"test"`` or ``"all"``). The presets are the defaults (the offline backend).
+    """
+
+    stage: ClassVar[str] = "describe"
+
+    styles: tuple[Style, ...] = Field(STYLES, description="styles drawn per trajectory")
+    style_weights: tuple[float, ...] | None = Field(None, description="weight of each style (None: uniform)")
+    temperature: float = Field(0.2, ge=0, allow_inf_nan=False, description="sampling temperature")
+    max_tokens: int = Field(160, ge=1, description="token limit of each answer")
+    max_attempts: int = Field(2, ge=1, description="attempts per request after the backend's own retries")
+    concurrency: int = Field(16, ge=1, description="requests in flight")
+    drop_invalid: bool = Field(False, description="leave descriptions the validator rejects out of the result")
+    reask_invalid: int = Field(0, ge=0, description="times an invalid description is sent back to the model")
+    idle_radius: float = Field(15.0, ge=0, allow_inf_nan=False, description="radius under which a path is idle")
+    durability: Literal["line", "batch", "none"] = Field("batch", description="fsync mode of the results log")
+    wording: Literal["train", "test", "all"] = Field("train", description="offline grammar phrasing split")
+
+    @model_validator(mode="after")
+    def _check_job(self) -> Self:
+        try:
+            self.job()
+        except ValidationError as exc:
+            raise ValueError("; ".join(str(e["msg"]).removeprefix("Value error, ") for e in exc.errors())) from None
+        return self
+
+    def job(self) -> DescribeConfig:
+        """The :class:`~langqd.llm.DescribeConfig` of the job."""
+        return DescribeConfig(**{name: getattr(self, name) for name in DescribeConfig.model_fields})
+
+
+def run_describe(
+    config: DescribeStageConfig,
+    annotations: str | os.PathLike[str],
+    *,
+    out: str | os.PathLike[str],
+    seed: int = 0,
+    resume: bool = False,
+    progress: bool = True,
+) -> Path:
+    """Describe every annotation of the ``annotate`` stage directory into ``out``; return ``out``.
+
+    Writes ``descriptions.jsonl`` (the describer's append-only results log, see
+    :func:`langqd.llm.describe`) and ``manifest.json``. A server backend is probed first:
+    an unreachable server or a missing key fails with a :class:`ConfigError` before anything is
+    written. With ``resume`` an interrupted job sends only the requests not yet in the log.
+    """
+    source = Path(annotations)
+    require_stage(source, "annotate", what="the annotations input")
+    stage = StageRun.prepare(
+        "describe",
+        config,
+        out=out,
+        seed=seed,
+        resume=resume,
+        inputs={"annotations": StageInput(source, ("annotations.jsonl",))},
+    )
+    if stage.done:
+        return stage.out
+    backend = make_backend(config, seed=seed, wording=config.wording, table="describe")
+    if config.probe:
+        probe_backend(config, table="describe")
+    items = read_annotations(source)
+    stage.start()
+    try:
+        result = describe(
+            items,
+            backend,
+            log_path=stage.out / "descriptions.jsonl",
+            config=config.job(),
+            seed=seed,
+            layout=paper_layout(),
+            progress=progress,
+        )
+    finally:
+        close = getattr(backend, "close", None)
+        if callable(close):
+            close()
+    styles: dict[str, int] = {}
+    for d in result.descriptions:
+        styles[d.style] = styles.get(d.style, 0) + 1
+    report = result.stats.report
+    summary: dict[str, Any] = {
+        "backend": backend.name,
+        "descriptions": len(result.descriptions),
+        "valid": result.stats.n_valid,
+        "failed": result.stats.n_failed,
+        "requests": result.stats.n_requests,
+        "styles": dict(sorted(styles.items())),
+        "hallucination_rate": report.hallucination_rate,
+        "invalid_rate": report.invalid_rate,
+        "examples": [
+            {"trajectory_index": d.trajectory_index, "style": d.style, "text": d.text}
+            for d in result.descriptions[:: max(1, len(result.descriptions) // 6)][:6]
+        ],
+    }
+    stage.complete({"descriptions": "descriptions.jsonl"}, summary)
+    return stage.out

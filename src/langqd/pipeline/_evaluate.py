@@ -1,0 +1,216 @@
+"""Stage ``evaluate``: judge the best rollout of every test case (deterministic judges, optionally an LLM)."""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, ClassVar, Literal
+
+from pydantic import Field, model_validator
+
+from langqd._core._io import atomic_write_text
+from langqd._core._jsonl import read_jsonl
+from langqd.annotate import Annotation, Annotator
+from langqd.envs import Trajectory, paper_layout
+from langqd.errors import FormatError
+from langqd.evaluate import (
+    PROMPT_VARIANTS,
+    Deployment,
+    EventJudge,
+    Judgement,
+    LLMJudge,
+    PathJudge,
+    build_report,
+    write_report,
+)
+from langqd.pipeline._annotate import load_repertoire
+from langqd.pipeline._backend import make_backend, probe_backend
+from langqd.pipeline._config import BackendSettings, StageConfig
+from langqd.pipeline._deploy import deployment_meta, load_deployment
+from langqd.pipeline._manifest import StageInput, StageRun, find_upstream, require_stage
+
+__all__ = ["EvaluateStageConfig", "read_judgements", "run_evaluate"]
+
+JudgeName = Literal["event", "path", "llm"]
+_REPERTOIRE_FILES = ("repertoire/repertoire.json", "repertoire/repertoire.npz")
+
+
+class EvaluateStageConfig(StageConfig, BackendSettings):
+    """Settings of the ``evaluate`` stage.
+
+    * ``judges``: which judges score each case's best rollout: ``"event"``
+      (:class:`~langqd.evaluate.EventJudge`, reads the prompt), ``"path"``
+      (:class:`~langqd.evaluate.PathJudge`, nDTW against the reference trajectory) and
+      ``"llm"`` (:class:`~langqd.evaluate.LLMJudge`, the paper's judge, through the backend);
+    * ``path_d_th``: the path judge's success radius (annotation units; 15 = 45 world units);
+    * the backend fields (:class:`BackendSettings`) serve the LLM judge only: ``"llm"`` needs
+      ``backend = "openai-compatible"`` or ``"ollama"``;
+    * ``llm_prompt_variant``, ``llm_temperature``, ``llm_concurrency``, ``llm_on_error``
+      (``"missing"``: a failed request is a missing score; ``"raise"``: stop).
+    """
+
+    stage: ClassVar[str] = "evaluate"
+
+    judges: tuple[JudgeName, ...] = Field(("event", "path"), min_length=1, description="judges of each best rollout")
+    path_d_th: float = Field(15.0, gt=0, allow_inf_nan=False, description="path judge success radius")
+    llm_prompt_variant: str = Field("default", description="LLM judge prompt variant")
+    llm_temperature: float = Field(0.0, ge=0, allow_inf_nan=False, description="LLM judge temperature")
+    llm_concurrency: int = Field(8, ge=1, description="LLM judge requests in flight")
+    llm_on_error: Literal["missing", "raise"] = Field("missing", description="what a failed LLM request gives")
+
+    @model_validator(mode="after")
+    def _check_judges(self) -> EvaluateStageConfig:
+        if len(set(self.judges)) != len(self.judges):
+            raise ValueError(f"judges must not repeat, got {list(self.judges)}")
+        if "llm" in self.judges and self.backend == "offline":
+            raise ValueError(
+                "the 'llm' judge needs a server: set backend = 'openai-compatible' or 'ollama' (with model and "
+                "base_url), or drop 'llm' from judges (the offline grammar cannot judge)"
+            )
+        if "llm" not in self.judges and self.backend != "offline":
+            raise ValueError(f"backend = {self.backend!r} serves only the LLM judge: add 'llm' to judges")
+        if self.llm_prompt_variant not in PROMPT_VARIANTS:
+            raise ValueError(
+                f"llm_prompt_variant must be one of {list(PROMPT_VARIANTS)}, got {self.llm_prompt_variant!r}"
+            )
+        return self
+
+
+def read_judgements(directory: str | os.PathLike[str]) -> dict[str, list[Judgement]]:
+    """``{judge name: one Judgement per case, in case order}`` of a complete ``evaluate`` stage directory."""
+    manifest = require_stage(directory, "evaluate")
+    found: dict[str, dict[str, Judgement]] = {}
+    order: list[str] = []
+    for record in read_jsonl(manifest.output("judgements"), what="judgements file"):
+        try:
+            case_id, judgement = str(record["case_id"]), Judgement.from_json(record["judgement"])
+        except (KeyError, TypeError) as exc:
+            raise FormatError(f"{manifest.output('judgements')}: a line lacks {exc}") from None
+        if case_id not in order:
+            order.append(case_id)
+        found.setdefault(judgement.judge, {})[case_id] = judgement
+    return {name: [by_case[c] for c in order] for name, by_case in found.items()}
+
+
+def references(deploy_dir: Path, deployment: Deployment) -> list[Trajectory]:
+    """The reference trajectory (the held-out repertoire row) of every case of a deployment."""
+    rows = deployment_meta(deploy_dir)["reference_rows"]
+    trajectories = load_repertoire(find_upstream(deploy_dir, "repertoire")).trajectories()
+    return [trajectories[int(r)] for r in rows]
+
+
+def _judge(
+    config: EvaluateStageConfig,
+    deploy_dir: Path,
+    dep: Deployment,
+    prompts: Sequence[str],
+    annotations: Sequence[Annotation],
+    llm: LLMJudge | None,
+    progress: bool,
+) -> dict[str, Sequence[Judgement]]:
+    """``{judge name: one judgement per case}`` of the configured judges."""
+    judgements: dict[str, Sequence[Judgement]] = {}
+    for name in config.judges:
+        if name == "event":
+            event = EventJudge(paper_layout())
+            judgements[event.name] = [event.judge(p, a) for p, a in zip(prompts, annotations, strict=True)]
+        elif name == "path":
+            path = PathJudge(config.path_d_th, layout=paper_layout())
+            refs = references(deploy_dir, dep)
+            judgements[path.name] = [
+                path.judge(p, a, reference=ref) for p, a, ref in zip(prompts, annotations, refs, strict=True)
+            ]
+        else:
+            assert llm is not None
+            judgements[llm.name] = llm.judge_many(
+                prompts,
+                annotations,
+                concurrency=config.llm_concurrency,
+                progress=progress,
+                on_error=config.llm_on_error,
+            )
+    return judgements
+
+
+def run_evaluate(
+    config: EvaluateStageConfig,
+    deployment: str | os.PathLike[str],
+    *,
+    out: str | os.PathLike[str],
+    seed: int = 0,
+    resume: bool = False,
+    progress: bool = True,
+) -> Path:
+    """Judge the best rollout of every case of the ``deploy`` stage directory; return ``out``.
+
+    Writes ``annotations.jsonl`` (the annotation of each best rollout), ``judgements.jsonl``
+    (one line per case and judge: ``case_id``, ``judge``, ``judgement``), ``report.json`` and
+    ``report.md`` (:func:`~langqd.evaluate.write_report`, no figures: the report stage draws
+    them) and ``manifest.json``. With an LLM judge, the server is probed first.
+    """
+    deploy_dir = Path(deployment)
+    require_stage(deploy_dir, "deploy", what="the deployment input")
+    inputs = {"deployment": StageInput(deploy_dir, ("cases.jsonl", "rollouts.npz", "deployment.json"))}
+    if "path" in config.judges:
+        inputs["repertoire"] = StageInput(find_upstream(deploy_dir, "repertoire"), _REPERTOIRE_FILES)
+    stage = StageRun.prepare("evaluate", config, out=out, seed=seed, resume=resume, inputs=inputs)
+    if stage.done:
+        return stage.out
+    llm: LLMJudge | None = None
+    if "llm" in config.judges:
+        backend = make_backend(config, seed=seed, table="evaluate")
+        if config.probe:
+            probe_backend(config, table="evaluate")
+        llm = LLMJudge(
+            backend,
+            paper_layout(),
+            prompt_variant=config.llm_prompt_variant,  # type: ignore[arg-type]
+            temperature=config.llm_temperature,
+            seed=seed,
+        )
+    dep = load_deployment(deploy_dir)
+    stage.start()
+    best = dep.best()
+    prompts = [r.case.prompt for r in best]
+    annotations = Annotator(layout=paper_layout()).annotate_many([r.trajectory for r in best])
+    try:
+        judgements = _judge(config, deploy_dir, dep, prompts, annotations, llm, progress)
+    finally:
+        close = getattr(llm.backend if llm is not None else None, "close", None)
+        if callable(close):
+            close()
+    folder = stage.out
+    atomic_write_text(
+        folder / "annotations.jsonl",
+        "".join(json.dumps(a.to_dict(), sort_keys=True, separators=(",", ":")) + "\n" for a in annotations),
+    )
+    lines = [
+        json.dumps({"case_id": case.case_id, "judge": name, "judgement": items[i].to_json()}, sort_keys=True)
+        for i, case in enumerate(dep.cases)
+        for name, items in judgements.items()
+    ]
+    atomic_write_text(folder / "judgements.jsonl", "".join(line + "\n" for line in lines))
+    report = build_report(dep, judgements)
+    write_report(report, folder, figures=False)
+    summary: dict[str, Any] = {
+        "policy": deployment_meta(deploy_dir).get("policy"),
+        "cases": dep.n_cases,
+        "rollouts": dep.n_rollouts,
+        "median_best_bd_error": report.bd.median_best,
+        "mean_all_bd_error": report.bd.mean_all,
+        "judges": {
+            j.judge: {
+                "n": j.n,
+                "median": None if j.median != j.median else j.median,
+                "mean": None if j.mean != j.mean else j.mean,
+                "unparsed": j.n_unparsed,
+            }
+            for j in report.judges
+        },
+    }
+    stage.complete(
+        {"judgements": "judgements.jsonl", "annotations": "annotations.jsonl", "report": "report.json"}, summary
+    )
+    return folder

@@ -1,0 +1,357 @@
+"""``manifest.json``: what a stage directory holds, how it was made, and from which inputs.
+
+Every stage writes one into its output directory, atomically: when it starts (``status:
+"running"``) and when it ends (``"complete"``, with its outputs and a summary). The next
+stage reads it to find the files it needs (``outputs``) and the directories further up the
+chain (``inputs``), and a resumed stage compares it with its own settings: another stage,
+configuration, seed or other input files are refused with a :class:`ConfigError`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import platform
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from langqd import __version__
+from langqd._core._io import atomic_write_json, check_header, read_json
+from langqd.errors import ConfigError, FormatError
+from langqd.pipeline._config import StageConfig
+
+__all__ = [
+    "MANIFEST_FILE",
+    "MANIFEST_FORMAT",
+    "Manifest",
+    "StageRun",
+    "find_upstream",
+    "read_manifest",
+    "require_stage",
+    "sha256_file",
+    "versions",
+]
+
+#: The manifest's file name inside every stage directory.
+MANIFEST_FILE = "manifest.json"
+#: The manifest's ``format`` field.
+MANIFEST_FORMAT = "langqd.stage-manifest"
+_VERSION = 1
+
+Status = Literal["running", "complete"]
+
+
+def _now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
+def sha256_file(path: str | os.PathLike[str]) -> str:
+    """The SHA-256 hex digest of a file, read in 1 MiB blocks."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        while block := handle.read(1 << 20):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def versions() -> dict[str, str]:
+    """langqd, Python, NumPy, torch (only when already imported: never imported for this) and the platform."""
+    found = {
+        "langqd": __version__,
+        "python": sys.version.split()[0],
+        "numpy": np.__version__,
+        "platform": platform.platform(),
+    }
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        found["torch"] = str(getattr(torch, "__version__", "?"))
+    return found
+
+
+@dataclass(frozen=True, slots=True)
+class Manifest:
+    """The parsed ``manifest.json`` of a stage directory.
+
+    * ``stage``: which stage wrote it; ``status``: ``"running"`` or ``"complete"``;
+    * ``config``: the stage configuration (``model_dump`` as JSON); ``seed``: the stage seed;
+    * ``versions``: langqd, Python, NumPy, torch (when the stage used it) and the platform;
+    * ``inputs``: ``{name: {"dir": path relative to this directory, "stage": ..., "files":
+      {file relative to that directory: sha256}}}``;
+    * ``outputs``: ``{key: file or folder relative to this directory}``, what the next stage reads;
+    * ``summary``: the stage's headline numbers (JSON);
+    * ``started`` / ``finished``: ISO 8601 UTC times (``finished`` is None while running);
+      ``elapsed_s``: wall seconds of the sessions that ran the stage (one that was killed is
+      not counted);
+    * ``directory``: where it was read from (not stored).
+    """
+
+    stage: str
+    status: Status
+    config: dict[str, Any]
+    seed: int
+    versions: dict[str, str]
+    inputs: dict[str, dict[str, Any]]
+    outputs: dict[str, str]
+    summary: dict[str, Any]
+    started: str
+    finished: str | None
+    elapsed_s: float
+    directory: Path = field(compare=False)
+
+    @property
+    def complete(self) -> bool:
+        """Whether the stage finished."""
+        return self.status == "complete"
+
+    def output(self, key: str) -> Path:
+        """The absolute path of output ``key``; a :class:`FormatError` if the manifest has none."""
+        if key not in self.outputs:
+            raise FormatError(
+                f"{self.directory / MANIFEST_FILE} lists no output {key!r} (it has {sorted(self.outputs)}); "
+                "re-run the stage with this version of langqd"
+            )
+        return self.directory / self.outputs[key]
+
+    def input_dir(self, name: str) -> Path:
+        """The directory of input ``name`` (resolved against this directory)."""
+        if name not in self.inputs:
+            raise FormatError(
+                f"{self.directory / MANIFEST_FILE} lists no input {name!r} (it has {sorted(self.inputs)})"
+            )
+        return (self.directory / str(self.inputs[name]["dir"])).resolve()
+
+    def to_json(self) -> dict[str, Any]:
+        """The JSON object written to ``manifest.json``."""
+        return {
+            "format": MANIFEST_FORMAT,
+            "version": _VERSION,
+            "stage": self.stage,
+            "status": self.status,
+            "config": self.config,
+            "seed": self.seed,
+            "versions": self.versions,
+            "inputs": self.inputs,
+            "outputs": self.outputs,
+            "summary": self.summary,
+            "started": self.started,
+            "finished": self.finished,
+            "elapsed_s": self.elapsed_s,
+        }
+
+
+def read_manifest(directory: str | os.PathLike[str]) -> Manifest:
+    """Read ``directory/manifest.json``; a missing, foreign or damaged file raises :class:`FormatError`."""
+    folder = Path(directory)
+    path = folder / MANIFEST_FILE
+    if not path.is_file():
+        raise FormatError(f"{folder} is not a langqd stage directory: it has no {MANIFEST_FILE}")
+    data = read_json(path, what="stage manifest")
+    if not isinstance(data, dict):
+        raise FormatError(f"{path} is not a langqd stage manifest (expected a JSON object)")
+    check_header(data, kind=MANIFEST_FORMAT, versions=(_VERSION,), source=path)
+    try:
+        return Manifest(
+            stage=str(data["stage"]),
+            status=data["status"],
+            config=dict(data["config"]),
+            seed=int(data["seed"]),
+            versions=dict(data["versions"]),
+            inputs=dict(data["inputs"]),
+            outputs=dict(data["outputs"]),
+            summary=dict(data["summary"]),
+            started=str(data["started"]),
+            finished=data["finished"],
+            elapsed_s=float(data["elapsed_s"]),
+            directory=folder,
+        )
+    except (KeyError, TypeError, ValueError) as exc:
+        raise FormatError(f"{path} lacks a field or has a bad value ({exc!r}); re-run the stage") from None
+
+
+def require_stage(directory: str | os.PathLike[str], stage: str, *, what: str | None = None) -> Manifest:
+    """The manifest of ``directory``, checked to be a **complete** ``stage`` directory (ConfigError otherwise)."""
+    folder = Path(directory)
+    label = what or f"the {stage} directory"
+    if not folder.is_dir():
+        raise ConfigError(f"{label} {folder} does not exist; run `langqd {stage}` first or fix the path")
+    try:
+        manifest = read_manifest(folder)
+    except FormatError as exc:
+        raise ConfigError(f"{label} {folder}: {exc}") from None
+    if manifest.stage != stage:
+        raise ConfigError(f"{folder} holds the output of stage {manifest.stage!r}, but {label} must be a {stage!r} one")
+    if not manifest.complete:
+        raise ConfigError(
+            f"{folder} is an unfinished {stage} stage (status {manifest.status!r}); finish it with "
+            f"`langqd {stage} ... --resume` first"
+        )
+    return manifest
+
+
+def find_upstream(directory: str | os.PathLike[str], stage: str) -> Path:
+    """The directory of ``stage`` that ``directory``'s stage was (indirectly) made from, via the manifests' inputs."""
+    start = Path(directory).resolve()
+    queue, seen = [start], set()
+    while queue:
+        folder = queue.pop(0)
+        if folder in seen:
+            continue
+        seen.add(folder)
+        manifest = read_manifest(folder)
+        if manifest.stage == stage:
+            return folder
+        queue.extend(manifest.input_dir(name) for name in manifest.inputs)
+    raise ConfigError(f"{directory} was not made from a {stage!r} stage (no {stage} directory up its inputs)")
+
+
+@dataclass(frozen=True, slots=True)
+class StageInput:
+    """One input of a stage: a stage directory and the files of it the stage reads (hashed into the manifest)."""
+
+    directory: Path
+    files: Sequence[str]
+
+    def record(self, out: Path) -> dict[str, Any]:
+        """The manifest entry: relative directory, its stage, and the SHA-256 of every file."""
+        manifest = read_manifest(self.directory)
+        hashes: dict[str, str] = {}
+        for name in self.files:
+            path = self.directory / name
+            targets = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+            for target in targets:
+                if not target.is_file():
+                    raise ConfigError(f"input file {target} is missing; re-run the {manifest.stage} stage")
+                hashes[target.relative_to(self.directory).as_posix()] = sha256_file(target)
+        return {
+            "dir": os.path.relpath(self.directory.resolve(), out.resolve()),
+            "stage": manifest.stage,
+            "files": hashes,
+        }
+
+
+def _differences(old: Any, new: Any, prefix: str) -> list[str]:
+    if isinstance(old, dict) and isinstance(new, dict):
+        found: list[str] = []
+        for key in sorted(set(old) | set(new)):
+            found += _differences(old.get(key, "(absent)"), new.get(key, "(absent)"), f"{prefix}.{key}")
+        return found
+    return [] if old == new else [f"{prefix}: {old!r} in the directory, {new!r} now"]
+
+
+class StageRun:
+    """The bookkeeping of one stage run: resume checks, the manifest, timings.
+
+    :meth:`prepare` checks ``out`` (empty, or a resumable run of the same stage, configuration,
+    seed and inputs) and writes nothing; :attr:`done` then says whether the stage already
+    finished. :meth:`start` writes the ``running`` manifest, :meth:`complete` the final one.
+    """
+
+    def __init__(
+        self,
+        stage: str,
+        config: StageConfig,
+        *,
+        out: Path,
+        seed: int,
+        inputs: Mapping[str, StageInput],
+        previous: Manifest | None,
+    ) -> None:
+        self.stage = stage
+        self.config = config
+        self.out = out
+        self.seed = seed
+        self._inputs = {name: item.record(out) for name, item in inputs.items()}
+        self.previous = previous
+        self._clock = time.perf_counter()
+
+    @classmethod
+    def prepare(
+        cls,
+        stage: str,
+        config: StageConfig,
+        *,
+        out: str | os.PathLike[str],
+        seed: int,
+        resume: bool,
+        inputs: Mapping[str, StageInput] | None = None,
+    ) -> StageRun:
+        """Check that the stage may run into ``out``; raise :class:`ConfigError` (and write nothing) if not."""
+        if not isinstance(config, StageConfig) or config.stage != stage:
+            raise ConfigError(f"the {stage} stage needs its own configuration class, got {type(config).__name__}")
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ConfigError(f"seed must be an int >= 0, got {seed!r}")
+        folder = Path(out)
+        if folder.exists() and not folder.is_dir():
+            raise ConfigError(f"the output directory {folder} is a file; pass a directory path")
+        previous: Manifest | None = None
+        if folder.is_dir() and any(folder.iterdir()):
+            if not resume:
+                raise ConfigError(
+                    f"{folder} is not empty: pass --resume (resume=True) to continue it, "
+                    "or choose a new output directory"
+                )
+            try:
+                previous = read_manifest(folder)
+            except FormatError as exc:
+                raise ConfigError(f"cannot resume {folder}: {exc}") from None
+        run = cls(stage, config, out=folder, seed=seed, inputs=inputs or {}, previous=previous)
+        if previous is not None:
+            problems = []
+            if previous.stage != stage:
+                problems.append(f"stage: {previous.stage!r} in the directory, {stage!r} now")
+            problems += _differences(previous.config, config.to_json(), "config")
+            if previous.seed != seed:
+                problems.append(f"seed: {previous.seed} in the directory, {seed} now")
+            old_inputs = {k: {"stage": v.get("stage"), "files": v.get("files")} for k, v in previous.inputs.items()}
+            new_inputs = {k: {"stage": v["stage"], "files": v["files"]} for k, v in run._inputs.items()}
+            problems += _differences(old_inputs, new_inputs, "inputs")
+            if problems:
+                raise ConfigError(
+                    f"cannot resume {folder}: it was made with other settings ({'; '.join(problems[:6])}"
+                    f"{'; ...' if len(problems) > 6 else ''}); resume with the same settings "
+                    "or use a new output directory"
+                )
+        return run
+
+    @property
+    def done(self) -> bool:
+        """Whether ``out`` already holds the complete output of this very run (nothing to do)."""
+        return self.previous is not None and self.previous.complete
+
+    def _write(self, status: Status, outputs: Mapping[str, str], summary: Mapping[str, Any]) -> Manifest:
+        before = self.previous.elapsed_s if self.previous is not None else 0.0
+        manifest = Manifest(
+            stage=self.stage,
+            status=status,
+            config=self.config.to_json(),
+            seed=self.seed,
+            versions=versions(),
+            inputs=self._inputs,
+            outputs=dict(outputs),
+            summary=dict(summary),
+            started=self.previous.started if self.previous is not None else _now(),
+            finished=_now() if status == "complete" else None,
+            elapsed_s=round(before + time.perf_counter() - self._clock, 3),
+            directory=self.out,
+        )
+        self.out.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(self.out / MANIFEST_FILE, manifest.to_json())
+        return manifest
+
+    def start(self) -> None:
+        """Create ``out`` and write the ``running`` manifest (keeping the first start time on resume)."""
+        self._clock = time.perf_counter()
+        self._write("running", {}, {})
+        # a later crash then resumes with the time spent so far counted once
+        self.previous = read_manifest(self.out) if self.previous is None else self.previous
+
+    def complete(self, outputs: Mapping[str, str], summary: Mapping[str, Any]) -> Manifest:
+        """Write the ``complete`` manifest with the stage's outputs and summary."""
+        return self._write("complete", outputs, summary)

@@ -1,0 +1,47 @@
+"""The stages by name: :data:`STAGES` and :func:`load_config`."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+
+from langqd.errors import ConfigError
+from langqd.pipeline._annotate import AnnotateStageConfig
+from langqd.pipeline._config import StageConfig
+from langqd.pipeline._deploy import DeployStageConfig
+from langqd.pipeline._describe import DescribeStageConfig
+from langqd.pipeline._evaluate import EvaluateStageConfig
+from langqd.pipeline._repertoire import RepertoireStageConfig
+from langqd.pipeline._report import ReportStageConfig
+from langqd.pipeline._train import TrainStageConfig
+
+__all__ = ["STAGES", "load_config"]
+
+#: Every stage's configuration class, by stage name, in pipeline order.
+STAGES: Mapping[str, type[StageConfig]] = {
+    cls.stage: cls
+    for cls in (
+        RepertoireStageConfig,
+        AnnotateStageConfig,
+        DescribeStageConfig,
+        TrainStageConfig,
+        DeployStageConfig,
+        EvaluateStageConfig,
+        ReportStageConfig,
+    )
+}
+
+
+def load_config(stage: str, path: str | os.PathLike[str] | None = None, *, preset: str | None = None) -> StageConfig:
+    """The configuration of ``stage``: the ``[stage]`` table of the TOML file ``path`` over ``preset``.
+
+    Without ``path`` it is the preset itself (None: the defaults, the paper's). Raises
+    :class:`~langqd.errors.ConfigError` for an unknown stage or preset, an unreadable file,
+    and any invalid value (naming the field, the value and what is allowed).
+    """
+    if stage not in STAGES:
+        raise ConfigError(f"unknown stage {stage!r}; choose one of {list(STAGES)}")
+    cls = STAGES[stage]
+    if path is None:
+        return cls.from_preset(preset)
+    return cls.from_toml(path, preset=preset)

@@ -1,0 +1,299 @@
+"""Stage ``report``: one Markdown + JSON report (and PNG figures) over one or several evaluations."""
+
+from __future__ import annotations
+
+import io
+import logging
+import math
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+from pydantic import Field
+
+from langqd._core._io import atomic_write_bytes, atomic_write_json, atomic_write_text, read_json
+from langqd._core._jsonl import read_jsonl
+from langqd.envs import paper_layout
+from langqd.errors import ConfigError
+from langqd.evaluate import build_report, write_report
+from langqd.pipeline._annotate import load_repertoire
+from langqd.pipeline._config import StageConfig
+from langqd.pipeline._deploy import deployment_meta, load_deployment
+from langqd.pipeline._evaluate import read_judgements
+from langqd.pipeline._manifest import Manifest, StageInput, StageRun, find_upstream, read_manifest, require_stage
+
+__all__ = ["PIPELINE_REPORT_FORMAT", "ReportStageConfig", "run_report"]
+
+logger = logging.getLogger(__name__)
+
+#: ``format`` field of the report stage's ``report.json``.
+PIPELINE_REPORT_FORMAT = "langqd.pipeline-report"
+_VERSION = 1
+NO_MATPLOTLIB = "figures skipped: matplotlib is not installed (pip install 'langqd[plot]')"
+
+
+class ReportStageConfig(StageConfig):
+    """Settings of the ``report`` stage.
+
+    * ``title``: the report's heading;
+    * ``figures``: draw PNG figures (needs matplotlib, the ``plot`` extra; skipped with a note
+      in the report when it is missing);
+    * ``gallery``: trajectories drawn in each policy's gallery figure (0: none);
+    * ``worst``: worst cases listed in each policy's report.
+    """
+
+    stage: ClassVar[str] = "report"
+
+    title: str = Field("langqd report", min_length=1, description="the report's heading")
+    figures: bool = Field(True, description="draw PNG figures (needs matplotlib)")
+    gallery: int = Field(6, ge=0, description="trajectories in each gallery figure (0: none)")
+    worst: int = Field(5, ge=0, description="worst cases listed per policy")
+
+
+def _has_matplotlib() -> bool:
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _png(fig: Any, path: Path) -> str:
+    import matplotlib.pyplot as plt
+
+    buffer = io.BytesIO()
+    try:
+        fig.savefig(buffer, format="png", dpi=110, bbox_inches="tight")
+    finally:
+        plt.close(fig)
+    atomic_write_bytes(path, buffer.getvalue())
+    return path.name
+
+
+def _upstream(directory: Path, stage: str) -> Manifest | None:
+    try:
+        return read_manifest(find_upstream(directory, stage))
+    except ConfigError:
+        return None
+
+
+def _labels(dirs: Sequence[Path]) -> list[str]:
+    labels: list[str] = []
+    for d in dirs:
+        base = str(deployment_meta(find_upstream(d, "deploy")).get("policy", "policy"))
+        label, k = base, 2
+        while label in labels:
+            label, k = f"{base}-{k}", k + 1
+        labels.append(label)
+    return labels
+
+
+def _fmt_pct(value: Any) -> str:
+    return "n/a" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{100 * float(value):.1f} %"
+
+
+def _fmt_num(value: Any) -> str:
+    return "n/a" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{float(value):.2f}"
+
+
+def _training_curve(metrics: Path) -> tuple[list[int], list[float], list[int], list[float]]:
+    by_step: dict[int, dict[str, Any]] = {}
+    for row in read_jsonl(metrics, what="metrics log"):
+        if "train_loss" in row and "step" in row:
+            by_step[int(row["step"])] = row
+    steps = sorted(by_step)
+    train = [float(by_step[s]["train_loss"]) for s in steps]
+    val_steps = [s for s in steps if by_step[s].get("val_loss") is not None]
+    return steps, train, val_steps, [float(by_step[s]["val_loss"]) for s in val_steps]
+
+
+def _figures(
+    config: ReportStageConfig, out: Path, evaluations: Sequence[Path], labels: Sequence[str], seed: int
+) -> list[str]:
+    import matplotlib.pyplot as plt
+
+    from langqd.envs.plots import plot_layout
+    from langqd.evaluate.plots import plot_gallery
+    from langqd.qd.plots import plot_coverage_history, plot_repertoire
+
+    figures = out / "figures"
+    names: list[str] = []
+    layout = paper_layout()
+    rep_manifest = _upstream(evaluations[0], "repertoire")
+    if rep_manifest is not None:
+        rep = load_repertoire(rep_manifest.directory)
+        names.append(_png(plot_repertoire(rep, layout), figures / "repertoire_bds.png"))
+        history = read_json(rep_manifest.output("history"), what="repertoire history")
+        curves = {f"run {r['run']} (seed {r['seed']})": r["fill"] for r in history["runs"] if r["fill"]}
+        if curves:
+            names.append(_png(plot_coverage_history(curves), figures / "archive_fill.png"))
+        picks = np.random.default_rng(seed).choice(len(rep), size=min(12, len(rep)), replace=False)
+        fig = plot_layout(layout, rep.select(np.sort(picks)).trajectories(), color_by="trajectory")
+        names.append(_png(fig, figures / "trajectories.png"))
+    train_manifest = _upstream(evaluations[0], "train")
+    if train_manifest is not None:
+        steps, train, val_steps, val = _training_curve(train_manifest.output("metrics"))
+        if steps:
+            fig, ax = plt.subplots(figsize=(6.0, 4.0))
+            ax.plot(steps, train, label="training loss")
+            if val:
+                ax.plot(val_steps, val, "o-", label="validation criterion")
+            ax.set_xlabel("optimiser step")
+            ax.set_ylabel("loss (focal + offset)")
+            ax.set_title("Training")
+            ax.legend(fontsize=8)
+            names.append(_png(fig, figures / "training_loss.png"))
+    if config.gallery:
+        for directory, label in zip(evaluations, labels, strict=True):
+            dep = load_deployment(find_upstream(directory, "deploy"))
+            fig = plot_gallery(layout, dep, max_items=config.gallery, ncols=3)
+            names.append(_png(fig, figures / f"gallery-{label}.png"))
+    return names
+
+
+def run_report(
+    config: ReportStageConfig,
+    evaluations: Sequence[str | os.PathLike[str]],
+    *,
+    out: str | os.PathLike[str],
+    seed: int = 0,
+    resume: bool = False,
+    progress: bool = True,
+) -> Path:
+    """Write the report of one or several ``evaluate`` stage directories into ``out``; return ``out``.
+
+    For every evaluation (labelled by its deployed policy: ``transformer``, ``retrieval``,
+    ...) the sub-directory ``<label>/`` gets :func:`~langqd.evaluate.write_report`'s
+    ``report.json``, ``report.md`` and histograms. The top level gets ``report.md`` and
+    ``report.json`` (format :data:`PIPELINE_REPORT_FORMAT`: the pipeline's stages, one row per
+    policy) and ``figures/`` (repertoire BDs, archive fill, sample trajectories, training
+    curve, a gallery per policy). Without matplotlib the figures are skipped and the report
+    says so. ``seed`` picks the sample trajectories.
+    """
+    dirs = [Path(d) for d in evaluations]
+    if not dirs:
+        raise ConfigError("the report needs at least one evaluate stage directory")
+    for d in dirs:
+        require_stage(d, "evaluate", what="the evaluation input")
+    inputs = {
+        f"evaluation-{i}" if i else "evaluation": StageInput(d, ("judgements.jsonl", "report.json"))
+        for i, d in enumerate(dirs)
+    }
+    stage = StageRun.prepare("report", config, out=out, seed=seed, resume=resume, inputs=inputs)
+    if stage.done:
+        return stage.out
+    labels = _labels(dirs)
+    stage.start()
+    folder = stage.out
+    draw = config.figures and _has_matplotlib()
+    notes = [] if draw or not config.figures else [NO_MATPLOTLIB]
+    if notes:
+        logger.warning(NO_MATPLOTLIB)
+    policies: list[dict[str, Any]] = []
+    for directory, label in zip(dirs, labels, strict=True):
+        deploy_dir = find_upstream(directory, "deploy")
+        report = build_report(load_deployment(deploy_dir), read_judgements(directory))
+        write_report(report, folder / label, figures=draw)
+        policies.append(
+            {
+                "label": label,
+                "policy": deployment_meta(deploy_dir).get("policy"),
+                "evaluation": os.path.relpath(directory.resolve(), folder.resolve()),
+                "cases": report.bd.n_cases,
+                "rollouts": report.bd.n_rollouts,
+                "bd": report.bd.to_json_dict(),
+                "judges": {
+                    j.judge: {
+                        "n": j.n,
+                        "median": None if math.isnan(j.median) else j.median,
+                        "mean": None if math.isnan(j.mean) else j.mean,
+                        "unparsed": j.n_unparsed,
+                    }
+                    for j in report.judges
+                },
+                "report": f"{label}/report.md",
+            }
+        )
+    pipeline = {
+        stage_name: manifest.summary
+        for stage_name in ("repertoire", "annotate", "describe", "train")
+        if (manifest := _upstream(dirs[0], stage_name)) is not None
+    }
+    figures = _figures(config, folder, dirs, labels, seed) if draw else []
+    data = {
+        "format": PIPELINE_REPORT_FORMAT,
+        "version": _VERSION,
+        "title": config.title,
+        "pipeline": pipeline,
+        "policies": policies,
+        "figures": [f"figures/{f}" for f in figures],
+        "notes": notes,
+    }
+    atomic_write_json(folder / "report.json", data)
+    atomic_write_text(folder / "report.md", _markdown(config, data))
+    summary = {
+        "policies": [p["label"] for p in policies],
+        "median_best_bd_error": {p["label"]: p["bd"]["median_best"] for p in policies},
+        "figures": len(figures),
+        "notes": notes,
+    }
+    stage.complete({"report": "report.json", "markdown": "report.md", "figures": "figures"}, summary)
+    return folder
+
+
+def _markdown(config: ReportStageConfig, data: dict[str, Any]) -> str:
+    lines = [f"# {config.title}", ""]
+    pipe = data["pipeline"]
+    rows: list[tuple[str, str]] = []
+    if "repertoire" in pipe:
+        r = pipe["repertoire"]
+        rows += [
+            ("Novelty Search", f"{r['runs']} run(s) x {r['generations']} generations, {r['episode_steps']} steps"),
+            ("elites in the repertoire", str(r["elites"])),
+            ("coverage of reachable 20x20 cells", _fmt_pct(r["coverage"])),
+        ]
+    if "describe" in pipe:
+        d = pipe["describe"]
+        styles = ", ".join(f"{k} {v}" for k, v in d["styles"].items())
+        rows += [
+            ("descriptions (valid / all)", f"{d['valid']} / {d['descriptions']} ({d['backend']})"),
+            ("styles", styles),
+        ]
+    if "train" in pipe:
+        t = pipe["train"]
+        rows += [
+            ("rows train / val / test", f"{t['train_rows']} / {t['val_rows']} / {t['test_rows']}"),
+            ("transformer", f"{t['parameters']:,} parameters, {t['steps']} steps, vocabulary {t['vocab_size']}"),
+            ("best validation criterion", _fmt_num(t["best_val_loss"]) + f" (step {t['best_step']})"),
+        ]
+    if rows:
+        lines += ["## Pipeline", "", "| quantity | value |", "|---|---|"]
+        lines += [f"| {k} | {v} |" for k, v in rows]
+        lines.append("")
+    judges = sorted({name for p in data["policies"] for name in p["judges"]})
+    header = "| policy | cases x rollouts | median BD error (best) | mean BD error (all) |"
+    header += "".join(f" median {j} |" for j in judges)
+    lines += ["## Policies", "", header, "|---" * (4 + len(judges)) + "|"]
+    for p in data["policies"]:
+        row = (
+            f"| [{p['label']}]({p['report']}) | {p['cases']} x {p['rollouts']} | {_fmt_pct(p['bd']['median_best'])} "
+            f"| {_fmt_pct(p['bd']['mean_all'])} |"
+        )
+        row += "".join(f" {_fmt_num(p['judges'].get(j, {}).get('median'))} |" for j in judges)
+        lines.append(row)
+    lines += ["", "The paper: median BD error of the best of 5 about 7 %, median judge score about 0.74.", ""]
+    if "describe" in pipe and pipe["describe"].get("examples"):
+        lines += ["## Example descriptions", ""]
+        lines += [
+            f"- *{e['style']}* (trajectory {e['trajectory_index']}): {e['text']}" for e in pipe["describe"]["examples"]
+        ]
+        lines.append("")
+    if data["figures"]:
+        lines += ["## Figures", ""]
+        lines += [f"![{Path(f).stem}]({f})" for f in data["figures"]]
+        lines.append("")
+    for note in data["notes"]:
+        lines += [f"> {note}", ""]
+    return "\n".join(lines)

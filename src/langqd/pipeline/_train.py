@@ -1,0 +1,296 @@
+"""Stage ``train``: split the described repertoire, fit tokenizer and codec, train the transformer (SPEC section 6)."""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, ClassVar, Literal
+
+import numpy as np
+from pydantic import Field, ValidationError, model_validator
+
+from langqd._core._io import atomic_write_json, read_json
+from langqd.errors import ConfigError, FormatError
+from langqd.llm import Description, read_descriptions
+from langqd.pipeline._annotate import load_repertoire
+from langqd.pipeline._config import PRESETS, Preset, StageConfig
+from langqd.pipeline._manifest import StageInput, StageRun, find_upstream, require_stage
+from langqd.qd import split_rows
+
+__all__ = ["TrainStageConfig", "read_split", "run_train"]
+
+#: TransformerConfig fields that come from the fitted tokenizer and codec, never from the configuration.
+_FROM_DATA = ("vocab_size", "head_bins")
+_REPERTOIRE_FILES = ("repertoire/repertoire.json", "repertoire/repertoire.npz")
+
+
+def _transformer_defaults(preset: Preset) -> dict[str, Any]:
+    from langqd.model import TransformerConfig
+
+    config = TransformerConfig.paper(1500) if preset == "paper" else TransformerConfig.cpu(1500)
+    return {k: v for k, v in config.model_dump(mode="json").items() if k not in _FROM_DATA}
+
+
+def _trainer_defaults(preset: Preset) -> dict[str, Any]:
+    from langqd.model import TrainConfig
+
+    config = TrainConfig.paper() if preset == "paper" else TrainConfig.cpu()
+    return {k: v for k, v in config.model_dump(mode="json").items() if k != "seed"}
+
+
+def _check_table(
+    name: str, values: Mapping[str, Any], model: Any, fixed: tuple[str, ...], **extra: Any
+) -> dict[str, Any]:
+    """``values`` validated by pydantic ``model`` and returned normalised; errors name ``name.field``."""
+    wrong = [k for k in values if k in fixed]
+    if wrong:
+        raise ValueError(
+            f"{name}.{wrong[0]} cannot be set: it comes from "
+            + ("the stage seed" if wrong[0] == "seed" else "the fitted tokenizer and codec")
+        )
+    unknown = sorted(set(values) - set(model.model_fields))
+    if unknown:
+        allowed = sorted(set(model.model_fields) - set(fixed))
+        raise ValueError(f"{name}.{unknown[0]}: unknown field; allowed fields are {allowed}")
+    try:
+        checked = model(**extra, **values)
+    except ValidationError as exc:
+        problems = []
+        for err in exc.errors():
+            loc = ".".join(str(p) for p in err["loc"])
+            msg = str(err["msg"]).removeprefix("Value error, ")
+            problems.append(f"{name}.{loc} = {err['input']!r}: {msg}" if loc else f"{name}: {msg}")
+        raise ValueError("; ".join(problems)) from None
+    return {k: v for k, v in checked.model_dump(mode="json").items() if k not in fixed}
+
+
+class TrainStageConfig(StageConfig):
+    """Settings of the ``train`` stage.
+
+    * ``preset``: the model and optimiser preset (``"paper"``: SPEC section 6, 8.36 M
+      parameters; ``"cpu"``: a ~1 M-parameter model with a 64-step window that trains in
+      minutes on a CPU);
+    * ``transformer``: every :class:`~langqd.model.TransformerConfig` field but ``vocab_size``
+      and ``head_bins`` (they come from the tokenizer and the codec), filled from the preset;
+      TOML table ``[train.transformer]``, where any field overrides the preset;
+    * ``trainer``: every :class:`~langqd.model.TrainConfig` field but ``seed`` (the stage
+      seed), filled from the preset; TOML table ``[train.trainer]``;
+    * ``split``: train / validation / test fractions of the repertoire rows (the paper: about
+      16 000 / 900 / 900), ``split_seed`` (None: the stage seed);
+    * ``vocab_size``, ``min_frequency``: the WordPiece tokenizer fitted on the training descriptions;
+    * ``codec_mode``, ``clusters``: the k-means action codec fitted on the training actions;
+    * ``max_val_rows``: validate on at most this many validation rows (None: all);
+    * ``valid_only``: train only on descriptions the validator accepted.
+    """
+
+    stage: ClassVar[str] = "train"
+    CPU_PRESET: ClassVar[dict[str, Any]] = {"preset": "cpu"}
+
+    preset: Preset = Field("paper", description="model and optimiser preset: paper or cpu")
+    transformer: dict[str, Any] = Field(
+        default_factory=dict, description="TransformerConfig fields ([train.transformer])"
+    )
+    trainer: dict[str, Any] = Field(default_factory=dict, description="TrainConfig fields ([train.trainer])")
+    split: tuple[float, float, float] = Field((0.9, 0.05, 0.05), description="train / validation / test fractions")
+    split_seed: int | None = Field(None, ge=0, description="seed of the split (None: the stage seed)")
+    vocab_size: int = Field(1500, ge=8, description="tokenizer vocabulary size")
+    min_frequency: int = Field(2, ge=1, description="tokenizer: minimum count of a learned word")
+    codec_mode: Literal["per_dim", "joint"] = Field("per_dim", description="k-means per action dimension or joint")
+    clusters: tuple[int, ...] = Field((4, 4), min_length=1, description="k-means clusters (per dimension, or one K)")
+    max_val_rows: int | None = Field(None, ge=1, description="validate on at most this many rows (None: all)")
+    valid_only: bool = Field(False, description="train only on descriptions the validator accepted")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _fill_presets(cls, data: Any) -> Any:
+        if not isinstance(data, Mapping):
+            return data
+        values = dict(data)
+        preset = values.get("preset", "paper")
+        if preset not in PRESETS:
+            return values  # the field validator reports it
+        for key, defaults, model_name, fixed in (
+            ("transformer", _transformer_defaults, "TransformerConfig", _FROM_DATA),
+            ("trainer", _trainer_defaults, "TrainConfig", ("seed",)),
+        ):
+            given = values.get(key, {})
+            if not isinstance(given, Mapping):
+                raise ValueError(f"{key} must be a table of {model_name} fields, got {type(given).__name__}")
+            from langqd import model as model_module
+
+            merged = {**defaults(preset), **given}
+            extra: dict[str, Any] = {"vocab_size": 1500, "head_bins": (4, 4)} if key == "transformer" else {}
+            values[key] = _check_table(key, merged, getattr(model_module, model_name), fixed, **extra)
+        return values
+
+    @model_validator(mode="after")
+    def _check(self) -> TrainStageConfig:
+        if not math.isclose(sum(self.split), 1.0, abs_tol=1e-9) or any(f < 0 for f in self.split):
+            raise ValueError(f"split fractions must be >= 0 and sum to 1, got {list(self.split)}")
+        if self.split[0] <= 0:
+            raise ValueError(f"split must give the training part a positive fraction, got {list(self.split)}")
+        if self.codec_mode == "joint" and len(self.clusters) != 1:
+            raise ValueError(f"codec_mode = 'joint' takes one number of clusters, got clusters = {list(self.clusters)}")
+        if any(c < 1 for c in self.clusters):
+            raise ValueError(f"clusters must be >= 1, got {list(self.clusters)}")
+        return self
+
+
+def read_split(train_dir: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The (train, validation, test) repertoire rows of a ``train`` stage directory (``split.json``)."""
+    manifest = require_stage(train_dir, "train")
+    data = read_json(manifest.output("split"), what="split file")
+    try:
+        return tuple(np.asarray(data[k], dtype=np.int64) for k in ("train", "val", "test"))  # type: ignore[return-value]
+    except (KeyError, TypeError, ValueError) as exc:
+        raise FormatError(f"{manifest.output('split')} is not a langqd split file ({exc!r})") from None
+
+
+def _descriptions(describe_dir: Path, valid_only: bool) -> list[Description]:
+    return read_descriptions(require_stage(describe_dir, "describe").output("descriptions"), drop_invalid=valid_only)
+
+
+def run_train(
+    config: TrainStageConfig,
+    descriptions: str | os.PathLike[str],
+    *,
+    out: str | os.PathLike[str],
+    repertoire: str | os.PathLike[str] | None = None,
+    seed: int = 0,
+    resume: bool = False,
+    progress: bool = True,
+) -> Path:
+    """Train the transformer on the ``describe`` stage directory's descriptions; return ``out``.
+
+    ``repertoire`` is the ``repertoire`` stage directory (default: the one the descriptions
+    were made from, found through the manifests). Writes ``split.json`` (the rows of each
+    part), ``tokenizer.json`` and ``codec.json`` (fitted on the training part), ``run/`` (the
+    :class:`~langqd.model.Trainer` output: ``best/`` and ``final/`` checkpoints, resumable
+    ``checkpoints/`` and ``metrics.jsonl``) and ``manifest.json``. With ``resume`` an
+    interrupted training continues from its last checkpoint and ends with the weights of an
+    uninterrupted run.
+    """
+    describe_dir = Path(descriptions)
+    require_stage(describe_dir, "describe", what="the descriptions input")
+    rep_dir = Path(repertoire) if repertoire is not None else find_upstream(describe_dir, "repertoire")
+    require_stage(rep_dir, "repertoire", what="the repertoire input")
+    stage = StageRun.prepare(
+        "train",
+        config,
+        out=out,
+        seed=seed,
+        resume=resume,
+        inputs={
+            "repertoire": StageInput(rep_dir, _REPERTOIRE_FILES),
+            "descriptions": StageInput(describe_dir, ("descriptions.jsonl",)),
+        },
+    )
+    if stage.done:
+        return stage.out
+    rep = load_repertoire(rep_dir)
+    max_steps = int(config.transformer["max_steps"])
+    if rep.steps > max_steps:
+        raise ConfigError(
+            f"[train] transformer.max_steps = {max_steps} is shorter than the repertoire's {rep.steps}-step "
+            f"episodes; set transformer.max_steps >= {rep.steps}"
+        )
+    texts = _descriptions(describe_dir, config.valid_only)
+    stage.start()
+
+    from langqd.envs import MazeConfig
+    from langqd.model import (
+        DescribedDataset,
+        KMeansActionCodec,
+        LanguageBDTransformer,
+        TextTokenizer,
+        TrainConfig,
+        Trainer,
+        TransformerConfig,
+    )
+
+    folder = stage.out
+    split_seed = seed if config.split_seed is None else config.split_seed
+    train_rows, val_rows, test_rows = split_rows(len(rep), config.split, seed=split_seed)
+    atomic_write_json(
+        folder / "split.json",
+        {
+            "fractions": list(config.split),
+            "seed": split_seed,
+            "n_rows": len(rep),
+            "train": train_rows.tolist(),
+            "val": val_rows.tolist(),
+            "test": test_rows.tolist(),
+        },
+    )
+    train_set = {int(r) for r in train_rows}
+    tok_path, codec_path = folder / "tokenizer.json", folder / "codec.json"
+    if tok_path.exists():
+        tokenizer = TextTokenizer.load(tok_path)
+    else:
+        tokenizer = TextTokenizer(
+            vocab_size=config.vocab_size,
+            min_frequency=config.min_frequency,
+            max_length=int(config.transformer["max_text"]),
+            overflow="truncate",
+        ).fit(d.text for d in texts if d.trajectory_index in train_set)
+        tokenizer.save(tok_path)
+    if codec_path.exists():
+        codec = KMeansActionCodec.load(codec_path)
+    else:
+        clusters: int | tuple[int, ...] = config.clusters[0] if config.codec_mode == "joint" else config.clusters
+        codec = KMeansActionCodec(mode=config.codec_mode, clusters=clusters, seed=seed).fit(
+            rep.actions[train_rows].reshape(-1, rep.actions.shape[2])
+        )
+        codec.save(codec_path)
+    model_config = TransformerConfig(vocab_size=tokenizer.vocab_size_, head_bins=codec.n_bins, **config.transformer)
+    maze = MazeConfig(episode_steps=rep.steps)
+    train_data = DescribedDataset.build(
+        rep, texts, tokenizer, codec, rows=train_rows, config=maze, window=model_config.window, seed=seed
+    )
+    if len(train_data) == 0:
+        raise ConfigError("no training row has a description: describe the repertoire first")
+    val_part = val_rows if config.max_val_rows is None else val_rows[: config.max_val_rows]
+    val_data = (
+        DescribedDataset.build(rep, texts, tokenizer, codec, rows=val_part, config=maze) if len(val_part) else None
+    )
+    if val_data is not None and len(val_data) == 0:
+        val_data = None
+    model = LanguageBDTransformer(model_config, seed=seed)
+    trainer_config = TrainConfig(seed=seed, **config.trainer)
+    result = Trainer(trainer_config).fit(
+        model, train_data, val_data, folder / "run", tokenizer=tokenizer, codec=codec, progress=progress
+    )
+    last = result.history[-1] if result.history else None
+    summary = {
+        "train_rows": len(train_rows),
+        "val_rows": len(val_rows),
+        "val_rows_used": 0 if val_data is None else val_data.n_trajectories,
+        "test_rows": len(test_rows),
+        "train_examples": len(train_data),
+        "vocab_size": tokenizer.vocab_size_,
+        "head_bins": list(codec.n_bins),
+        "parameters": model.num_parameters(),
+        "steps": trainer_config.max_steps,
+        "best_val_loss": None if math.isnan(result.best_val_loss) else result.best_val_loss,
+        "best_step": result.best_step,
+        "final_train_loss": None if last is None else last.train_loss,
+        "resumed_from": result.resumed_from,
+    }
+    outputs = {
+        "split": "split.json",
+        "tokenizer": "tokenizer.json",
+        "codec": "codec.json",
+        "checkpoint": os.path.relpath(result.checkpoint, folder),
+        "final_checkpoint": os.path.relpath(result.last_checkpoint, folder),
+        "metrics": "run/metrics.jsonl",
+    }
+    stage.complete(outputs, summary)
+    return folder
+
+
+def checkpoint_dir(train_dir: str | os.PathLike[str], which: Literal["best", "final"]) -> Path:
+    """The ``best`` or ``final`` checkpoint directory of a complete ``train`` stage."""
+    manifest = require_stage(train_dir, "train")
+    return manifest.output("checkpoint" if which == "best" else "final_checkpoint")
