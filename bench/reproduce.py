@@ -125,7 +125,15 @@ def stage_train(out: Path, args: argparse.Namespace) -> None:
     codec = KMeansActionCodec(mode=args.codec, clusters=(4, 4) if args.codec == "per_dim" else args.joint_bins, seed=0)
     codec.fit(repertoire.actions[split["train"]].reshape(-1, 2))
     window = None if args.window == 0 else args.window
-    train = DescribedDataset.build(repertoire, descriptions, tokenizer, codec, rows=split["train"], window=window)
+    train = DescribedDataset.build(
+        repertoire,
+        descriptions,
+        tokenizer,
+        codec,
+        rows=split["train"],
+        window=window,
+        start_fraction=args.start_fraction,
+    )
     val = DescribedDataset.build(repertoire, descriptions, tokenizer, codec, rows=split["val"][:300], window=window)
     overrides: dict[str, Any] = {"head_bins": codec.n_bins, "window": window}
     if args.n_embd:
@@ -192,7 +200,7 @@ def _uniform_cases(
     nearest = train_rows[near]
     log = out / "evaluate" / "uniform_descriptions.jsonl"
     result = describe(
-        [annotations[i] for i in nearest],
+        [annotations[i] for i in np.unique(nearest)],  # two targets may share a neighbour
         TemplateBackend(seed=seed + 2000),
         log_path=log,
         seed=seed + 2000,
@@ -302,10 +310,71 @@ def stage_evaluate(out: Path, args: argparse.Namespace) -> dict[str, Any]:
     return results
 
 
+def stage_ship(out: Path, args: argparse.Namespace) -> Path:
+    """Copy the best checkpoint into the package as ``langqd/model/pretrained/paper-maze``, with its provenance."""
+    from langqd.model import load_checkpoint, read_metrics, save_checkpoint
+
+    model, tokenizer, codec, meta = load_checkpoint(out / "train" / "best")
+    start = next((r for r in read_metrics(out / "train") if r.get("event") == "start"), {})
+    results_path = out / "evaluate" / "results_partial.json"
+    results = json.loads(results_path.read_text()) if results_path.exists() else {}
+    extra = {
+        "training": {
+            "steps": int(meta.extra.get("step", 0)),
+            "val_loss": meta.extra.get("val_loss"),
+            "data": "3 Novelty Search runs (seeds 0-2, 1000 generations) of the paper maze, merged: "
+            "15 839 trajectories, offline grammar descriptions (train wording), split seed 0",
+            "trainer": start.get("config", {}),
+            "command": "python bench/reproduce.py --bf16 --threads 1 (see docs/results.md)",
+        },
+        "results": {k: {m: v.get(m) for m in ("median_best", "mean_all", "event_median")} for k, v in results.items()},
+    }
+    target = Path(__file__).resolve().parents[1] / "src" / "langqd" / "model" / "pretrained" / "paper-maze"
+    save_checkpoint(target, model, tokenizer, codec, extra=extra, normalisation=meta.normalisation)
+    size = sum(f.stat().st_size for f in target.iterdir())
+    _log(f"shipped {target} ({size / 2**20:.1f} MiB)")
+    return target
+
+
+_LABELS = {
+    "i_test": "(i) test split",
+    "ii_heldout_wording": "(ii) held-out wording",
+    "iii_uniform": "(iii) uniform targets",
+    "iii_uniform_retrieval": "(iii) retrieval baseline",
+    "i_retrieval": "(i) retrieval baseline",
+    "ablation_empty_prompt": "(i) prompt removed",
+    "ablation_swapped_prompt": "(i) prompt swapped",
+    "ablation_no_bd": "(i) BD removed",
+}
+
+
+def results_markdown(results: dict[str, Any]) -> str:
+    """The results table of ``docs/results.md`` from the evaluate stage's numbers."""
+    lines = [
+        "| test set | cases x rollouts | median BD error, best | mean BD error, best | mean BD error, all "
+        "| mean std over rollouts | event judge median | event judge mean |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for key, label in _LABELS.items():
+        r = results.get(key)
+        if r is None:
+            continue
+        lines.append(
+            f"| {label} | {r['n_cases']} x {r['n_rollouts']} | {r['median_best']:.1%} | {r['mean_best']:.1%} | "
+            f"{r['mean_all']:.1%} | {r['mean_case_std']:.1%} | {r['event_median']:.2f} | {r['event_mean']:.2f} |"
+        )
+    if "reference_event" in results:
+        lines.append(
+            f"\nEvent-judge median of the test trajectories themselves (the ceiling): "
+            f"{results['reference_event']['event_median']:.2f}."
+        )
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", default="runs/reproduce")
-    parser.add_argument("--stage", choices=["data", "train", "evaluate", "all"], default="all")
+    parser.add_argument("--stage", choices=["data", "train", "evaluate", "ship", "all"], default="all")
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--generations", type=int, default=1000)
     parser.add_argument("--n-test", type=int, default=900)
@@ -318,6 +387,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-steps", type=int, default=6000)
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--lr", type=float, default=1e-3)
+    parser.add_argument("--start-fraction", type=float, default=0.5, help="crops that start at step 0")
     parser.add_argument("--bf16", action="store_true")
     parser.add_argument("--sampling", choices=["sample", "argmax", "nucleus"], default="sample")
     parser.add_argument("--n-rollouts", type=int, default=5)
@@ -335,6 +405,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.stage in ("evaluate", "all"):
         info["results"] = stage_evaluate(out, args)
         atomic_write_json(out / "results.json", info)
+        table = results_markdown(info["results"])
+        (out / "results.md").write_text(table, encoding="utf-8")
+        print(table)
+    if args.stage == "ship":
+        stage_ship(out, args)
     return 0
 
 

@@ -65,7 +65,7 @@ def test_unknown_stage_and_misplaced_preset_are_exit_code_2(capsys: pytest.Captu
     ("stage", "toml", "expected"),
     [
         ("repertoire", "[repertoire]\npop_size = -3\n", ["repertoire.pop_size = -3", "greater than or equal to 1"]),
-        ("deploy", '[deploy]\npolicy = "gpt"\n', ["deploy.policy = 'gpt'", "'transformer', 'retrieval' or 'random'"]),
+        ("deploy", '[deploy]\npolicy = "gpt"\n', ["deploy.policy = 'gpt'", "'pretrained', 'retrieval' or 'random'"]),
         ("train", "[train.transformer]\nn_embd = 0\n", ["transformer.n_embd = 0", "greater than 0"]),
         ("describe", '[describe]\nbackend = "ollama"\n', ["needs model"]),
     ],
@@ -150,7 +150,7 @@ def test_demo_quick_runs_resumes_after_an_interrupt_and_refuses_other_settings(
     assert summary["descriptions"] == summary["elites"] == summary["descriptions_valid"]
     assert set(summary["styles"]) == {"request", "instruction", "narrative"}
     assert summary["train_steps"] == 12 and summary["parameters"] > 500_000  # the cpu preset
-    for policy in ("transformer", "retrieval"):
+    for policy in ("transformer", "retrieval", "pretrained"):
         numbers = summary["policies"][policy]
         assert numbers["cases"] == 6 and numbers["rollouts"] == 2
         assert 0.0 <= numbers["median_best_bd_error"] < 1.0
@@ -160,6 +160,7 @@ def test_demo_quick_runs_resumes_after_an_interrupt_and_refuses_other_settings(
     assert (report / "report.md").read_text().startswith("# langqd demo")
     assert json.loads((report / "report.json").read_text())["format"] == "langqd.pipeline-report"
     assert len(summary["figures"]) >= 5 and all((out / f).is_file() for f in summary["figures"])
+    assert read_manifest(out / "deploy-pretrained").summary["policy"] == "pretrained"
     for stage in ("repertoire", "annotate", "describe", "train", "deploy", "deploy-retrieval", "evaluate", "report"):
         assert read_manifest(out / stage).complete
     assert read_manifest(out).stage == "demo" and read_manifest(out).complete
@@ -190,6 +191,33 @@ def test_demo_quick_runs_resumes_after_an_interrupt_and_refuses_other_settings(
     assert main(["demo", "--out", str(interrupted), "--quiet", "--resume"]) == 2
     assert "config.quick: True in the directory, False now" in capsys.readouterr().err
     shutil.rmtree(interrupted)
+
+
+def test_generate_rolls_out_the_pretrained_policy_and_saves_the_figure(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "g"
+    argv = ["generate", "--prompt", "Go to the sofa, then stop on the blue tile.", "--target", "500", "100"]
+    assert main([*argv, "--out", str(out), "--rollouts", "2", "--seed", "1"]) == 0
+    text = capsys.readouterr().out
+    assert "BD error of the 2 rollouts" in text and "event-judge score" in text
+    summary = json.loads((out / "generate.json").read_text())
+    assert summary["target"] == [500.0, 100.0] and len(summary["bd_errors"]) == 2
+    assert summary["bd_errors"][summary["best"]] == min(summary["bd_errors"])
+    assert 0.0 <= summary["event_score"] <= 1.0
+    assert (out / "generate.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # the same seed, the same rollouts
+    assert main([*argv, "--out", str(tmp_path / "g2"), "--rollouts", "2", "--seed", "1", "--quiet"]) == 0
+    assert json.loads((tmp_path / "g2" / "generate.json").read_text())["bd_errors"] == summary["bd_errors"]
+
+
+def test_generate_refuses_a_target_outside_the_maze_with_exit_code_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["generate", "--prompt", "Stop.", "--target", "900", "100", "--out", str(tmp_path / "g")]
+    assert main(argv) == 2
+    assert "outside the world" in capsys.readouterr().err
+    assert not (tmp_path / "g").exists()
 
 
 def test_python_dash_m_langqd_runs_the_cli() -> None:

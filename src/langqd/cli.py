@@ -26,6 +26,8 @@ _EPILOG = """examples:
   langqd demo --quick --out runs/q              a reduced run in under two minutes
   langqd demo --out runs/q --resume             continue an interrupted run
   langqd config show train --preset cpu         print a stage's settings as TOML
+  langqd generate --prompt "Go to the sofa, then stop on the blue tile." --target 500 100 --out runs/g
+                                                the pretrained policy for one prompt; saves the figure
 
   a pipeline, stage by stage (each --out is the next stage's input):
   langqd repertoire --preset cpu --out runs/x/repertoire
@@ -188,6 +190,31 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_generate(args: argparse.Namespace) -> int:
+    from langqd.generate import generate
+
+    result = generate(
+        args.prompt,
+        tuple(args.target),
+        out=Path(args.out),
+        checkpoint=Path(args.checkpoint) if args.checkpoint else None,
+        pretrained=args.model,
+        rollouts=args.rollouts,
+        sampling=args.sampling,
+        seed=args.seed,
+    )
+    if not args.quiet:
+        errors = ", ".join(f"{e:.1%}" for e in result.bd_errors)
+        x, y = result.final_position
+        print(f"prompt: {result.prompt}")
+        print(f"target: ({result.target[0]:g}, {result.target[1]:g}), world frame")
+        print(f"BD error of the {len(result.bd_errors)} rollouts (fraction of the diagonal): {errors}")
+        print(f"best rollout {result.best + 1}: ends at ({x:.0f}, {y:.0f}), event-judge score {result.event_score:.2f}")
+        print(f"figure: {result.figure}" if result.figure else "figure skipped: pip install 'langqd[plot]'")
+        print(f"summary: {result.summary}")
+    return 0
+
+
 def _cmd_config_show(args: argparse.Namespace) -> int:
     from langqd._core._toml import dumps_toml
     from langqd.pipeline import STAGES, load_config
@@ -258,6 +285,29 @@ def build_parser() -> argparse.ArgumentParser:
         if command.stage == "repertoire":
             p.add_argument("--generations", type=int, default=None, help="override the config's generations")
         p.set_defaults(func=lambda args, c=command: _cmd_stage(c, args))
+
+    gen = sub.add_parser(
+        "generate",
+        help="roll out the pretrained (or a trained) policy for one prompt and target; save the figure",
+        description="Condition a trained policy on one prompt and one target position, roll it out in the "
+        "paper's maze, save every rollout as a figure (generate.png) and a JSON summary.",
+        epilog="examples:\n"
+        '  langqd generate --prompt "Go to the sofa, then stop on the blue tile." --target 500 100 --out runs/g\n'
+        '  langqd generate --prompt "Stop near the fridge." --target 120 480 --checkpoint runs/x/train/best '
+        "--rollouts 3 --out runs/g2\n\n"
+        "targets are world-frame positions (x, y in [0, 600]; y grows downwards, the start is at (60, 450))",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    gen.add_argument("--prompt", required=True, help="the instruction, in quotes")
+    gen.add_argument("--target", required=True, nargs=2, type=float, metavar=("X", "Y"), help="target final position")
+    gen.add_argument("--out", required=True, help="directory for generate.png and generate.json")
+    gen.add_argument("--model", default="paper-maze", help="a pretrained checkpoint name (default paper-maze)")
+    gen.add_argument("--checkpoint", metavar="DIR", help="a checkpoint directory instead (e.g. a train stage's best)")
+    gen.add_argument("--rollouts", type=int, default=5, help="rollouts, the best by BD error is judged (default 5)")
+    gen.add_argument("--sampling", choices=("sample", "argmax", "nucleus"), default="sample", help="default sample")
+    gen.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    gen.add_argument("--quiet", action="store_true", help="print nothing")
+    gen.set_defaults(func=_cmd_generate)
 
     cfg = sub.add_parser("config", help="inspect configurations")
     cfg_sub = cfg.add_subparsers(dest="config_command", required=True, metavar="ACTION")

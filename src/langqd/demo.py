@@ -9,7 +9,10 @@ folder with its ``manifest.json``, on a CPU, without network, key or GPU:
 4. ``train/``: the ``cpu`` transformer preset, trained for a few minutes (800 steps);
 5. ``deploy/``: the transformer on held-out test cases, 5 rollouts each;
    ``deploy-retrieval/``: the retrieval baseline on the same cases, for comparison;
-6. ``evaluate/``, ``evaluate-retrieval/``: the event and path judges;
+   ``deploy-pretrained/``: the ``paper-maze`` policy shipped in the package (trained for
+   issue 8 on three Novelty Search runs, seeds 0 to 2, which include this demo's seed-0
+   run: its cases are not all held out for it), on the same cases;
+6. ``evaluate/``, ``evaluate-retrieval/``, ``evaluate-pretrained/``: the event and path judges;
 7. ``report/``: Markdown + JSON report and PNG figures.
 
 ``--resume`` continues an interrupted run (every stage resumes or is skipped when done) and
@@ -108,8 +111,10 @@ class DemoSettings:
             "train": TrainStageConfig.cpu(max_val_rows=val_rows, trainer=trainer),
             "deploy": DeployStageConfig.cpu(**deploy),
             "deploy-retrieval": DeployStageConfig.cpu(policy="retrieval", **deploy),
+            "deploy-pretrained": DeployStageConfig.cpu(policy="pretrained", **deploy),
             "evaluate": EvaluateStageConfig.cpu(),
             "evaluate-retrieval": EvaluateStageConfig.cpu(),
+            "evaluate-pretrained": EvaluateStageConfig.cpu(),
             "report": ReportStageConfig.cpu(title="langqd demo", gallery=3 if self.quick else 6),
         }
 
@@ -121,8 +126,10 @@ _WHAT = {
     "train": "the cpu transformer preset on the training rows",
     "deploy": "the transformer on held-out test cases",
     "deploy-retrieval": "the retrieval baseline on the same cases",
+    "deploy-pretrained": "the pretrained paper-maze policy shipped in the package, same cases",
     "evaluate": "event and path judges of the transformer's best rollouts",
     "evaluate-retrieval": "event and path judges of the retrieval baseline",
+    "evaluate-pretrained": "event and path judges of the pretrained policy",
     "report": "Markdown + JSON report and PNG figures",
 }
 
@@ -160,7 +167,7 @@ def _run_stage(name: str, config: StageConfig, settings: DemoSettings) -> Path:
     if isinstance(config, EvaluateStageConfig):
         return run_evaluate(config, out / name.replace("evaluate", "deploy"), **common)
     assert isinstance(config, ReportStageConfig)
-    return run_report(config, [out / "evaluate", out / "evaluate-retrieval"], **common)
+    return run_report(config, [out / "evaluate", out / "evaluate-retrieval", out / "evaluate-pretrained"], **common)
 
 
 def _judge_median(summary: dict[str, Any], prefix: str) -> float | None:
@@ -209,7 +216,11 @@ def _summary(settings: DemoSettings) -> dict[str, Any]:
     m = {name: read_manifest(out / name) for name in settings.configs()}
     rep, desc, train = m["repertoire"].summary, m["describe"].summary, m["train"].summary
     policies = {}
-    for label, name in (("transformer", "evaluate"), ("retrieval", "evaluate-retrieval")):
+    for label, name in (
+        ("transformer", "evaluate"),
+        ("retrieval", "evaluate-retrieval"),
+        ("pretrained", "evaluate-pretrained"),
+    ):
         s = m[name].summary
         policies[label] = {
             "cases": s["cases"],
@@ -248,7 +259,7 @@ def _report_figures(path: Path) -> list[str]:
 
 
 def _print_table(summary: dict[str, Any], seconds: float) -> None:
-    t, r = summary["policies"]["transformer"], summary["policies"]["retrieval"]
+    t, r, p = (summary["policies"][k] for k in ("transformer", "retrieval", "pretrained"))
     rows = [
         ("Novelty Search generations", str(summary["generations"])),
         ("elites in the archive", str(summary["elites"])),
@@ -261,13 +272,13 @@ def _print_table(summary: dict[str, Any], seconds: float) -> None:
             f"best val {_fmt(summary['best_val_loss'])}",
         ),
         ("held-out test cases", f"{t['cases']} x {t['rollouts']} rollouts"),
-        ("", "transformer | retrieval"),
+        ("", "trained here | retrieval | pretrained"),
         (
             f"median BD error, best of {t['rollouts']}",
-            f"{_fmt(t['median_best_bd_error'], True)} | {_fmt(r['median_best_bd_error'], True)}",
+            " | ".join(_fmt(x["median_best_bd_error"], True) for x in (t, r, p)),
         ),
-        ("median event-judge score", f"{_fmt(t['median_event_score'])} | {_fmt(r['median_event_score'])}"),
-        ("median path-judge score", f"{_fmt(t['median_path_score'])} | {_fmt(r['median_path_score'])}"),
+        ("median event-judge score", " | ".join(_fmt(x["median_event_score"]) for x in (t, r, p))),
+        ("median path-judge score", " | ".join(_fmt(x["median_path_score"]) for x in (t, r, p))),
         ("wall time of this session", f"{seconds:.0f} s"),
     ]
     width = max(len(k) for k, _ in rows)

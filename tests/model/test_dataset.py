@@ -173,6 +173,27 @@ def test_windows_are_seeded_and_absolute() -> None:
         DescribedDataset.build(REP, TEXTS, TOKENIZER, CODEC, window=T + 1)
 
 
+def test_start_fraction_makes_crops_begin_at_the_episode_start() -> None:
+    always = DescribedDataset.build(REP, TEXTS, TOKENIZER, CODEC, window=3, seed=5, start_fraction=1.0)
+    assert all(always.window_start(i) == 0 for i in range(len(always)))
+    assert int(always[0]["t0"]) == 0
+    half = DescribedDataset.build(REP, TEXTS, TOKENIZER, CODEC, window=2, seed=5, start_fraction=0.5)
+    starts = []
+    for epoch in range(40):
+        half.set_epoch(epoch)
+        starts += [half.window_start(i) for i in range(len(half))]
+    at_zero = np.mean(np.asarray(starts) == 0)
+    uniform = 1 / (T - 2 + 1)  # chance of t0 = 0 without it
+    assert 0.5 + 0.5 * uniform - 0.15 < at_zero < 0.5 + 0.5 * uniform + 0.15
+    assert len(set(starts)) > 1  # the other half still starts anywhere
+    plain = DescribedDataset.build(REP, TEXTS, TOKENIZER, CODEC, window=3, seed=5)
+    zero = DescribedDataset.build(REP, TEXTS, TOKENIZER, CODEC, window=3, seed=5, start_fraction=0.0)
+    assert [plain.window_start(i) for i in range(len(plain))] == [zero.window_start(i) for i in range(len(zero))]
+    for bad in (-0.1, 1.5, True):
+        with pytest.raises(ConfigError, match="start_fraction"):
+            DescribedDataset.build(REP, TEXTS, TOKENIZER, CODEC, window=3, start_fraction=bad)
+
+
 def test_build_is_deterministic() -> None:
     a = DescribedDataset.build(REP, TEXTS, TOKENIZER, CODEC)
     b = DescribedDataset.build(REP, TEXTS, TOKENIZER, CODEC)

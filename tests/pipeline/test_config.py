@@ -65,7 +65,7 @@ def test_nested_tables_override_the_preset_field_by_field(tmp_path: Path) -> Non
     [
         ("repertoire", {"pop_size": -3}, ["repertoire.pop_size = -3", "greater than or equal to 1"]),
         ("repertoire", {"popsize": 5}, ["repertoire.popsize: unknown field", "'pop_size'"]),
-        ("deploy", {"policy": "gpt"}, ["deploy.policy = 'gpt'", "'transformer', 'retrieval' or 'random'"]),
+        ("deploy", {"policy": "gpt"}, ["deploy.policy = 'gpt'", "'pretrained', 'retrieval' or 'random'"]),
         ("describe", {"backend": "openai"}, ["describe.backend = 'openai'", "'offline', 'openai-compatible'"]),
         ("train", {"transformer": {"n_embd": -3}}, ["transformer.n_embd = -3", "greater than 0"]),
         ("train", {"transformer": {"n_head": 7}}, ["n_head=7 must divide n_embd"]),

@@ -242,7 +242,10 @@ class DescribedDataset(Dataset[dict[str, torch.Tensor]]):
     of the window, so timestep embeddings use ``t0 + arange(W)``) and
     ``trajectory_index`` () int64. W is the trajectory length T, or ``window``: then a
     random W-step crop, drawn from ``(seed, epoch, i)`` so it is the same in every
-    DataLoader worker and changes with :meth:`set_epoch`. Batch with :meth:`collate`.
+    DataLoader worker and changes with :meth:`set_epoch`; with ``start_fraction`` p > 0 a
+    crop starts at step 0 with probability p (else uniformly), so the episode's start, where
+    every robot sees the same observation and only the text and the BD can tell the policy
+    what to do, is trained often enough. Batch with :meth:`collate`.
     """
 
     def __init__(
@@ -264,6 +267,7 @@ class DescribedDataset(Dataset[dict[str, torch.Tensor]]):
         seed: int,
         n_missing: int,
         n_truncated: int,
+        start_fraction: float = 0.0,
     ) -> None:
         """Store prepared columns; use :meth:`build` rather than calling this directly."""
         self.text_ids = text_ids
@@ -280,6 +284,7 @@ class DescribedDataset(Dataset[dict[str, torch.Tensor]]):
         self.normalisation = normalisation
         self.window = window
         self.seed = seed
+        self.start_fraction = float(start_fraction)
         self.epoch = 0
         #: Repertoire rows (among those asked for) that had no description and were skipped.
         self.n_missing = n_missing
@@ -299,6 +304,7 @@ class DescribedDataset(Dataset[dict[str, torch.Tensor]]):
         config: MazeConfig | None = None,
         window: int | None = None,
         seed: int | np.random.Generator | None = 0,
+        start_fraction: float = 0.0,
     ) -> DescribedDataset:
         """Pair the repertoire's trajectories with their descriptions and precompute every array.
 
@@ -309,7 +315,7 @@ class DescribedDataset(Dataset[dict[str, torch.Tensor]]):
         without a description are skipped and counted in :attr:`n_missing` (and logged).
         ``tokenizer`` and ``codec`` must be fitted. ``layout`` / ``config`` give the
         normalisation (default: the paper maze and :class:`~langqd.envs.MazeConfig`).
-        ``window`` / ``seed``: random W-step crops, see the class docstring.
+        ``window`` / ``seed`` / ``start_fraction``: random W-step crops, see the class docstring.
         """
         if not isinstance(repertoire, Repertoire):
             raise InputError(f"repertoire must be a langqd.qd.Repertoire, got {type(repertoire).__name__}")
@@ -330,6 +336,12 @@ class DescribedDataset(Dataset[dict[str, torch.Tensor]]):
                 f"{repertoire.obs_dim}; pass the MazeConfig the repertoire was made with"
             )
         window = _check_window(window, repertoire.steps)
+        if (
+            isinstance(start_fraction, bool)
+            or not isinstance(start_fraction, (int, float))
+            or not (0.0 <= start_fraction <= 1.0)
+        ):
+            raise ConfigError(f"start_fraction must be a number in [0, 1], got {start_fraction!r}")
         base_seed = int(as_generator(seed).integers(0, 2**63 - 1))
         if rows is None:
             wanted = np.arange(n, dtype=np.int64)
@@ -383,6 +395,7 @@ class DescribedDataset(Dataset[dict[str, torch.Tensor]]):
             seed=base_seed,
             n_missing=n_missing,
             n_truncated=n_truncated,
+            start_fraction=start_fraction,
         )
 
     # -- access -------------------------------------------------------------------------------
@@ -410,6 +423,8 @@ class DescribedDataset(Dataset[dict[str, torch.Tensor]]):
         if self.window is None or self.window == self.steps:
             return 0
         rng = np.random.default_rng([self.seed, self.epoch, int(index)])
+        if self.start_fraction > 0.0 and rng.random() < self.start_fraction:
+            return 0
         return int(rng.integers(0, self.steps - self.window + 1))
 
     def _index(self, index: int) -> int:

@@ -38,9 +38,11 @@ _REPERTOIRE_FILES = ("repertoire/repertoire.json", "repertoire/repertoire.npz")
 class DeployStageConfig(StageConfig):
     """Settings of the ``deploy`` stage.
 
-    * ``policy``: ``"transformer"`` (the trained model of the train stage), ``"retrieval"``
-      (replays the training elite nearest to the target BD, prompt ignored) or ``"random"``
-      (a fresh random MLP per robot: chance level);
+    * ``policy``: ``"transformer"`` (the trained model of the train stage), ``"pretrained"``
+      (the checkpoint shipped in the package named by ``pretrained``, see
+      :func:`langqd.model.load_pretrained`), ``"retrieval"`` (replays the training elite
+      nearest to the target BD, prompt ignored) or ``"random"`` (a fresh random MLP per
+      robot: chance level);
     * ``checkpoint``: the transformer's ``"best"`` (by validation loss) or ``"final"`` weights;
     * ``n_rollouts``: rollouts per test case (the paper: 5, the best one by BD error is scored);
     * ``sampling``, ``temperature``, ``top_p``: how the transformer picks action clusters
@@ -54,7 +56,10 @@ class DeployStageConfig(StageConfig):
     stage: ClassVar[str] = "deploy"
     CPU_PRESET: ClassVar[dict[str, Any]] = {"max_cases": 100}
 
-    policy: Literal["transformer", "retrieval", "random"] = Field("transformer", description="the policy deployed")
+    policy: Literal["transformer", "pretrained", "retrieval", "random"] = Field(
+        "transformer", description="the policy deployed"
+    )
+    pretrained: str = Field("paper-maze", min_length=1, description="shipped checkpoint of policy = 'pretrained'")
     checkpoint: Literal["best", "final"] = Field("best", description="which transformer weights")
     n_rollouts: int = Field(5, ge=1, description="rollouts per test case")
     sampling: Literal["sample", "argmax", "nucleus"] = Field("sample", description="cluster choice of the transformer")
@@ -77,10 +82,13 @@ def _policy(
         return RetrievalPolicy(rep.select(train_rows))
     if config.policy == "random":
         return RandomMLPPolicy(seed)
-    from langqd.model import TransformerPolicy, load_checkpoint
+    from langqd.model import TransformerPolicy, load_checkpoint, load_pretrained
     from langqd.pipeline._train import checkpoint_dir
 
-    loaded = load_checkpoint(checkpoint_dir(train_dir, config.checkpoint))
+    if config.policy == "pretrained":
+        loaded = load_pretrained(config.pretrained)
+    else:
+        loaded = load_checkpoint(checkpoint_dir(train_dir, config.checkpoint))
     normalisation = loaded.meta.normalisation
     extra: dict[str, Any] = {} if normalisation is None else {"normalisation": normalisation}
     return TransformerPolicy(
@@ -151,7 +159,7 @@ def run_deploy(
     policy = _policy(config, train_dir, train_rows, seed, rep)
     stage.start()
     previous_threads: int | None = None
-    if config.policy == "transformer" and config.num_threads is not None:
+    if config.policy in ("transformer", "pretrained") and config.num_threads is not None:
         import torch
 
         previous_threads = torch.get_num_threads()

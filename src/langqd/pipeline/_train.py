@@ -82,11 +82,13 @@ class TrainStageConfig(StageConfig):
     * ``vocab_size``, ``min_frequency``: the WordPiece tokenizer fitted on the training descriptions;
     * ``codec_mode``, ``clusters``: the k-means action codec fitted on the training actions;
     * ``max_val_rows``: validate on at most this many validation rows (None: all);
-    * ``valid_only``: train only on descriptions the validator accepted.
+    * ``valid_only``: train only on descriptions the validator accepted;
+    * ``start_fraction``: with an attention window, the share of training crops that start at
+      step 0 (``cpu()``: 0.5; see :meth:`langqd.model.DescribedDataset.build`).
     """
 
     stage: ClassVar[str] = "train"
-    CPU_PRESET: ClassVar[dict[str, Any]] = {"preset": "cpu"}
+    CPU_PRESET: ClassVar[dict[str, Any]] = {"preset": "cpu", "start_fraction": 0.5}
 
     preset: Preset = Field("paper", description="model and optimiser preset: paper or cpu")
     transformer: dict[str, Any] = Field(
@@ -101,6 +103,7 @@ class TrainStageConfig(StageConfig):
     clusters: tuple[int, ...] = Field((4, 4), min_length=1, description="k-means clusters (per dimension, or one K)")
     max_val_rows: int | None = Field(None, ge=1, description="validate on at most this many rows (None: all)")
     valid_only: bool = Field(False, description="train only on descriptions the validator accepted")
+    start_fraction: float = Field(0.0, ge=0, le=1, description="windowed training: crops that start at step 0")
 
     @model_validator(mode="before")
     @classmethod
@@ -247,7 +250,15 @@ def run_train(
     model_config = TransformerConfig(vocab_size=tokenizer.vocab_size_, head_bins=codec.n_bins, **config.transformer)
     maze = MazeConfig(episode_steps=rep.steps)
     train_data = DescribedDataset.build(
-        rep, texts, tokenizer, codec, rows=train_rows, config=maze, window=model_config.window, seed=seed
+        rep,
+        texts,
+        tokenizer,
+        codec,
+        rows=train_rows,
+        config=maze,
+        window=model_config.window,
+        seed=seed,
+        start_fraction=config.start_fraction,
     )
     if len(train_data) == 0:
         raise ConfigError("no training row has a description: describe the repertoire first")
