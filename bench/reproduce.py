@@ -259,22 +259,23 @@ def stage_evaluate(out: Path, args: argparse.Namespace) -> dict[str, Any]:
     cases_iii = _uniform_cases(out, repertoire, annotations, split["train"], args.n_uniform, args.seed)
     mean_bd = repertoire.bds[split["train"]].mean(axis=0)
     rng = np.random.default_rng(args.seed + 11)
-    perm = rng.permutation(len(cases_i))
+    cases_abl = cases_i[: args.n_ablation] if args.n_ablation else cases_i  # the ablations' cases
+    perm = rng.permutation(len(cases_abl))
     swapped = np.roll(perm, 1)[np.argsort(perm)]  # a derangement: case k gets case swapped[k]'s prompt
     from langqd.evaluate import EvalCase
 
     cases_swap = [
-        EvalCase(cases_i[int(j)].prompt, c.target_bd, case_id=c.case_id, style=c.style)
-        for c, j in zip(cases_i, swapped, strict=True)
+        EvalCase(cases_abl[int(j)].prompt, c.target_bd, case_id=c.case_id, style=c.style)
+        for c, j in zip(cases_abl, swapped, strict=True)
     ]
     sets["i_test"] = (policy, cases_i)
     sets["ii_heldout_wording"] = (policy, cases_ii)
     sets["iii_uniform"] = (policy, cases_iii)
     sets["iii_uniform_retrieval"] = (RetrievalPolicy(repertoire.select(split["train"])), cases_iii)
     sets["i_retrieval"] = (RetrievalPolicy(repertoire.select(split["train"])), cases_i)
-    sets["ablation_empty_prompt"] = (_Ablated(policy, prompt=""), cases_i)
+    sets["ablation_empty_prompt"] = (_Ablated(policy, prompt=""), cases_abl)
     sets["ablation_swapped_prompt"] = (policy, cases_swap)
-    sets["ablation_no_bd"] = (_Ablated(policy, bd=mean_bd), cases_i)
+    sets["ablation_no_bd"] = (_Ablated(policy, bd=mean_bd), cases_abl)
     results: dict[str, Any] = {}
     path = out / "evaluate" / "results_partial.json"
     if path.exists():
@@ -285,7 +286,7 @@ def stage_evaluate(out: Path, args: argparse.Namespace) -> dict[str, Any]:
         start = time.perf_counter()
         n_roll = 1 if "retrieval" in name else args.n_rollouts
         deployment = deploy(pol, cases, n_rollouts=n_roll, seed=args.seed, batch_size=args.deploy_batch, progress=True)
-        judged = cases_i if name == "ablation_swapped_prompt" else cases  # judge against the original prompt
+        judged = cases_abl if name == "ablation_swapped_prompt" else cases  # judge against the original prompt
         scores = _judge(judged, deployment)
         summary = deployment.summary().to_json_dict()
         results[name] = {
@@ -384,7 +385,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--window", type=int, default=64, help="0: whole episode")
     parser.add_argument("--codec", choices=["per_dim", "joint"], default="per_dim")
     parser.add_argument("--joint-bins", type=int, default=16)
-    parser.add_argument("--max-steps", type=int, default=6000)
+    parser.add_argument("--max-steps", type=int, default=5000)
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--start-fraction", type=float, default=0.5, help="crops that start at step 0")
@@ -393,6 +394,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--n-rollouts", type=int, default=5)
     parser.add_argument("--n-cases", type=int, default=0, help="0: all test rows")
     parser.add_argument("--n-uniform", type=int, default=300)
+    parser.add_argument("--n-ablation", type=int, default=300, help="test cases of the ablations (0: all)")
     parser.add_argument("--deploy-batch", type=int, default=1500)
     parser.add_argument("--threads", type=int, default=0, help="torch threads for training and deployment (0: default)")
     args = parser.parse_args(argv)
