@@ -6,10 +6,10 @@ import json
 import shutil
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
-import tomllib
 
 from langqd.cli import COMMANDS, build_parser, main
 from langqd.pipeline import STAGES, RepertoireStageConfig, read_manifest

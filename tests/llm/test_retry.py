@@ -3,7 +3,7 @@ from __future__ import annotations
 import asyncio
 import random
 from collections.abc import Callable
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 from email.utils import format_datetime
 
 import pytest
@@ -212,10 +212,10 @@ def test_parse_retry_after() -> None:
     assert parse_retry_after("soon") is None
     assert parse_retry_after("7", milliseconds="250") == 0.25
     assert parse_retry_after("7", milliseconds="bad") == 7.0
-    now = datetime(2024, 5, 1, 12, 0, 0, tzinfo=timezone.utc)
+    now = datetime(2024, 5, 1, 12, 0, 0, tzinfo=UTC)
     date = format_datetime(now + timedelta(seconds=42), usegmt=True)
     assert parse_retry_after(date, now=now) == 42.0
     past = format_datetime(now - timedelta(seconds=42), usegmt=True)
     assert parse_retry_after(past, now=now) == 0.0
-    live = parse_retry_after(format_datetime(datetime.now(timezone.utc) + timedelta(seconds=30), usegmt=True))
+    live = parse_retry_after(format_datetime(datetime.now(UTC) + timedelta(seconds=30), usegmt=True))
     assert live is not None and 25 <= live <= 30

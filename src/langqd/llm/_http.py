@@ -39,7 +39,7 @@ from langqd.llm._records import Completion, CompletionRequest
 from langqd.llm._retry import RetryPolicy, aretry_call, parse_retry_after, retry_call
 
 if TYPE_CHECKING:
-    from typing_extensions import Self
+    from typing import Self
 
 __all__ = ["DEFAULT_OLLAMA_TIMEOUT", "DEFAULT_TIMEOUT", "OllamaBackend", "OpenAICompatibleBackend"]
 

@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any, ClassVar, Literal
+from typing import Any, ClassVar, Literal, Self
 
 from pydantic import Field, ValidationError, model_validator
-from typing_extensions import Self
 
 from langqd.envs import paper_layout
 from langqd.llm import STYLES, DescribeConfig, describe

@@ -15,7 +15,7 @@ from langqd.qd._config import MapElitesConfig
 from langqd.qd._protocol import _AskTellBase, _Columns, grid_cells
 
 if TYPE_CHECKING:
-    from typing_extensions import Self
+    from typing import Self
 
 __all__ = ["MapElites"]
 

@@ -14,7 +14,7 @@ from langqd.qd._config import NoveltySearchConfig
 from langqd.qd._protocol import _AskTellBase, _Columns, grid_fill
 
 if TYPE_CHECKING:
-    from typing_extensions import Self
+    from typing import Self
 
 __all__ = ["NoveltySearch"]
 

@@ -24,7 +24,7 @@ from langqd.qd._novelty import novelty
 from langqd.qd._operators import polynomial_bounded_mutation, uniform_genomes
 
 if TYPE_CHECKING:
-    from typing_extensions import Self
+    from typing import Self
 
     from langqd.qd._repertoire import Repertoire
 
