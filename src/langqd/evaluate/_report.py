@@ -10,7 +10,6 @@ when matplotlib, the ``plot`` extra, is installed).
 
 from __future__ import annotations
 
-import io
 import math
 import os
 from collections.abc import Mapping, Sequence
@@ -21,7 +20,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from langqd import __version__
-from langqd._core._io import atomic_write_bytes, atomic_write_json, atomic_write_text
+from langqd._core._io import atomic_write_json, atomic_write_png, atomic_write_text
 from langqd.errors import InputError
 from langqd.evaluate._deploy import BDErrorSummary, Deployment
 
@@ -366,14 +365,7 @@ def _markdown(report: EvalReport, *, worst: int) -> str:
 
 def _png(fig: Any, path: Path) -> Path:
     """Save a matplotlib figure as PNG atomically and close it."""
-    import matplotlib.pyplot as plt
-
-    buffer = io.BytesIO()
-    try:
-        fig.savefig(buffer, format="png", dpi=120, bbox_inches="tight")
-    finally:
-        plt.close(fig)
-    return atomic_write_bytes(path, buffer.getvalue())
+    return atomic_write_png(path, fig, dpi=120)
 
 
 def write_report(report: EvalReport, out_dir: str | os.PathLike[str], *, figures: bool = True) -> dict[str, Path]:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import io
 import logging
 import math
 import os
@@ -13,7 +12,7 @@ from typing import Any, ClassVar
 import numpy as np
 from pydantic import Field
 
-from langqd._core._io import atomic_write_bytes, atomic_write_json, atomic_write_text, read_json
+from langqd._core._io import atomic_write_json, atomic_write_png, atomic_write_text, read_json
 from langqd._core._jsonl import read_jsonl
 from langqd.envs import paper_layout
 from langqd.errors import ConfigError
@@ -61,15 +60,7 @@ def _has_matplotlib() -> bool:
 
 
 def _png(fig: Any, path: Path) -> str:
-    import matplotlib.pyplot as plt
-
-    buffer = io.BytesIO()
-    try:
-        fig.savefig(buffer, format="png", dpi=110, bbox_inches="tight")
-    finally:
-        plt.close(fig)
-    atomic_write_bytes(path, buffer.getvalue())
-    return path.name
+    return atomic_write_png(path, fig, dpi=110).name
 
 
 def _upstream(directory: Path, stage: str) -> Manifest | None:
