@@ -233,7 +233,7 @@ def stage_evaluate(out: Path, args: argparse.Namespace) -> dict[str, Any]:
     import torch
 
     from langqd.evaluate import RetrievalPolicy, cases_from_split, deploy
-    from langqd.model import NORMALISATION, TransformerPolicy, load_checkpoint
+    from langqd.model import TransformerPolicy, load_checkpoint
 
     repertoire, descriptions, split = _load_data(out)
     data = out / "data"
@@ -241,17 +241,9 @@ def stage_evaluate(out: Path, args: argparse.Namespace) -> dict[str, Any]:
     ann_path = data / "annotations.jsonl"
     annotations = [Annotation.from_dict(json.loads(line)) for line in ann_path.read_text().splitlines() if line]
     (out / "evaluate").mkdir(parents=True, exist_ok=True)
-    model, tokenizer, codec, meta = load_checkpoint(out / "train" / "best")
+    loaded = load_checkpoint(out / "train" / "best")
     torch.set_num_threads(args.threads or torch.get_num_threads())
-    policy = TransformerPolicy(
-        model,
-        tokenizer,
-        codec,
-        sampling=args.sampling,
-        seed=args.seed,
-        overflow="truncate",
-        normalisation=meta.normalisation or NORMALISATION,
-    )
+    policy = TransformerPolicy.from_checkpoint(loaded, sampling=args.sampling, seed=args.seed, overflow="truncate")
     test = split["test"][: args.n_cases] if args.n_cases else split["test"]
     sets: dict[str, tuple[Any, Any]] = {}
     cases_i = list(cases_from_split(repertoire, descriptions, test))

@@ -68,7 +68,7 @@ def generate(
     from langqd.annotate import Annotator
     from langqd.envs import paper_layout
     from langqd.evaluate import EvalCase, EventJudge, deploy
-    from langqd.model import NORMALISATION, TransformerPolicy, load_checkpoint, load_pretrained
+    from langqd.model import TransformerPolicy, load_checkpoint, load_pretrained
 
     if not isinstance(prompt, str) or not prompt.strip():
         raise InputError(f"the prompt must be a non-empty string, got {prompt!r}")
@@ -78,16 +78,7 @@ def generate(
     if isinstance(rollouts, bool) or not isinstance(rollouts, int) or rollouts < 1:
         raise InputError(f"rollouts must be a positive int, got {rollouts!r}")
     loaded = load_checkpoint(checkpoint) if checkpoint is not None else load_pretrained(pretrained)
-    model, tokenizer, codec, meta = loaded
-    policy = TransformerPolicy(
-        model.eval(),
-        tokenizer,
-        codec,
-        sampling=sampling,  # type: ignore[arg-type]  # validated by the policy
-        seed=seed,
-        overflow="truncate",
-        normalisation=meta.normalisation or NORMALISATION,
-    )
+    policy = TransformerPolicy.from_checkpoint(loaded, sampling=sampling, seed=seed, overflow="truncate")
     layout = paper_layout()
     case = EvalCase(prompt, xy, case_id="prompt")
     deployment = deploy(policy, [case], n_rollouts=rollouts, seed=seed, layout=layout, progress=False)

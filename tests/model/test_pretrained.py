@@ -38,3 +38,12 @@ def test_the_pretrained_policy_rolls_out_reproducibly() -> None:
 def test_an_unknown_name_is_a_clear_error() -> None:
     with pytest.raises(ConfigError, match="available"):
         load_pretrained("no-such-model")
+
+
+def test_from_checkpoint_uses_the_input_scaling_the_checkpoint_was_trained_with() -> None:
+    from langqd.model import TransformerPolicy
+
+    loaded = load_pretrained("paper-maze")
+    policy = TransformerPolicy.from_checkpoint(loaded, sampling="argmax", seed=2)
+    assert policy.normalisation == loaded.meta.normalisation
+    assert policy.sampling == "argmax" and policy.model is loaded.model

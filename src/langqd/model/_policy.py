@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Sequence
-from typing import Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -25,6 +25,9 @@ from langqd.model._action_codec import KMeansActionCodec
 from langqd.model._dataset import NORMALISATION, Normalisation, normalise_bd, normalise_obs
 from langqd.model._tokenizer import TextTokenizer
 from langqd.model._transformer import KVCache, LanguageBDTransformer
+
+if TYPE_CHECKING:
+    from langqd.model._checkpoint import LoadedCheckpoint
 
 __all__ = ["ConditionedPolicy", "Sampling", "TransformerPolicy"]
 
@@ -135,6 +138,19 @@ class TransformerPolicy:
             torch.from_numpy(np.ascontiguousarray(ids)).to(self.device),
             torch.from_numpy(np.ascontiguousarray(mask)).to(self.device),
         )
+
+    @classmethod
+    def from_checkpoint(cls, checkpoint: LoadedCheckpoint, **options: Any) -> TransformerPolicy:
+        """The policy of a loaded checkpoint, with the input scaling it was trained with.
+
+        ``checkpoint`` is :func:`~langqd.model.load_checkpoint`'s (or
+        :func:`~langqd.model.load_pretrained`'s) result; ``options`` are the constructor's
+        keywords (``sampling``, ``seed``, ``overflow``, ...). ``normalisation`` defaults to the
+        checkpoint's, or :data:`NORMALISATION` when it was saved without one.
+        """
+        model, tokenizer, codec, meta = checkpoint
+        options.setdefault("normalisation", meta.normalisation or NORMALISATION)
+        return cls(model, tokenizer, codec, **options)
 
     def condition(
         self, prompts: Sequence[str], target_bds: npt.ArrayLike, *, seed: int | None = None

@@ -14,7 +14,6 @@ from typing import Any
 
 from langqd.errors import ConfigError
 from langqd.model._checkpoint import LoadedCheckpoint, load_checkpoint
-from langqd.model._dataset import NORMALISATION
 from langqd.model._policy import TransformerPolicy
 
 __all__ = ["available_pretrained", "load_pretrained", "pretrained_path", "pretrained_policy"]
@@ -58,6 +57,4 @@ def pretrained_policy(name: str = "paper-maze", **policy_options: Any) -> Transf
 
     ``policy_options`` go to the policy (``sampling``, ``temperature``, ``seed``, ``overflow``, ...).
     """
-    model, tokenizer, codec, meta = load_pretrained(name)
-    policy_options.setdefault("normalisation", meta.normalisation or NORMALISATION)
-    return TransformerPolicy(model, tokenizer, codec, **policy_options)
+    return TransformerPolicy.from_checkpoint(load_pretrained(name), **policy_options)

@@ -89,19 +89,14 @@ def _policy(
         loaded = load_pretrained(config.pretrained)
     else:
         loaded = load_checkpoint(checkpoint_dir(train_dir, config.checkpoint))
-    normalisation = loaded.meta.normalisation
-    extra: dict[str, Any] = {} if normalisation is None else {"normalisation": normalisation}
-    return TransformerPolicy(
-        loaded.model,
-        loaded.tokenizer,
-        loaded.codec,
+    return TransformerPolicy.from_checkpoint(
+        loaded,
         sampling=config.sampling,
         temperature=config.temperature,
         top_p=config.top_p,
         device=config.device,
         seed=seed,
         overflow="truncate",
-        **extra,
     )
 
 
