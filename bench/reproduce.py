@@ -105,8 +105,6 @@ def _load_data(out: Path) -> tuple[Repertoire, list[Any], dict[str, np.ndarray]]
 
 def stage_train(out: Path, args: argparse.Namespace) -> None:
     """Tokenizer + codec on the training rows, then the model trained for ``args.max_steps`` steps."""
-    import torch
-
     from langqd.model import (
         DescribedDataset,
         KMeansActionCodec,
@@ -161,7 +159,6 @@ def stage_train(out: Path, args: argparse.Namespace) -> None:
     result = Trainer(config).fit(model, train, val, train_dir, tokenizer=tokenizer, codec=codec, progress=True)
     seconds = time.perf_counter() - start
     _log(f"train: done in {seconds:.0f} s, best val {result.best_val_loss:.4f} at step {result.best_step}")
-    del torch
 
 
 class _Ablated:
@@ -216,14 +213,15 @@ def _uniform_cases(
     return cases
 
 
-def _judge(cases: Any, deployment: Any) -> np.ndarray:
+def _judge(cases: Any, trajectories: Any) -> np.ndarray:
+    """Event-judge score of each trajectory against its case's prompt."""
     from langqd.evaluate import EventJudge
 
     annotator = Annotator(layout=LAYOUT)
     judge = EventJudge(LAYOUT)
     scores = [
-        judge.judge(case.prompt, annotator.annotate(best.trajectory)).score
-        for case, best in zip(cases, deployment.best(), strict=True)
+        judge.judge(case.prompt, annotator.annotate(trajectory)).score
+        for case, trajectory in zip(cases, trajectories, strict=True)
     ]
     return np.asarray(scores, dtype=np.float64)
 
@@ -279,7 +277,7 @@ def stage_evaluate(out: Path, args: argparse.Namespace) -> dict[str, Any]:
         n_roll = 1 if "retrieval" in name else args.n_rollouts
         deployment = deploy(pol, cases, n_rollouts=n_roll, seed=args.seed, batch_size=args.deploy_batch, progress=True)
         judged = cases_abl if name == "ablation_swapped_prompt" else cases  # judge against the original prompt
-        scores = _judge(judged, deployment)
+        scores = _judge(judged, [best.trajectory for best in deployment.best()])
         summary = deployment.summary().to_json_dict()
         results[name] = {
             **summary,
@@ -292,12 +290,7 @@ def stage_evaluate(out: Path, args: argparse.Namespace) -> dict[str, Any]:
         atomic_write_json(path, results)
     # the ceiling: the event-judge score of the reference trajectories themselves
     if "reference_event" not in results:
-        annotator, judge_scores = Annotator(layout=LAYOUT), []
-        from langqd.evaluate import EventJudge
-
-        judge = EventJudge(LAYOUT)
-        for c in cases_i:
-            judge_scores.append(judge.judge(c.prompt, annotator.annotate(c.reference)).score)
+        judge_scores = _judge(cases_i, [c.reference for c in cases_i])
         results["reference_event"] = {"event_median": float(np.nanmedian(judge_scores))}
         atomic_write_json(path, results)
     return results
