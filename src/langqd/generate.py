@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from langqd._core._io import atomic_write_json, atomic_write_png
+from langqd._core._io import atomic_write_json
 from langqd.errors import InputError
 
 __all__ = ["GenerateResult", "generate"]
@@ -92,13 +92,13 @@ def generate(
             import matplotlib
 
             matplotlib.use("Agg")
-            from langqd.evaluate.plots import plot_gallery
+            from langqd.evaluate.plots import plot_gallery, save_png
         except ImportError:
             png = None
         else:
             fig = plot_gallery(layout, list(deployment.rollouts[0]), ncols=min(rollouts, 5), max_items=None)
             fig.suptitle(f"best rollout {int(deployment.best_index[0]) + 1}: event-judge score {judgement.score:.2f}")
-            png = atomic_write_png(directory / "generate.png", fig, dpi=110, tight=False)
+            png = save_png(fig, directory / "generate.png", dpi=110, tight=False)
     final = best.trajectory.positions[-1]
     result = GenerateResult(
         prompt=prompt,

@@ -33,18 +33,6 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
     return target
 
 
-def atomic_write_png(path: str | os.PathLike[str], fig: Any, *, dpi: int, tight: bool = True) -> Path:
-    """Save a matplotlib figure as PNG atomically, then close it (closed even when saving fails)."""
-    import matplotlib.pyplot as plt
-
-    buffer = io.BytesIO()
-    try:
-        fig.savefig(buffer, format="png", dpi=dpi, bbox_inches="tight" if tight else None)
-    finally:
-        plt.close(fig)
-    return atomic_write_bytes(path, buffer.getvalue())
-
-
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
     """Write UTF-8 text atomically."""
     return atomic_write_bytes(path, text.encode("utf-8"))

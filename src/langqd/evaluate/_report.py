@@ -20,7 +20,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from langqd import __version__
-from langqd._core._io import atomic_write_json, atomic_write_png, atomic_write_text
+from langqd._core._io import atomic_write_json, atomic_write_text
 from langqd.errors import InputError
 from langqd.evaluate._deploy import BDErrorSummary, Deployment
 
@@ -365,7 +365,9 @@ def _markdown(report: EvalReport, *, worst: int) -> str:
 
 def _png(fig: Any, path: Path) -> Path:
     """Save a matplotlib figure as PNG atomically and close it."""
-    return atomic_write_png(path, fig, dpi=120)
+    from langqd.evaluate.plots import save_png
+
+    return save_png(fig, path, dpi=120)
 
 
 def write_report(report: EvalReport, out_dir: str | os.PathLike[str], *, figures: bool = True) -> dict[str, Path]:

@@ -13,12 +13,16 @@ only when a function here is called.
 
 from __future__ import annotations
 
+import io
+import os
 import textwrap
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
+from langqd._core._io import atomic_write_bytes
 from langqd._core._types import Float64Array, FloatArray
 from langqd.envs import MazeLayout, Trajectory
 from langqd.envs.plots import plot_layout
@@ -29,7 +33,15 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-__all__ = ["ScoresLike", "calibration_curve", "plot_bd_errors", "plot_calibration", "plot_gallery", "plot_judge_scores"]
+__all__ = [
+    "ScoresLike",
+    "calibration_curve",
+    "plot_bd_errors",
+    "plot_calibration",
+    "plot_gallery",
+    "plot_judge_scores",
+    "save_png",
+]
 
 #: The judge's score levels 0.0, 0.1, ..., 1.0.
 _LEVELS = np.round(np.linspace(0.0, 1.0, 11), 1)
@@ -48,6 +60,20 @@ def _pyplot() -> Any:
             "(or call write_report(..., figures=False))"
         ) from err
     return plt
+
+
+def save_png(fig: Figure, path: str | os.PathLike[str], *, dpi: int = 120, tight: bool = True) -> Path:
+    """Save ``fig`` as a PNG atomically (temp file + rename) and close it, even when saving fails.
+
+    ``tight`` crops to the drawn content (``bbox_inches="tight"``). Returns the path.
+    """
+    plt = _pyplot()
+    buffer = io.BytesIO()
+    try:
+        fig.savefig(buffer, format="png", dpi=dpi, bbox_inches="tight" if tight else None)
+    finally:
+        plt.close(fig)
+    return atomic_write_bytes(path, buffer.getvalue())
 
 
 def _new_axes(ax: Axes | None, figsize: tuple[float, float] = (6.0, 4.0)) -> tuple[Figure, Axes]:

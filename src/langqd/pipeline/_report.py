@@ -12,7 +12,7 @@ from typing import Any, ClassVar
 import numpy as np
 from pydantic import Field
 
-from langqd._core._io import atomic_write_json, atomic_write_png, atomic_write_text, read_json
+from langqd._core._io import atomic_write_json, atomic_write_text, read_json
 from langqd._core._jsonl import read_jsonl
 from langqd.envs import paper_layout
 from langqd.errors import ConfigError
@@ -60,7 +60,9 @@ def _has_matplotlib() -> bool:
 
 
 def _png(fig: Any, path: Path) -> str:
-    return atomic_write_png(path, fig, dpi=110).name
+    from langqd.evaluate.plots import save_png
+
+    return save_png(fig, path, dpi=110).name
 
 
 def _upstream(directory: Path, stage: str) -> Manifest | None:
