@@ -16,7 +16,8 @@ Stages, each cached in its own folder of ``--out`` (rerun the command to resume)
    budgeted as optimiser steps.
 3. ``evaluate``: test sets (i) test split, (ii) held-out wording, (iii) 300 uniform reachable
    targets with generated prompts, plus ablations (empty prompt, swapped prompt, BD removed);
-   5 rollouts per case, best by BD error; event judge; retrieval baseline on (iii).
+   5 rollouts per case, best by BD error; event judge; retrieval baseline on (i) and (iii);
+   random training elites on (i), the floor a policy that ignores its conditioning reaches.
 
 Results land in ``<out>/results.json`` and ``<out>/results.md`` (copied into docs/results.md
 by hand after a run).
@@ -136,6 +137,10 @@ def stage_train(out: Path, args: argparse.Namespace) -> None:
     overrides: dict[str, Any] = {"head_bins": codec.n_bins, "window": window}
     if args.n_embd:
         overrides["n_embd"] = args.n_embd
+    if args.no_action_inputs:
+        overrides["action_inputs"] = False
+    if args.bd_frequencies:
+        overrides["bd_frequencies"] = args.bd_frequencies
     preset = TransformerConfig.cpu if args.preset == "cpu" else TransformerConfig.paper
     if args.preset == "paper":
         overrides["dropout"] = 0.0
@@ -230,7 +235,7 @@ def stage_evaluate(out: Path, args: argparse.Namespace) -> dict[str, Any]:
     """Deploy the trained policy on the test sets and ablations; BD errors and event-judge scores."""
     import torch
 
-    from langqd.evaluate import RetrievalPolicy, cases_from_split, deploy
+    from langqd.evaluate import RandomElitePolicy, RetrievalPolicy, cases_from_split, deploy
     from langqd.model import TransformerPolicy, load_checkpoint
 
     repertoire, descriptions, split = _load_data(out)
@@ -263,6 +268,7 @@ def stage_evaluate(out: Path, args: argparse.Namespace) -> dict[str, Any]:
     sets["iii_uniform"] = (policy, cases_iii)
     sets["iii_uniform_retrieval"] = (RetrievalPolicy(repertoire.select(split["train"])), cases_iii)
     sets["i_retrieval"] = (RetrievalPolicy(repertoire.select(split["train"])), cases_i)
+    sets["i_random_elite"] = (RandomElitePolicy(repertoire.select(split["train"]), args.seed), cases_i)
     sets["ablation_empty_prompt"] = (_Ablated(policy, prompt=""), cases_abl)
     sets["ablation_swapped_prompt"] = (policy, cases_swap)
     sets["ablation_no_bd"] = (_Ablated(policy, bd=mean_bd), cases_abl)
@@ -328,6 +334,7 @@ _LABELS = {
     "iii_uniform": "(iii) uniform targets",
     "iii_uniform_retrieval": "(iii) retrieval baseline",
     "i_retrieval": "(i) retrieval baseline",
+    "i_random_elite": "(i) random elites (the floor)",
     "ablation_empty_prompt": "(i) prompt removed",
     "ablation_swapped_prompt": "(i) prompt swapped",
     "ablation_no_bd": "(i) BD removed",
@@ -368,6 +375,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--preset", choices=["cpu", "paper"], default="cpu")
     parser.add_argument("--n-embd", type=int, default=0)
     parser.add_argument("--window", type=int, default=64, help="0: whole episode")
+    parser.add_argument("--no-action-inputs", action="store_true", help="zero the action tokens (no copycat)")
+    parser.add_argument("--bd-frequencies", type=int, default=0, help="Fourier octaves of the target BD")
     parser.add_argument("--codec", choices=["per_dim", "joint"], default="per_dim")
     parser.add_argument("--joint-bins", type=int, default=16)
     parser.add_argument("--max-steps", type=int, default=5000)

@@ -1,4 +1,4 @@
-"""Tests of deploy, Deployment and the two baselines on a small random repertoire (50-step episodes)."""
+"""Tests of deploy, Deployment and the baselines on a small random repertoire (50-step episodes)."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from langqd.evaluate import (
     Deployment,
     EvalCase,
     GenerativePolicy,
+    RandomElitePolicy,
     RandomMLPPolicy,
     RetrievalPolicy,
     RolloutResult,
@@ -152,6 +153,28 @@ def test_deploy_errors(repertoire: Repertoire, cases: tuple[EvalCase, ...]) -> N
         deploy(policy, cases, batch_size=0, config=CONFIG, progress=False)
     with pytest.raises(InputError, match=r"not a langqd\.envs\.Policy"):
         deploy(_NotAPolicy(), cases[:1], config=CONFIG, progress=False)  # type: ignore[arg-type]
+
+
+def test_random_elite_replays_repertoire_entries(repertoire: Repertoire, cases: tuple[EvalCase, ...]) -> None:
+    assert isinstance(RandomElitePolicy(repertoire), GenerativePolicy)
+    dep = deploy(RandomElitePolicy(repertoire), cases, n_rollouts=3, seed=4, config=CONFIG, progress=False)
+    assert dep.seeded
+    finals = dep.poses[:, :, -1, :2].reshape(-1, 2)
+    stored = repertoire.poses[:, -1, :2]
+    # every rollout ends exactly where some elite ends, whatever its case asked for
+    gaps = np.linalg.norm(finals[:, None, :] - stored[None, :, :], axis=-1).min(axis=1)
+    np.testing.assert_allclose(gaps, 0.0, atol=1e-9)
+    again = deploy(RandomElitePolicy(repertoire), cases, n_rollouts=3, seed=4, config=CONFIG, progress=False)
+    np.testing.assert_array_equal(dep.poses, again.poses)  # same seed, same draws
+    other = deploy(RandomElitePolicy(repertoire), cases, n_rollouts=3, seed=5, config=CONFIG, progress=False)
+    assert not np.array_equal(dep.poses, other.poses)
+    a = RandomElitePolicy(repertoire).condition(["a", "b"], np.zeros((2, 2)), seed=3)
+    b = RandomElitePolicy(repertoire, 9).condition(["c", "d"], np.ones((2, 2)), seed=3)
+    np.testing.assert_array_equal(a.weights[0], b.weights[0])  # the prompt and target are ignored
+    with pytest.raises(InputError, match="Repertoire"):
+        RandomElitePolicy("nope")  # type: ignore[arg-type]
+    with pytest.raises(InputError, match="non-empty"):
+        RandomElitePolicy(repertoire.select([]))
 
 
 def test_baseline_argument_errors(repertoire: Repertoire) -> None:

@@ -177,3 +177,22 @@ def test_save_tensors_copies_shared_and_strided_tensors(tmp_path: Path) -> None:
     sha = save_tensors(tmp_path / "t.safetensors", {"a": base, "b": base, "c": base.t()})
     back = load_tensors(tmp_path / "t.safetensors", sha256=sha)
     assert torch.equal(back["a"], base) and torch.equal(back["c"], base.t())
+
+
+def test_checkpoints_from_before_the_conditioning_options_load_with_the_papers_choices(parts: Any, saved: Path) -> None:
+    # a manifest written before action_inputs / bd_frequencies existed has neither field
+    manifest = json.loads((saved / "checkpoint.json").read_text())
+    config = {k: v for k, v in manifest["model_config"].items() if k not in ("action_inputs", "bd_frequencies")}
+    _rewrite_manifest(saved, model_config=config)
+    back = load_checkpoint(saved).model
+    assert back.config.action_inputs is True and back.config.bd_frequencies == 0
+    assert back.config == parts[0].config
+
+
+def test_conditioning_options_round_trip(parts: Any, tmp_path: Path) -> None:
+    _, tok, codec, train = parts
+    config = parts[0].config.model_copy(update={"action_inputs": False, "bd_frequencies": 4})
+    model = LanguageBDTransformer(config, seed=1)
+    back = load_checkpoint(save_checkpoint(tmp_path / "c", model, tok, codec, normalisation=train.normalisation))
+    assert back.model.config.action_inputs is False and back.model.config.bd_frequencies == 4
+    assert back.model.bd_embedding.fc1.in_features == 2 * 9

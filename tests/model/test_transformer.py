@@ -296,3 +296,45 @@ def test_step_checks_its_arguments() -> None:
     model.step(cache, data["bd"], data["obs"][:, 0], None, 0)
     with pytest.raises(InputError, match="prev_action"):
         model.step(cache, data["bd"], data["obs"][:, 1], None, 1)
+
+
+# -- conditioning options -------------------------------------------------------------------------
+def test_without_action_inputs_no_output_depends_on_past_actions() -> None:
+    data = batch(steps=8, seed=6)
+    other = {**data, "actions": -data["actions"]}
+    blind = loud(LanguageBDTransformer(tiny(action_inputs=False)), seed=7)
+    assert max_diff(run(blind, data), run(blind, other)) == 0.0
+    seeing = loud(LanguageBDTransformer(tiny()), seed=7)  # the paper: the same weights do read them
+    assert max_diff(run(seeing, data), run(seeing, other)) > 1e-3
+    # the KV cache zeroes them the same way: its steps equal the blind full forward
+    outs, _ = roll_with_cache(blind, other, True)
+    full = run(blind, data)
+    for t, out in enumerate(outs):
+        assert float((out.logits[0] - full.logits[0][:, t]).abs().max()) <= 1e-5
+
+
+def test_bd_fourier_features_keep_weight_names_and_see_fine_bd_differences() -> None:
+    plain, fourier = tiny(), tiny(bd_frequencies=6)
+    model = loud(LanguageBDTransformer(fourier), seed=8)
+    names = set(LanguageBDTransformer(plain).state_dict())
+    assert set(model.state_dict()) == names  # the frequencies are a fixed buffer, not saved
+    assert model.bd_embedding.fc1.in_features == 2 * (1 + 2 * 6)
+    bd = torch.tensor([[0.30, 0.70]])
+    shifted = bd + torch.tensor([[1.0 / 64, 0.0]])
+    with torch.inference_mode():
+        raw = model.bd_embedding(bd)
+        near = model.bd_embedding(shifted)
+        # the highest octave turns a 1/64 shift into a quarter period: features move by O(1)
+        waves = lambda b: torch.sin(b[..., None] * torch.pi * 2.0 ** torch.arange(6))  # noqa: E731
+        assert float((waves(shifted) - waves(bd)).abs().max()) > 0.5
+    assert float((near - raw).abs().max()) > 0.0
+    outs, _ = roll_with_cache(model, batch(steps=5, seed=9), True)
+    full = run(model, batch(steps=5, seed=9))
+    for t, out in enumerate(outs):
+        assert float((out.logits[0] - full.logits[0][:, t]).abs().max()) <= 1e-5
+
+
+@pytest.mark.parametrize("bad", [{"bd_frequencies": -1}, {"bd_frequencies": 17}])
+def test_bd_frequencies_are_bounded(bad: dict[str, Any]) -> None:
+    with pytest.raises(ValidationError, match="bd_frequencies"):
+        tiny(**bad)

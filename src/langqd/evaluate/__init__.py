@@ -5,7 +5,8 @@
 * :func:`bd_error`: distance to the target as a fraction of the maze diagonal.
 * :class:`GenerativePolicy`, :func:`deploy`, :class:`Deployment`, :class:`RolloutResult`,
   :class:`BDErrorSummary`: every case x rollout in one batched simulator, best of n kept;
-  :class:`RetrievalPolicy` and :class:`RandomMLPPolicy` are prompt-blind baselines.
+  :class:`RetrievalPolicy`, :class:`RandomElitePolicy` and :class:`RandomMLPPolicy` are prompt-blind
+  baselines.
 * :func:`build_report`, :func:`write_report`, :class:`EvalReport` (:class:`JudgeSummary`,
   :class:`StyleSummary`, :class:`CaseRow`): headline tables as JSON and Markdown.
 * :class:`ScoringSession`, :func:`serve_scoring`, :func:`read_scores`, :class:`HumanScores`: human
@@ -34,6 +35,7 @@ from langqd.evaluate._deploy import (
     BDErrorSummary,
     Deployment,
     GenerativePolicy,
+    RandomElitePolicy,
     RandomMLPPolicy,
     RetrievalPolicy,
     RolloutResult,
@@ -96,6 +98,7 @@ __all__ = [
     "PathJudge",
     "PathScores",
     "Place",
+    "RandomElitePolicy",
     "RandomMLPPolicy",
     "RetrievalPolicy",
     "RolloutResult",

@@ -34,6 +34,7 @@ __all__ = [
     "BDErrorSummary",
     "Deployment",
     "GenerativePolicy",
+    "RandomElitePolicy",
     "RandomMLPPolicy",
     "RetrievalPolicy",
     "RolloutResult",
@@ -431,6 +432,42 @@ class RetrievalPolicy:
 
     def __repr__(self) -> str:
         return f"RetrievalPolicy(elites={len(self.repertoire)})"
+
+
+class RandomElitePolicy:
+    """Baseline: replay a random repertoire elite per robot, ignoring the prompt and the target.
+
+    It is the floor a conditioned policy must beat: a generator that only learned what the
+    repertoire's behaviours look like, without reading its conditioning, reaches the BD errors
+    of random elites (best of n rollouts: the nearest of n random final positions). ``condition``
+    accepts a ``seed`` (which :func:`deploy` passes per batch); without one it draws from the
+    generator seeded by ``seed`` at construction.
+    """
+
+    def __init__(
+        self,
+        repertoire: Repertoire,
+        seed: int | np.random.Generator | None = 0,
+        *,
+        round_actions: bool = True,
+    ) -> None:
+        if not isinstance(repertoire, Repertoire):
+            raise InputError(f"RandomElitePolicy needs a langqd.qd.Repertoire, got {type(repertoire).__name__}")
+        if len(repertoire) == 0:
+            raise InputError("RandomElitePolicy needs a non-empty repertoire")
+        self.repertoire = repertoire
+        self.round_actions = bool(round_actions)
+        self._rng = as_generator(seed)
+
+    def condition(self, prompts: Sequence[str], target_bds: FloatArray, *, seed: int | None = None) -> MLPPolicy:
+        """An MLPPolicy replaying B elites drawn uniformly with replacement (prompts and targets ignored)."""
+        bds = _check_batch(prompts, target_bds)
+        rng = self._rng if seed is None else as_generator(seed)
+        rows = rng.integers(0, len(self.repertoire), size=len(bds))
+        return MLPPolicy(self.repertoire.genomes[rows], self.repertoire.layer_sizes, self.round_actions)
+
+    def __repr__(self) -> str:
+        return f"RandomElitePolicy(elites={len(self.repertoire)})"
 
 
 class RandomMLPPolicy:

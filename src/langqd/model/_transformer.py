@@ -53,6 +53,16 @@ class TransformerConfig(BaseModel):
     cache of constant size that is *exactly* the banded model; ``None`` attends to the whole
     past (the paper: all 400 steps fit in the context).
 
+    ``action_inputs=False`` feeds every action token a zero value (the token and its timestep
+    embedding stay): the policy then cannot copy its own past actions, the "copycat" shortcut
+    by which a policy imitating deterministic controllers learns to continue whichever
+    controller its history identifies instead of reading its conditioning. The paper feeds the
+    actions (``True``).
+
+    ``bd_frequencies=F > 0`` appends Fourier features ``sin(2^k pi b), cos(2^k pi b)`` for
+    ``k < F`` to each normalised BD coordinate before the BD's MLP, which otherwise sees two
+    numbers in [0, 1] and learns only smooth functions of them (spectral bias); 0 is the paper.
+
     ``text_mask=True`` hides the padding of shorter texts from attention, so an output does not
     depend on how much padding its batch needed. ``text_mask=False`` is the original's parity
     mode: the text is padded (by the caller) to ``max_text`` tokens and every position,
@@ -76,6 +86,8 @@ class TransformerConfig(BaseModel):
         min_length=1,
         description="clusters per classification head: one head per action dimension, or one joint head",
     )
+    action_inputs: bool = Field(True, description="feed past actions to the action tokens (False: zeros)")
+    bd_frequencies: int = Field(0, ge=0, le=16, description="Fourier octaves of the target BD (0: raw, the paper)")
     dropout: float = Field(0.1, ge=0.0, lt=1.0, description="dropout probability (see the class docstring)")
     text_mask: bool = Field(True, description="mask text padding (False: the original's parity mode)")
     bias: bool = Field(False, description="biases in the attention, MLP and LayerNorm of the blocks")
@@ -176,6 +188,24 @@ class _MLP(nn.Module):
     def forward(self, x: Tensor) -> Tensor:
         out: Tensor = self.fc3(F.gelu(self.fc2(F.gelu(self.fc1(x)))))  # (..., n_in) -> (..., n_out)
         return out
+
+
+class _BDEmbedding(_MLP):
+    """The BD's MLP, optionally fed Fourier features of the BD (``bd_frequencies``); same weight names as _MLP."""
+
+    scales: Tensor  # (F,) pi * 2^k, a buffer that is not saved (it follows from the config)
+
+    def __init__(self, bd_dim: int, frequencies: int, hidden: int, n_out: int) -> None:
+        super().__init__(bd_dim * (1 + 2 * frequencies), hidden, n_out)
+        scales = math.pi * 2.0 ** torch.arange(frequencies, dtype=torch.float32)
+        self.register_buffer("scales", scales, persistent=False)
+
+    def forward(self, x: Tensor) -> Tensor:
+        if self.scales.numel():
+            u = x.float()[..., None] * self.scales.float()  # (..., bd_dim, F), in float32 whatever the weights
+            waves = torch.cat([torch.sin(u).flatten(-2), torch.cos(u).flatten(-2)], dim=-1)
+            x = torch.cat([x, waves.to(x.dtype)], dim=-1)
+        return super().forward(x)
 
 
 class _SelfAttention(nn.Module):
@@ -350,7 +380,7 @@ class LanguageBDTransformer(nn.Module):
         self.token_embedding = nn.Embedding(config.vocab_size, e)
         self.position_embedding = nn.Embedding(config.text_positions, e)
         self.timestep_embedding = nn.Embedding(config.timesteps, e)
-        self.bd_embedding = _MLP(config.bd_dim, 2 * e, e)
+        self.bd_embedding = _BDEmbedding(config.bd_dim, config.bd_frequencies, 2 * e, e)
         self.obs_embedding = _MLP(config.obs_dim, 2 * e, e)
         self.action_embedding = _MLP(config.action_dim, 2 * e, e)
         self.embed_drop = nn.Dropout(config.dropout)
@@ -492,7 +522,7 @@ class LanguageBDTransformer(nn.Module):
                 [
                     self.bd_embedding(bd)[:, None, :].expand_as(ts),  # b: (B, T, E)
                     self.obs_embedding(obs),  # o_t: (B, T, E)
-                    self.action_embedding(actions),  # a_t: (B, T, E)
+                    self.action_embedding(actions if cfg.action_inputs else torch.zeros_like(actions)),  # a_t
                 ],
                 dim=2,
             )
@@ -594,6 +624,8 @@ class LanguageBDTransformer(nn.Module):
                         f"prev_action must have shape ({b}, {cfg.action_dim}), got {tuple(prev_action.shape)}"
                     )
                 before = self.timestep_embedding(torch.tensor([t - 1], device=device))
+                if not cfg.action_inputs:
+                    prev_action = torch.zeros_like(prev_action)
                 new.insert(0, self.action_embedding(prev_action) + before)
                 new_steps.insert(0, t - 1)
             x = self.embed_drop(torch.stack(new, dim=1))  # (B, n, E), n = 2 or 3
