@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -160,6 +161,8 @@ def stage_train(out: Path, args: argparse.Namespace) -> None:
         num_threads=args.threads or None,
     )
     _log(f"train: {model.num_parameters():,} parameters, {len(train)} examples, {config.max_steps} steps")
+    command = " ".join(["python", "bench/reproduce.py", *sys.argv[1:]])
+    atomic_write_json(train_dir / "command.json", {"command": command})
     start = time.perf_counter()
     result = Trainer(config).fit(model, train, val, train_dir, tokenizer=tokenizer, codec=codec, progress=True)
     seconds = time.perf_counter() - start
@@ -292,6 +295,8 @@ def stage_evaluate(out: Path, args: argparse.Namespace) -> dict[str, Any]:
             "event_parsed": int(np.isfinite(scores).sum()),
             "seconds": time.perf_counter() - start,
         }
+        if name == "i_test":  # the ablations' baseline: the same cases, not all of them
+            results[name]["event_median_ablation_cases"] = float(np.nanmedian(scores[: len(cases_abl)]))
         _log(f"{name}: {results[name]}")
         atomic_write_json(path, results)
     # the ceiling: the event-judge score of the reference trajectories themselves
@@ -310,6 +315,9 @@ def stage_ship(out: Path, args: argparse.Namespace) -> Path:
     start = next((r for r in read_metrics(out / "train") if r.get("event") == "start"), {})
     results_path = out / "evaluate" / "results_partial.json"
     results = json.loads(results_path.read_text()) if results_path.exists() else {}
+    command_path = out / "train" / "command.json"
+    command = json.loads(command_path.read_text())["command"] if command_path.exists() else "bench/reproduce.py"
+    command += " (see docs/results.md)"
     extra = {
         "training": {
             "steps": int(meta.extra.get("step", 0)),
@@ -317,7 +325,7 @@ def stage_ship(out: Path, args: argparse.Namespace) -> Path:
             "data": "3 Novelty Search runs (seeds 0-2, 1000 generations) of the paper maze, merged: "
             "15 839 trajectories, offline grammar descriptions (train wording), split seed 0",
             "trainer": start.get("config", {}),
-            "command": "python bench/reproduce.py --bf16 --threads 1 (see docs/results.md)",
+            "command": command,
         },
         "results": {k: {m: v.get(m) for m in ("median_best", "mean_all", "event_median")} for k, v in results.items()},
     }
