@@ -386,6 +386,15 @@ def _check_batch(prompts: Sequence[str], target_bds: FloatArray) -> Float64Array
     return bds
 
 
+def _check_repertoire(repertoire: Any, owner: str) -> Repertoire:
+    """``repertoire`` if it is a non-empty :class:`~langqd.qd.Repertoire`, else an InputError naming ``owner``."""
+    if not isinstance(repertoire, Repertoire):
+        raise InputError(f"{owner} needs a langqd.qd.Repertoire, got {type(repertoire).__name__}")
+    if len(repertoire) == 0:
+        raise InputError(f"{owner} needs a non-empty repertoire")
+    return repertoire
+
+
 class RetrievalPolicy:
     """Baseline: replay the repertoire elite whose BD is nearest to the target (the prompt is ignored).
 
@@ -404,11 +413,7 @@ class RetrievalPolicy:
         round_actions: bool = True,
         dtype: Literal["float32", "float64"] = "float32",
     ) -> None:
-        if not isinstance(repertoire, Repertoire):
-            raise InputError(f"RetrievalPolicy needs a langqd.qd.Repertoire, got {type(repertoire).__name__}")
-        if len(repertoire) == 0:
-            raise InputError("RetrievalPolicy needs a non-empty repertoire")
-        self.repertoire = repertoire
+        self.repertoire = _check_repertoire(repertoire, "RetrievalPolicy")
         self.round_actions = bool(round_actions)
         self.dtype: Literal["float32", "float64"] = dtype
         self._tree = cKDTree(np.asarray(repertoire.poses[:, -1, :2], dtype=np.float64))
@@ -451,11 +456,7 @@ class RandomElitePolicy:
         *,
         round_actions: bool = True,
     ) -> None:
-        if not isinstance(repertoire, Repertoire):
-            raise InputError(f"RandomElitePolicy needs a langqd.qd.Repertoire, got {type(repertoire).__name__}")
-        if len(repertoire) == 0:
-            raise InputError("RandomElitePolicy needs a non-empty repertoire")
-        self.repertoire = repertoire
+        self.repertoire = _check_repertoire(repertoire, "RandomElitePolicy")
         self.round_actions = bool(round_actions)
         self._rng = as_generator(seed)
 

@@ -416,6 +416,11 @@ class LanguageBDTransformer(nn.Module):
         out: Tensor = self.token_embedding(text_ids) + self.position_embedding(positions)  # (B, L, E)
         return out
 
+    def _embed_actions(self, actions: Tensor) -> Tensor:
+        """(..., action_dim) actions -> (..., E): their MLP, fed zeros when ``action_inputs`` is False."""
+        out: Tensor = self.action_embedding(actions if self.config.action_inputs else torch.zeros_like(actions))
+        return out
+
     def _check_text(self, text_ids: Tensor, text_mask: Tensor | None) -> Tensor | None:
         """Validate the text; return the (B, L) key mask, or None when every text token is attended."""
         cfg = self.config
@@ -522,7 +527,7 @@ class LanguageBDTransformer(nn.Module):
                 [
                     self.bd_embedding(bd)[:, None, :].expand_as(ts),  # b: (B, T, E)
                     self.obs_embedding(obs),  # o_t: (B, T, E)
-                    self.action_embedding(actions if cfg.action_inputs else torch.zeros_like(actions)),  # a_t
+                    self._embed_actions(actions),  # a_t: (B, T, E)
                 ],
                 dim=2,
             )
@@ -624,9 +629,7 @@ class LanguageBDTransformer(nn.Module):
                         f"prev_action must have shape ({b}, {cfg.action_dim}), got {tuple(prev_action.shape)}"
                     )
                 before = self.timestep_embedding(torch.tensor([t - 1], device=device))
-                if not cfg.action_inputs:
-                    prev_action = torch.zeros_like(prev_action)
-                new.insert(0, self.action_embedding(prev_action) + before)
+                new.insert(0, self._embed_actions(prev_action) + before)
                 new_steps.insert(0, t - 1)
             x = self.embed_drop(torch.stack(new, dim=1))  # (B, n, E), n = 2 or 3
             n = x.shape[1]
