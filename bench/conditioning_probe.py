@@ -1,6 +1,7 @@
 """Which inputs make the policy read its target BD? Short trainings, deployed with ablations (issue 8).
 
-Run by hand (after ``python bench/reproduce.py --stage data``, whose data it reuses):
+Run by hand (after ``python bench/reproduce.py --stage data``, whose data it reuses via
+``--reproduction``, that command's ``--out``):
 
     python bench/conditioning_probe.py --variant none --out runs/probe/none
     python bench/conditioning_probe.py --variant pose_goal --window 8 --no-action-inputs --out runs/probe/pg8
@@ -35,6 +36,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 import torch
+from reproduce import _load_data  # bench/ is on the path when this script runs
 
 from langqd.envs import BatchSimulator, paper_layout, rollout
 from langqd.model import (
@@ -50,7 +52,6 @@ from langqd.model import (
     TransformerPolicy,
     load_checkpoint,
 )
-from langqd.qd import Repertoire
 
 FREQS = 2.0 ** np.arange(5)
 WORLD = 600.0
@@ -101,7 +102,7 @@ class _WithExtras:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--variant", choices=sorted(EXTRA_SCALE), default="none")
-    p.add_argument("--data", default="runs/reproduce/data", help="the reproduction's data stage")
+    p.add_argument("--reproduction", default="runs/reproduce", help="bench/reproduce.py's --out (its data stage)")
     p.add_argument("--out", default="runs/probe/none")
     p.add_argument("--steps", type=int, default=2000)
     p.add_argument("--window", type=int, default=64)
@@ -116,16 +117,11 @@ def main() -> None:
     p.add_argument("--tag", default="", help="suffix of the results file")
     args = p.parse_args()
     torch.set_num_threads(1)
-    out, data = Path(args.out), Path(args.data)
+    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    from langqd.llm import read_descriptions
-
-    rep = Repertoire.load(data / "merged")
-    descs = read_descriptions(data / "descriptions.jsonl")
-    split = {k: np.asarray(v, dtype=np.int64) for k, v in json.loads((data / "split.json").read_text()).items()}
-    start_sim = BatchSimulator(n=1)
-    start_sim.reset()
-    start_pose = start_sim.poses[0].copy()
+    rep, descs, split = _load_data(Path(args.reproduction))
+    start = paper_layout().start
+    start_pose = np.array([start.x, start.y, start.theta])  # where every episode begins
     scale = EXTRA_SCALE[args.variant]
     norm = Normalisation(NORMALISATION.obs_scale + scale, NORMALISATION.bd_low, NORMALISATION.bd_high)
 
@@ -144,16 +140,15 @@ def main() -> None:
         codec = KMeansActionCodec(mode="per_dim", clusters=(4, 4), seed=0).fit(
             rep.actions[split["train"]].reshape(-1, 2)
         )
-        window = args.window
         tr = DescribedDataset.build(
-            rep, descs, tok, codec, rows=split["train"], window=window, start_fraction=args.start_fraction
+            rep, descs, tok, codec, rows=split["train"], window=args.window, start_fraction=args.start_fraction
         )
-        va = DescribedDataset.build(rep, descs, tok, codec, rows=split["val"][:300], window=window)
+        va = DescribedDataset.build(rep, descs, tok, codec, rows=split["val"][:300], window=args.window)
         tr, va = augment(tr, split["train"]), augment(va, split["val"][:300])
         cfg = TransformerConfig.cpu(
             tok.vocab_size_,
             head_bins=codec.n_bins,
-            window=window,
+            window=args.window,
             obs_dim=norm.obs_dim,
             action_inputs=not args.no_action_inputs,
             bd_frequencies=args.bd_frequencies,
@@ -172,9 +167,9 @@ def main() -> None:
             seed=0,
             num_threads=1,
         )
-        start = time.perf_counter()
+        began = time.perf_counter()
         Trainer(tc).fit(LanguageBDTransformer(cfg, seed=0), tr, va, out / "train", tokenizer=tok, codec=codec)
-        print(f"trained in {time.perf_counter() - start:.0f} s", flush=True)
+        print(f"trained in {time.perf_counter() - began:.0f} s", flush=True)
 
     loaded = load_checkpoint(Path(args.checkpoint) if args.checkpoint else out / "train" / "best")
     policy = TransformerPolicy.from_checkpoint(
