@@ -68,7 +68,7 @@ def generate(
     from langqd.annotate import Annotator
     from langqd.envs import paper_layout
     from langqd.evaluate import EvalCase, EventJudge, deploy
-    from langqd.model import TransformerPolicy, load_checkpoint, load_pretrained
+    from langqd.model import load_policy, pretrained_path
 
     if not isinstance(prompt, str) or not prompt.strip():
         raise InputError(f"the prompt must be a non-empty string, got {prompt!r}")
@@ -77,8 +77,8 @@ def generate(
         raise InputError(f"the target must be two finite numbers X Y (world frame), got {target!r}")
     if isinstance(rollouts, bool) or not isinstance(rollouts, int) or rollouts < 1:
         raise InputError(f"rollouts must be a positive int, got {rollouts!r}")
-    loaded = load_checkpoint(checkpoint) if checkpoint is not None else load_pretrained(pretrained)
-    policy = TransformerPolicy.from_checkpoint(loaded, sampling=sampling, seed=seed, overflow="truncate")
+    directory = checkpoint if checkpoint is not None else pretrained_path(pretrained)
+    policy = load_policy(directory, sampling=sampling, seed=seed, overflow="truncate")
     layout = paper_layout()
     case = EvalCase(prompt, xy, case_id="prompt")
     deployment = deploy(policy, [case], n_rollouts=rollouts, seed=seed, layout=layout, progress=False)

@@ -2,8 +2,10 @@
 
 * :class:`MazeLayout` and :func:`paper_layout`: walls, start pose, tiles and objects as data.
 * :func:`generate_maze`: seeded cell mazes as layouts; :func:`reachable_mask`: where a robot can go.
-* :class:`MazeConfig`: robot, sensor and episode settings (paper defaults).
+* :class:`MazeConfig`: robot, sensor and episode settings (paper defaults); :class:`Perturbation`: a push.
 * :class:`BatchSimulator`: B robots stepped in lockstep with vectorized NumPy.
+* :class:`Odometry`, :func:`dead_reckon`, :func:`odometry_drift`: where a robot believes it is, from its
+  own actions and bumpers (and the map), the same way in training and deployment.
 * :func:`rollout`, :class:`Policy`, :class:`Trajectory`, :class:`Rollouts`: episodes and records.
 * :class:`SemanticMazeEnv`, :class:`SemanticMazeVectorEnv`, :func:`register_envs`: the Gymnasium API.
 * :class:`SemanticLayout`, :class:`SemanticEnv`, :func:`check_semantic_env`: extension points.
@@ -11,11 +13,12 @@
 """
 
 from langqd.envs._checks import check_semantic_env
-from langqd.envs._config import MazeConfig
+from langqd.envs._config import MazeConfig, Perturbation
 from langqd.envs._generator import generate_maze, reachable_mask
 from langqd.envs._geometry import RayCaster, ray_box_distance, wrap_angle
 from langqd.envs._layout import MazeLayout, Pose, SemanticObject, TileGrid, paper_layout
 from langqd.envs._maze_env import SemanticMazeEnv
+from langqd.envs._odometry import Odometry, OdometryWalls, dead_reckon, odometry_drift
 from langqd.envs._protocols import SemanticEnv, SemanticLayout
 from langqd.envs._registration import SEMANTIC_MAZE_ID, register_envs
 from langqd.envs._render import render_layout
@@ -28,6 +31,9 @@ __all__ = [
     "BatchSimulator",
     "MazeConfig",
     "MazeLayout",
+    "Odometry",
+    "OdometryWalls",
+    "Perturbation",
     "Policy",
     "Pose",
     "RayCaster",
@@ -40,7 +46,9 @@ __all__ = [
     "TileGrid",
     "Trajectory",
     "check_semantic_env",
+    "dead_reckon",
     "generate_maze",
+    "odometry_drift",
     "paper_layout",
     "ray_box_distance",
     "reachable_mask",

@@ -7,7 +7,26 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-__all__ = ["MazeConfig"]
+__all__ = ["MazeConfig", "Perturbation"]
+
+
+class Perturbation(BaseModel):
+    """A push: after ``step`` moves, every robot is displaced by ``distance`` world units, heading kept.
+
+    Each robot's direction is drawn uniformly from ``seed`` (robot i of a simulator always gets
+    the same one); if the robot would land against a wall there, the next of 16 evenly spaced
+    directions is tried, then the same at half the distance; a robot with no free landing place
+    is left where it is. Sensors are read at the new place, so the next observation shows it,
+    but nothing tells the robot it moved: a policy that dead-reckons keeps its old belief, a
+    replayed controller simply continues from the new place. Tests how a policy recovers
+    (``bench/reproduce.py``'s T4).
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    step: int = Field(100, ge=1, description="moves before the push (the push happens between step and step + 1)")
+    distance: float = Field(30.0, gt=0, description="how far each robot is pushed (world units)")
+    seed: int = Field(0, ge=0, description="seeds the push directions")
 
 
 class MazeConfig(BaseModel):
@@ -54,6 +73,10 @@ class MazeConfig(BaseModel):
             "'fresh' computes the sensors at the start pose; 'stale' returns what a freshly built "
             "original env returns: all lasers at range, bumpers off"
         ),
+    )
+
+    perturbation: Perturbation | None = Field(
+        None, description="a push of every robot during the episode (None: the paper's undisturbed maze)"
     )
 
     @field_validator("laser_angles_deg")

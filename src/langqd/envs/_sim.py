@@ -28,7 +28,7 @@ from langqd.envs._kernel import numba_available, step_kernel
 from langqd.envs._layout import MazeLayout, paper_layout
 from langqd.errors import ConfigError, InputError, LayoutError
 
-__all__ = ["BatchSimulator", "check_actions"]
+__all__ = ["BatchSimulator", "check_actions", "tentative_poses"]
 
 
 def _disc_offsets(radius_px: int) -> Float64Array:
@@ -55,6 +55,34 @@ def check_actions(actions: FloatArray, n: int) -> Float64Array:
             "policies must output finite wheel speeds"
         )
     return arr
+
+
+def tentative_poses(
+    poses: Float64Array, actions: Float64Array, max_speed: float, inv_wheel_base: float
+) -> Float64Array:
+    """(n, 3) poses after the wheel displacements ``actions`` (n, 2), clipped to +-``max_speed``, ignoring walls.
+
+    The exact arc of ENV.md section 1.3 in its numerically stable chord form; the simulator
+    tests this *tentative* pose for a collision, and :class:`~langqd.envs.Odometry` integrates
+    it, so both move a robot by the same numbers.
+    """
+    act = np.minimum(np.maximum(actions, -max_speed), max_speed)  # np.clip costs ~10 us
+    d_l = act[:, 0]
+    d_r = act[:, 1]
+    alpha = (d_r - d_l) * inv_wheel_base
+    half = 0.5 * alpha
+    # |chord| = distance * sin(a/2) / (a/2); sin(h) / h is exact for tiny h, only h == 0 needs a
+    # stand-in (1e-300 gives exactly 1.0)
+    safe = np.where(half == 0.0, 1e-300, half)
+    chord = (0.5 * (d_l + d_r)) * (np.sin(safe) / safe)
+    heading = poses[:, 2] + half
+    new = np.empty_like(poses)
+    np.cos(heading, out=new[:, 0])
+    np.sin(heading, out=new[:, 1])
+    new[:, :2] *= chord[:, None]
+    new[:, :2] += poses[:, :2]
+    new[:, 2] = wrap_angle(poses[:, 2] + alpha)
+    return new
 
 
 class _StaticMaze:
@@ -151,6 +179,8 @@ class BatchSimulator:
         self._pose: Float64Array = np.zeros((self.n, 3))  # columns x, y, theta (world frame)
         self.bumpers: BoolArray = np.zeros((0, 2), dtype=bool)
         self.ever_collided: BoolArray = np.zeros(0, dtype=bool)
+        #: (n,) robots whose last move was refused by a wall (their heading still turned).
+        self.blocked: BoolArray = np.zeros(0, dtype=bool)
         self.steps = 0
         self.reset()
 
@@ -216,6 +246,7 @@ class BatchSimulator:
             self._pose[:, 2] = wrap_angle(p[:, 2])
         self.bumpers = np.zeros((self.n, 2), dtype=bool)
         self.ever_collided = np.zeros(self.n, dtype=bool)
+        self.blocked = np.zeros(self.n, dtype=bool)
         self.steps = 0
         if self.config.first_observation == "stale":
             obs = np.zeros((self.n, self.config.obs_dim), dtype=np.float32)
@@ -229,36 +260,65 @@ class BatchSimulator:
         if self._kernel is not None:
             return self._step_compiled(check_actions(actions, self.n))
         st = self._static
-        vmax = self.config.max_wheel_speed
-        act = np.minimum(np.maximum(check_actions(actions, self.n), -vmax), vmax)  # np.clip costs ~10 us
-        d_l = act[:, 0]
-        d_r = act[:, 1]
-        alpha = (d_r - d_l) * st.inv_wheel_base
-        half = 0.5 * alpha
-        # exact arc in its numerically stable chord form: |chord| = distance * sin(a/2) / (a/2);
-        # sin(h) / h is exact for tiny h, only h == 0 needs a stand-in (1e-300 gives exactly 1.0)
-        safe = np.where(half == 0.0, 1e-300, half)
-        chord = (0.5 * (d_l + d_r)) * (np.sin(safe) / safe)
         pose = self._pose
-        heading = pose[:, 2] + half
-        new = np.empty_like(pose)  # tentative poses
-        np.cos(heading, out=new[:, 0])
-        np.sin(heading, out=new[:, 1])
-        new[:, :2] *= chord[:, None]
-        new[:, :2] += pose[:, :2]
-        new[:, 2] = wrap_angle(pose[:, 2] + alpha)
+        new = tentative_poses(pose, check_actions(actions, self.n), self.config.max_wheel_speed, st.inv_wheel_base)
 
         candidates = np.flatnonzero(st.contact_flat.take(self._cells(new[:, :2])))
         self.bumpers[:] = False
+        self.blocked = np.zeros(self.n, dtype=bool)
         if candidates.size:
             collided, bumpers = self._contacts(new[candidates])
             idx = candidates[collided]
             self.bumpers[idx] = bumpers[collided]
             new[idx, :2] = pose[idx, :2]  # a blocked move is rejected, its new heading kept
+            self.blocked[idx] = True
             self.ever_collided[idx] = True
         self._pose = new
         self.steps += 1
+        if self._push_now():
+            self._push()
         return self._observe()
+
+    def _push_now(self) -> bool:
+        push = self.config.perturbation
+        return push is not None and self.steps == push.step
+
+    def _push(self) -> None:
+        """Displace every robot as ``config.perturbation`` says (see :class:`~langqd.envs.Perturbation`)."""
+        push = self.config.perturbation
+        assert push is not None
+        first = np.random.default_rng(push.seed).uniform(0.0, 2.0 * math.pi, self.n)
+        todo = np.ones(self.n, dtype=bool)
+        radius = self.config.robot_radius
+        for scale in (1.0, 0.5):
+            for k in range(16):
+                if not todo.any():
+                    return
+                idx = np.flatnonzero(todo)
+                angle = first[idx] + k * (math.pi / 8)
+                target = self._pose[idx, :2] + (scale * push.distance) * np.stack(
+                    [np.cos(angle), np.sin(angle)], axis=1
+                )
+                inside = (target >= radius).all(axis=1) & (target <= self.layout.world_size - radius).all(axis=1)
+                ok: BoolArray = np.array(inside, dtype=bool)
+                ok[inside] = ~self.layout.disc_overlaps_wall(target[inside], radius + 1.0)
+                if ok.any():
+                    self._pose[idx[ok], :2] = target[ok]
+                    todo[idx[ok]] = False
+
+    def collides(self, poses: FloatArray) -> BoolArray:
+        """(m,) whether a robot at each of the (m, 3) ``poses`` would touch a wall: the rule that refuses a move.
+
+        The simulator tests the tentative pose of every move with this; :class:`~langqd.envs.Odometry`
+        uses it to predict refused moves from a map, without knowing where the robot really is.
+        """
+        p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+        out = np.zeros(p.shape[0], dtype=bool)
+        candidates = np.flatnonzero(self._static.contact_flat.take(self._cells(p[:, :2])))
+        if candidates.size:
+            collided, _ = self._contacts(p[candidates])
+            out[candidates[collided]] = True
+        return out
 
     def kernel_tables(self) -> tuple[Any, ...]:
         """The static arguments of the compiled kernels (internal: used by ``langqd.qd``'s fused rollout)."""
@@ -288,11 +348,15 @@ class BatchSimulator:
         assert self._kernel is not None
         new = np.empty_like(self._pose)
         obs = np.empty((self.n, self._static.laser_cos.shape[0] + 2), dtype=np.float32)
-        self._kernel(
-            self._pose, np.ascontiguousarray(actions), new, obs, self.bumpers, self.ever_collided, *self.kernel_tables()
-        )
+        blocked = np.zeros(self.n, dtype=bool)
+        self._kernel(self._pose, np.ascontiguousarray(actions), new, obs, self.bumpers, blocked, *self.kernel_tables())
+        self.blocked = blocked
+        self.ever_collided |= blocked
         self._pose = new
         self.steps += 1
+        if self._push_now():
+            self._push()
+            return self._observe()
         return obs
 
     def _cells(self, xy: FloatArray) -> np.ndarray:

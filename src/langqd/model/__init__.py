@@ -20,11 +20,30 @@
 * :func:`save_checkpoint`, :func:`load_checkpoint`, :class:`LoadedCheckpoint`, :class:`CheckpointMeta`:
   checkpoints as safetensors + JSON, never pickle.
 * :func:`load_pretrained`, :func:`pretrained_policy`, :func:`available_pretrained`,
-  :func:`pretrained_path`: the checkpoints shipped in the package (``"paper-maze"``).
+  :func:`pretrained_path`: the checkpoints shipped in the package (``"paper-maze"``, the steering
+  policy; ``"paper-maze-v1"``, the earlier transformer); :func:`load_policy`: the deployable
+  policy of any checkpoint directory.
+* The steering policy, which goes where it is told: :class:`SteeringConfig`, :class:`SteeringModel`
+  (text prefix + goal-aware closed-loop step + 0.1-grid action head), :class:`ActionGrid`,
+  :func:`goal_features` (inputs from the policy's own history, the same in training and
+  deployment), :class:`GoalDataset` / :class:`GoalBatch` (hindsight relabelling),
+  :class:`SteeringTrainer`, :class:`SteeringTrainConfig`, :class:`SteeringTrainResult`,
+  :class:`SteeringPolicy`, :class:`SteeringConditioned`, :func:`save_steering_checkpoint`,
+  :func:`load_steering_checkpoint`, :class:`LoadedSteering`, :class:`SteeringMeta`.
 """
 
 from langqd.model._action_codec import KMeansActionCodec
-from langqd.model._checkpoint import CheckpointMeta, LoadedCheckpoint, load_checkpoint, save_checkpoint
+from langqd.model._checkpoint import (
+    CheckpointMeta,
+    LoadedCheckpoint,
+    LoadedSteering,
+    SteeringMeta,
+    checkpoint_kind,
+    load_checkpoint,
+    load_steering_checkpoint,
+    save_checkpoint,
+    save_steering_checkpoint,
+)
 from langqd.model._dataset import (
     NORMALISATION,
     DescribedDataset,
@@ -36,9 +55,19 @@ from langqd.model._dataset import (
     normalise_obs,
     split_rows,
 )
+from langqd.model._goal_dataset import GoalBatch, GoalDataset
 from langqd.model._loss import LossParts, action_loss, focal_loss, validation_criterion
 from langqd.model._policy import ConditionedPolicy, TransformerPolicy
-from langqd.model._pretrained import available_pretrained, load_pretrained, pretrained_path, pretrained_policy
+from langqd.model._pretrained import (
+    available_pretrained,
+    load_policy,
+    load_pretrained,
+    pretrained_path,
+    pretrained_policy,
+)
+from langqd.model._steering import ActionGrid, SteeringConfig, SteeringModel, goal_features
+from langqd.model._steering_policy import SteeringConditioned, SteeringPolicy
+from langqd.model._steering_train import SteeringTrainConfig, SteeringTrainer, SteeringTrainResult
 from langqd.model._tokenizer import TextTokenizer
 from langqd.model._train import (
     DDPJob,
@@ -56,17 +85,29 @@ from langqd.model._transformer import KVCache, LanguageBDTransformer, ModelOutpu
 
 __all__ = [
     "NORMALISATION",
+    "ActionGrid",
     "CheckpointMeta",
     "ConditionedPolicy",
     "DDPJob",
     "DescribedDataset",
+    "GoalBatch",
+    "GoalDataset",
     "KMeansActionCodec",
     "KVCache",
     "LanguageBDTransformer",
     "LoadedCheckpoint",
+    "LoadedSteering",
     "LossParts",
     "ModelOutput",
     "Normalisation",
+    "SteeringConditioned",
+    "SteeringConfig",
+    "SteeringMeta",
+    "SteeringModel",
+    "SteeringPolicy",
+    "SteeringTrainConfig",
+    "SteeringTrainResult",
+    "SteeringTrainer",
     "TextTokenizer",
     "TrainConfig",
     "TrainRecord",
@@ -77,12 +118,16 @@ __all__ = [
     "TransformerPolicy",
     "action_loss",
     "available_pretrained",
+    "checkpoint_kind",
     "collate",
     "denormalise_bd",
     "focal_loss",
+    "goal_features",
     "latest_checkpoint",
     "load_checkpoint",
+    "load_policy",
     "load_pretrained",
+    "load_steering_checkpoint",
     "lookup_centres",
     "lr_at",
     "normalise_bd",
@@ -92,6 +137,7 @@ __all__ = [
     "pretrained_policy",
     "read_metrics",
     "save_checkpoint",
+    "save_steering_checkpoint",
     "split_rows",
     "validation_criterion",
     "weight_decay_groups",

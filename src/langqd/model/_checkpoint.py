@@ -35,6 +35,7 @@ from langqd._core._io import atomic_write_bytes, atomic_write_json, check_header
 from langqd.errors import ConfigError, FormatError
 from langqd.model._action_codec import KMeansActionCodec
 from langqd.model._dataset import Normalisation
+from langqd.model._steering import SteeringConfig, SteeringModel
 from langqd.model._tokenizer import TextTokenizer
 from langqd.model._transformer import LanguageBDTransformer, TransformerConfig
 
@@ -43,9 +44,14 @@ __all__ = [
     "CHECKPOINT_VERSION",
     "CheckpointMeta",
     "LoadedCheckpoint",
+    "LoadedSteering",
+    "SteeringMeta",
+    "checkpoint_kind",
     "load_checkpoint",
+    "load_steering_checkpoint",
     "load_tensors",
     "save_checkpoint",
+    "save_steering_checkpoint",
     "save_tensors",
 ]
 
@@ -57,6 +63,8 @@ MANIFEST = "checkpoint.json"
 WEIGHTS = "model.safetensors"
 TOKENIZER = "tokenizer.json"
 CODEC = "codec.json"
+#: ``model_class`` of a :class:`~langqd.model.SteeringModel` checkpoint (no codec: its head is the action grid).
+STEERING_CLASS = "SteeringModel"
 
 
 @dataclass(frozen=True, slots=True)
@@ -182,11 +190,14 @@ def read_manifest(directory: str | os.PathLike[str]) -> dict[str, Any]:
         raise FormatError(f"{source / MANIFEST} is not a langqd checkpoint manifest (expected a JSON object)")
     check_header(manifest, kind=CHECKPOINT_FORMAT, versions=(CHECKPOINT_VERSION,), source=source / MANIFEST)
     files = manifest.get("files")
+    needed = (
+        ("weights", "tokenizer") if manifest.get("model_class") == STEERING_CLASS else ("weights", "tokenizer", "codec")
+    )
     if not isinstance(files, dict) or not all(
         isinstance(files.get(k), dict)
         and isinstance(files[k].get("name"), str)
         and Path(files[k]["name"]).name == files[k]["name"]  # a plain file name, never a path elsewhere
-        for k in ("weights", "tokenizer", "codec")
+        for k in needed
     ):
         raise FormatError(f"{source / MANIFEST} lacks its 'files' table; re-save the checkpoint")
     if not isinstance(manifest.get("model_config"), dict):
@@ -258,6 +269,11 @@ def load_checkpoint(directory: str | os.PathLike[str], *, config: TransformerCon
     """
     source = Path(directory)
     manifest = read_manifest(source)
+    if manifest.get("model_class") == STEERING_CLASS:
+        raise FormatError(
+            f"{source} holds a SteeringModel, not a LanguageBDTransformer; load it with "
+            "load_steering_checkpoint(), or get a ready policy of either kind with load_policy()"
+        )
     stored = _parse_config(manifest["model_config"], source)
     if config is not None and stored != config:
         diff = "; ".join(config_differences(stored, config))
@@ -290,3 +306,118 @@ def load_checkpoint(directory: str | os.PathLike[str], *, config: TransformerCon
         extra=extra if isinstance(extra, dict) else {},
     )
     return LoadedCheckpoint(model, tokenizer, codec, meta)
+
+
+# -- the steering model's checkpoints ---------------------------------------------------------------
+class LoadedSteering(NamedTuple):
+    """The result of :func:`load_steering_checkpoint`; unpacks as ``model, tokenizer, meta``.
+
+    ``meta.extra["maze"]`` holds the :class:`~langqd.envs.MazeConfig` and ``meta.extra["layout"]``
+    the layout name the model was trained on (see :func:`save_steering_checkpoint`).
+    """
+
+    model: SteeringModel
+    tokenizer: TextTokenizer
+    meta: SteeringMeta
+
+
+@dataclass(frozen=True, slots=True)
+class SteeringMeta:
+    """What a steering checkpoint's ``checkpoint.json`` says besides its files."""
+
+    path: Path
+    version: int
+    langqd_version: str
+    model_config: SteeringConfig
+    layout: str
+    maze: Mapping[str, Any]
+    extra: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "extra", MappingProxyType(dict(self.extra)))
+        object.__setattr__(self, "maze", MappingProxyType(dict(self.maze)))
+
+
+def save_steering_checkpoint(
+    directory: str | os.PathLike[str],
+    model: SteeringModel,
+    tokenizer: TextTokenizer,
+    *,
+    layout: str,
+    maze: Mapping[str, Any],
+    extra: Mapping[str, Any] | None = None,
+) -> Path:
+    """Write a loadable checkpoint of a :class:`~langqd.model.SteeringModel` and its tokenizer.
+
+    ``layout`` is the name of the layout it was trained on and ``maze`` the
+    :class:`~langqd.envs.MazeConfig` as JSON (``config.model_dump(mode="json")``): the policy's
+    odometry needs both, and a deployment on another maze is refused. Same file layout and
+    atomicity as :func:`save_checkpoint`, without the codec.
+    """
+    out = Path(directory)
+    payload = dict(extra or {})
+    try:
+        json.dumps(payload, allow_nan=True)
+        json.dumps(dict(maze))
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"checkpoint extra and maze must be JSON-serialisable: {exc}") from exc
+    out.mkdir(parents=True, exist_ok=True)
+    weights_sha = save_tensors(out / WEIGHTS, model.state_dict(), metadata={"format": f"{CHECKPOINT_FORMAT}.weights"})
+    tokenizer.save(out / TOKENIZER)
+    manifest = {
+        "format": CHECKPOINT_FORMAT,
+        "version": CHECKPOINT_VERSION,
+        "langqd_version": __version__,
+        "model_class": STEERING_CLASS,
+        "model_config": model.config.model_dump(mode="json"),
+        "layout": str(layout),
+        "maze": dict(maze),
+        "files": {
+            "weights": {"name": WEIGHTS, "sha256": weights_sha},
+            "tokenizer": {"name": TOKENIZER, "sha256": _sha256((out / TOKENIZER).read_bytes())},
+        },
+        "extra": payload,
+    }
+    atomic_write_json(out / MANIFEST, manifest)
+    return out
+
+
+def checkpoint_kind(directory: str | os.PathLike[str]) -> str:
+    """``"steering"`` or ``"transformer"``: which model a checkpoint directory holds."""
+    return "steering" if read_manifest(directory).get("model_class") == STEERING_CLASS else "transformer"
+
+
+def load_steering_checkpoint(directory: str | os.PathLike[str]) -> LoadedSteering:
+    """Read a checkpoint of :func:`save_steering_checkpoint` back as ``(model, tokenizer, meta)`` (eval mode)."""
+    source = Path(directory)
+    manifest = read_manifest(source)
+    if manifest.get("model_class") != STEERING_CLASS:
+        raise FormatError(
+            f"{source} holds a {manifest.get('model_class', 'LanguageBDTransformer')}, not a SteeringModel; load it "
+            "with load_checkpoint(), or get a ready policy of either kind with load_policy()"
+        )
+    try:
+        config = SteeringConfig.model_validate(dict(manifest["model_config"]))
+    except ValidationError as exc:
+        raise FormatError(
+            f"{source / MANIFEST} holds a steering configuration this langqd cannot read: {exc.errors()[0]['msg']}"
+        ) from exc
+    files = manifest["files"]
+    weights_path = source / str(files["weights"]["name"])
+    tokenizer_path = _checked_file(source, files["tokenizer"], "tokenizer file")
+    tensors = load_tensors(weights_path, sha256=files["weights"].get("sha256"), what="weights file")
+    model = SteeringModel(config, seed=None)
+    load_state_into(model, tensors, weights_path)
+    model.eval()
+    maze = manifest.get("maze")
+    extra = manifest.get("extra", {})
+    meta = SteeringMeta(
+        path=source,
+        version=int(manifest["version"]),
+        langqd_version=str(manifest.get("langqd_version", "unknown")),
+        model_config=config,
+        layout=str(manifest.get("layout", "paper-maze")),
+        maze=maze if isinstance(maze, dict) else {},
+        extra=extra if isinstance(extra, dict) else {},
+    )
+    return LoadedSteering(model, TextTokenizer.load(tokenizer_path), meta)

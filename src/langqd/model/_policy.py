@@ -29,10 +29,38 @@ from langqd.model._transformer import KVCache, LanguageBDTransformer
 if TYPE_CHECKING:
     from langqd.model._checkpoint import LoadedCheckpoint
 
-__all__ = ["ConditionedPolicy", "Sampling", "TransformerPolicy"]
+__all__ = ["ConditionedPolicy", "Sampling", "TransformerPolicy", "encode_prompts"]
 
 Sampling = Literal["sample", "argmax", "nucleus"]
 Overflow = Literal["error", "truncate"]
+
+
+def encode_prompts(
+    tokenizer: TextTokenizer, prompts: Sequence[str], max_text: int, overflow: Overflow
+) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.bool_]]:
+    """(B, L) ids and mask of ``prompts`` within ``max_text`` tokens: over-long ones raise or are truncated.
+
+    ``overflow="truncate"`` keeps the first ``max_text - 1`` tokens and the final ``[SEP]``.
+    """
+    if isinstance(prompts, str) or len(prompts) == 0:
+        raise InputError("prompts must be a non-empty sequence of strings (one per robot), not a single str")
+    if tokenizer.overflow != "truncate" and overflow == "truncate":
+        tokenizer = copy.copy(tokenizer)  # shares the vocabulary; only the overflow rule differs
+        tokenizer.overflow = "truncate"
+    ids, mask = tokenizer.encode_batch(list(prompts))
+    lengths = mask.sum(axis=1)
+    too_long = np.flatnonzero(lengths > max_text)
+    if too_long.size:
+        if overflow == "error":
+            i = int(too_long[0])
+            raise InputError(
+                f"prompt {i} encodes to {int(lengths[i])} tokens but the model's text budget is {max_text} "
+                "(max_text); shorten it or build the policy with overflow='truncate'"
+            )
+        for row in too_long.tolist():  # keep the first max_text - 1 tokens and the final [SEP]
+            ids[row, max_text - 1] = ids[row, int(lengths[row]) - 1]
+        ids, mask = ids[:, :max_text], mask[:, :max_text]
+    return ids, mask
 
 
 class TransformerPolicy:
@@ -110,29 +138,10 @@ class TransformerPolicy:
 
     def encode(self, prompts: Sequence[str]) -> tuple[Tensor, Tensor]:
         """(B, L) int64 ids and (B, L) bool mask of the prompts, within the model's text budget."""
-        if isinstance(prompts, str) or len(prompts) == 0:
-            raise InputError("prompts must be a non-empty sequence of strings (one per robot), not a single str")
-        max_text = self.model.config.max_text
-        tokenizer = self.tokenizer
-        if self.overflow == "truncate" and tokenizer.overflow != "truncate":
-            tokenizer = copy.copy(tokenizer)  # shares the vocabulary; only the overflow rule differs
-            tokenizer.overflow = "truncate"
-        ids, mask = tokenizer.encode_batch(list(prompts))
-        lengths = mask.sum(axis=1)
-        too_long = np.flatnonzero(lengths > max_text)
-        if too_long.size:
-            if self.overflow == "error":
-                i = int(too_long[0])
-                raise InputError(
-                    f"prompt {i} encodes to {int(lengths[i])} tokens but the model's text budget is {max_text} "
-                    "(max_text); shorten it or build the policy with overflow='truncate'"
-                )
-            for row in too_long.tolist():  # keep the first max_text - 1 tokens and the final [SEP]
-                ids[row, max_text - 1] = ids[row, int(lengths[row]) - 1]
-            ids, mask = ids[:, :max_text], mask[:, :max_text]
+        ids, mask = encode_prompts(self.tokenizer, prompts, self.model.config.max_text, self.overflow)
         if not self.model.config.text_mask:  # parity mode: the original pads every text to max_text
-            pad = max_text - ids.shape[1]
-            ids = np.pad(ids, ((0, 0), (0, pad)), constant_values=tokenizer.pad_id)
+            pad = self.model.config.max_text - ids.shape[1]
+            ids = np.pad(ids, ((0, 0), (0, pad)), constant_values=self.tokenizer.pad_id)
             mask = np.pad(mask, ((0, 0), (0, pad)), constant_values=False)
         return (
             torch.from_numpy(np.ascontiguousarray(ids)).to(self.device),

@@ -8,15 +8,24 @@ How each was trained, and its measured results, are in ``docs/results.md``.
 
 from __future__ import annotations
 
+import os
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from langqd.envs import MazeLayout
 from langqd.errors import ConfigError
-from langqd.model._checkpoint import LoadedCheckpoint, load_checkpoint
-from langqd.model._policy import TransformerPolicy
+from langqd.model._checkpoint import (
+    LoadedCheckpoint,
+    LoadedSteering,
+    checkpoint_kind,
+    load_checkpoint,
+    load_steering_checkpoint,
+)
+from langqd.model._policy import Overflow, TransformerPolicy
+from langqd.model._steering_policy import SteeringPolicy
 
-__all__ = ["available_pretrained", "load_pretrained", "pretrained_path", "pretrained_policy"]
+__all__ = ["available_pretrained", "load_policy", "load_pretrained", "pretrained_path", "pretrained_policy"]
 
 _ROOT = "pretrained"
 
@@ -41,20 +50,61 @@ def pretrained_path(name: str = "paper-maze") -> Path:
     return _root() / name
 
 
-def load_pretrained(name: str = "paper-maze") -> LoadedCheckpoint:
-    """Load a checkpoint shipped in the package (model, tokenizer, codec, meta), ready to deploy.
+def load_pretrained(name: str = "paper-maze") -> LoadedCheckpoint | LoadedSteering:
+    """Load a checkpoint shipped in the package, ready to deploy (model in ``eval()`` mode).
 
-    The model comes in ``eval()`` mode; ``meta.extra`` says how it was trained. Unpack it as
-    ``model, tokenizer, codec, meta = load_pretrained("paper-maze")``.
+    ``"paper-maze"`` is the steering policy (:class:`~langqd.model.LoadedSteering`: ``model,
+    tokenizer, meta``); ``"paper-maze-v1"`` the earlier transformer (:class:`LoadedCheckpoint`:
+    ``model, tokenizer, codec, meta``). ``meta.extra`` says how each was trained.
     """
-    loaded = load_checkpoint(pretrained_path(name))
+    path = pretrained_path(name)
+    loaded: LoadedCheckpoint | LoadedSteering
+    loaded = load_steering_checkpoint(path) if checkpoint_kind(path) == "steering" else load_checkpoint(path)
     loaded.model.eval()
     return loaded
 
 
-def pretrained_policy(name: str = "paper-maze", **policy_options: Any) -> TransformerPolicy:
-    """A :class:`~langqd.model.TransformerPolicy` over ``load_pretrained(name)``, with its input scaling.
+def load_policy(
+    directory: str | os.PathLike[str],
+    *,
+    sampling: str = "sample",
+    temperature: float = 1.0,
+    top_p: float = 0.9,
+    seed: int = 0,
+    device: str = "cpu",
+    overflow: Overflow = "error",
+    layout: MazeLayout | None = None,
+) -> TransformerPolicy | SteeringPolicy:
+    """The deployable policy of any checkpoint directory: a :class:`SteeringPolicy` or a :class:`TransformerPolicy`.
 
-    ``policy_options`` go to the policy (``sampling``, ``temperature``, ``seed``, ``overflow``, ...).
+    The options mean the same for both (``top_p`` is the transformer's nucleus mass; the
+    steering policy takes ``"sample"`` or ``"argmax"`` and deploys on ``layout``, by default the
+    one it was trained on). A transformer checkpoint keeps its own input scaling.
     """
-    return TransformerPolicy.from_checkpoint(load_pretrained(name), **policy_options)
+    if checkpoint_kind(directory) == "steering":
+        return SteeringPolicy.from_checkpoint(
+            load_steering_checkpoint(directory),
+            sampling=sampling,
+            temperature=temperature,
+            seed=seed,
+            device=device,
+            overflow=overflow,
+            layout=layout,
+        )
+    return TransformerPolicy.from_checkpoint(
+        load_checkpoint(directory),
+        sampling=sampling,
+        temperature=temperature,
+        top_p=top_p,
+        seed=seed,
+        device=device,
+        overflow=overflow,
+    )
+
+
+def pretrained_policy(name: str = "paper-maze", **policy_options: Any) -> TransformerPolicy | SteeringPolicy:
+    """The deployable policy of ``load_pretrained(name)``, with its input scaling and maze.
+
+    ``policy_options`` are :func:`load_policy`'s (``seed``, ``sampling``, ``temperature``, ...).
+    """
+    return load_policy(pretrained_path(name), **policy_options)

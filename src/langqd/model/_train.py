@@ -35,7 +35,7 @@ import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, cast
+from typing import Any, Protocol, cast
 
 import torch
 import torch.distributed as dist
@@ -247,7 +247,20 @@ class TrainConfig(BaseModel):
         return cls(**values)
 
 
-def lr_at(config: TrainConfig, step: int) -> float:
+class Schedule(Protocol):
+    """What :func:`lr_at` reads: any config with these four fields (:class:`TrainConfig`, ``SteeringTrainConfig``)."""
+
+    @property
+    def lr(self) -> float: ...
+    @property
+    def min_lr(self) -> float: ...
+    @property
+    def warmup_steps(self) -> int: ...
+    @property
+    def max_steps(self) -> int: ...
+
+
+def lr_at(config: Schedule, step: int) -> float:
     """Learning rate of optimiser step ``step`` (0-based): linear warm-up, then cosine to ``min_lr``.
 
     Step ``s < warmup_steps`` uses ``lr * (s + 1) / warmup_steps`` (the first step is not

@@ -82,15 +82,15 @@ def _policy(
         return RetrievalPolicy(rep.select(train_rows))
     if config.policy == "random":
         return RandomMLPPolicy(seed)
-    from langqd.model import TransformerPolicy, load_checkpoint, load_pretrained
+    from langqd.model import load_policy, pretrained_path
     from langqd.pipeline._train import checkpoint_dir
 
     if config.policy == "pretrained":
-        loaded = load_pretrained(config.pretrained)
+        directory = pretrained_path(config.pretrained)
     else:
-        loaded = load_checkpoint(checkpoint_dir(train_dir, config.checkpoint))
-    return TransformerPolicy.from_checkpoint(
-        loaded,
+        directory = checkpoint_dir(train_dir, config.checkpoint)
+    return load_policy(
+        directory,
         sampling=config.sampling,
         temperature=config.temperature,
         top_p=config.top_p,

@@ -1,0 +1,269 @@
+"""Goal-conditioned training samples with hindsight relabelling, for :class:`~langqd.model.SteeringModel`.
+
+:class:`GoalDataset` holds, per trajectory, the observations, the grid actions, the pose the
+robot *believed* it had before each step (:func:`~langqd.envs.dead_reckon`, the same
+computation the deployed policy runs) and the true positions it reached; per description, the
+tokenized text. :meth:`GoalDataset.batch` draws a batch as a pure function of ``(seed, step)``
+(so training resumes exactly): ``n_traj`` (description, trajectory) slots, each with
+``steps_per_traj`` random steps ``t``, and a goal per slot:
+
+* with probability ``1 - relabel``: the trajectory's **final** position (its BD) with
+  ``T - t`` steps remaining, and the description as the prompt (dropped to the empty prompt
+  with probability ``text_dropout``, so that an empty prompt means "no instruction");
+* with probability ``relabel``, **hindsight**: for each step, the position reached at a later
+  step ``t_g`` drawn uniformly in ``[t, T - 1]``, with ``t_g - t + 1`` steps remaining, and the
+  empty prompt, since the description talks about the final place, not about ``t_g``'s.
+
+Hindsight relabelling multiplies the goals per trajectory by the horizon and teaches "be at g
+after h steps" from every part of every trajectory; the text is kept only where it is true.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+import torch
+
+from langqd._core._rng import as_generator
+from langqd.envs import MazeConfig, MazeLayout, dead_reckon
+from langqd.errors import ConfigError, InputError
+from langqd.llm import Description
+from langqd.model._dataset import _pairs
+from langqd.model._steering import ActionGrid, SteeringConfig
+from langqd.model._tokenizer import TextTokenizer
+from langqd.qd import Repertoire
+
+__all__ = ["GoalBatch", "GoalDataset"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class GoalBatch:
+    """One training batch: ``n_traj`` prompts and ``n_traj * steps_per_traj`` steps.
+
+    ``text_ids`` / ``text_mask`` (B, L): the prompts (empty where relabelled or dropped);
+    ``rows`` (S,) int64: the prompt of each step; ``observations`` (S, D) raw; ``poses`` (S, 3)
+    dead-reckoned; ``goals`` (S, 2) world frame; ``steps_left`` (S,) float; ``actions`` (S, 2)
+    int64 grid indices; ``relabelled`` (S,) bool.
+    """
+
+    text_ids: torch.Tensor
+    text_mask: torch.Tensor
+    rows: torch.Tensor
+    observations: torch.Tensor
+    poses: torch.Tensor
+    goals: torch.Tensor
+    steps_left: torch.Tensor
+    actions: torch.Tensor
+    relabelled: torch.Tensor
+
+    def __len__(self) -> int:
+        return int(self.rows.shape[0])
+
+
+class GoalDataset:
+    """Trajectories, their dead-reckoned poses and their descriptions, sampled with hindsight goals.
+
+    Build with :meth:`build`; draw batches with :meth:`batch`. See the module docstring.
+    """
+
+    def __init__(
+        self,
+        *,
+        observations: npt.NDArray[np.float32],
+        poses: npt.NDArray[np.float32],
+        positions: npt.NDArray[np.float32],
+        actions: npt.NDArray[np.int16],
+        text_ids: npt.NDArray[np.int64],
+        text_lengths: npt.NDArray[np.int64],
+        example_rows: npt.NDArray[np.int64],
+        trajectory_index: npt.NDArray[np.int64],
+        empty_text: npt.NDArray[np.int64],
+        pad_id: int,
+        seed: int,
+        relabel: float,
+        text_dropout: float,
+        n_missing: int,
+    ) -> None:
+        """Store prepared columns; use :meth:`build` rather than calling this directly."""
+        self.observations = observations
+        self.poses = poses
+        self.positions = positions
+        self.actions = actions
+        self.text_ids = text_ids
+        self.text_lengths = text_lengths
+        self.example_rows = example_rows
+        self.trajectory_index = trajectory_index
+        self.empty_text = empty_text
+        self.pad_id = pad_id
+        self.seed = seed
+        self.relabel = relabel
+        self.text_dropout = text_dropout
+        #: Rows asked for that had no description and were skipped.
+        self.n_missing = n_missing
+
+    @classmethod
+    def build(
+        cls,
+        repertoire: Repertoire,
+        descriptions: Sequence[Description] | Mapping[int, str],
+        tokenizer: TextTokenizer,
+        config: SteeringConfig,
+        *,
+        rows: Sequence[int] | np.ndarray | None = None,
+        layout: MazeLayout | None = None,
+        maze: MazeConfig | None = None,
+        relabel: float = 0.5,
+        text_dropout: float = 0.1,
+        seed: int | np.random.Generator | None = 0,
+    ) -> GoalDataset:
+        """Pair the trajectories of ``rows`` with their descriptions; dead-reckon every trajectory once.
+
+        ``layout`` / ``maze``: the maze the repertoire was made in (default: the paper's), used
+        by the odometry (``config.walls``). ``relabel``: share of batch slots with hindsight
+        goals; ``text_dropout``: share of final-goal slots whose prompt is emptied.
+        """
+        if not isinstance(repertoire, Repertoire):
+            raise InputError(f"repertoire must be a langqd.qd.Repertoire, got {type(repertoire).__name__}")
+        if not isinstance(tokenizer, TextTokenizer) or not tokenizer.fitted:
+            raise InputError("tokenizer must be a fitted TextTokenizer: call TextTokenizer().fit(texts) first")
+        for name, value in (("relabel", relabel), ("text_dropout", text_dropout)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
+                raise ConfigError(f"{name} must be a number in [0, 1], got {value!r}")
+        if repertoire.obs_dim != config.obs_dim:
+            raise InputError(
+                f"the model takes {config.obs_dim} observation channels, the repertoire has {repertoire.obs_dim}; "
+                "build the SteeringConfig with obs_scale for this maze's sensors"
+            )
+        if repertoire.steps > config.horizon:
+            raise InputError(f"trajectories of {repertoire.steps} steps exceed the model's horizon={config.horizon}")
+        n = len(repertoire)
+        wanted = np.arange(n, dtype=np.int64) if rows is None else np.asarray(rows, dtype=np.int64).reshape(-1)
+        if wanted.size and (wanted.min() < 0 or wanted.max() >= n):
+            raise InputError(f"rows must lie in [0, {n}) for a repertoire of {n}")
+        if np.unique(wanted).size != wanted.size:
+            raise InputError("rows contains duplicates; pass each repertoire row once")
+        wanted_set = set(wanted.tolist())
+        pairs = []
+        for index, text, _style in _pairs(descriptions):
+            if not 0 <= index < n:
+                raise InputError(
+                    f"a description refers to trajectory {index} but the repertoire has {n} rows; descriptions "
+                    "must index the repertoire they were written for"
+                )
+            if index in wanted_set:
+                pairs.append((index, text))
+        pairs.sort(key=lambda p: p[0])
+        used = np.asarray(sorted({p[0] for p in pairs}), dtype=np.int64)
+        if used.size == 0:
+            raise InputError("no trajectory of the rows asked for has a description; describe them first")
+        n_missing = len(wanted_set) - int(used.size)
+        if n_missing:
+            logger.info("%d of %d trajectories have no description and were skipped", n_missing, len(wanted_set))
+        row_of = {int(r): k for k, r in enumerate(used)}
+        obs = np.ascontiguousarray(repertoire.observations[used], dtype=np.float32)
+        raw_actions = repertoire.actions[used]
+        poses = dead_reckon(raw_actions, obs, layout=layout, config=maze, walls=config.walls).astype(np.float32)
+        positions = np.ascontiguousarray(repertoire.poses[used, :, :2], dtype=np.float32)
+        grid = ActionGrid(config.max_speed, config.grid_step).encode(raw_actions).astype(np.int16)
+        text_ids, mask = tokenizer.encode_batch([p[1] for p in pairs])
+        if text_ids.shape[1] > config.max_text:
+            raise InputError(
+                f"descriptions of up to {text_ids.shape[1]} tokens exceed the model's max_text={config.max_text}"
+            )
+        empty, _ = tokenizer.encode_batch([""])
+        return cls(
+            observations=obs,
+            poses=poses,
+            positions=positions,
+            actions=grid,
+            text_ids=text_ids,
+            text_lengths=mask.sum(axis=1).astype(np.int64),
+            example_rows=np.asarray([row_of[p[0]] for p in pairs], dtype=np.int64),
+            trajectory_index=np.asarray([p[0] for p in pairs], dtype=np.int64),
+            empty_text=empty[0, : int(_.sum())].astype(np.int64),
+            pad_id=tokenizer.pad_id,
+            seed=int(as_generator(seed).integers(0, 2**63 - 1)),
+            relabel=float(relabel),
+            text_dropout=float(text_dropout),
+            n_missing=n_missing,
+        )
+
+    def __len__(self) -> int:
+        """Descriptions (one per (description, trajectory) pair)."""
+        return int(self.example_rows.shape[0])
+
+    @property
+    def n_trajectories(self) -> int:
+        """Distinct trajectories."""
+        return int(self.observations.shape[0])
+
+    @property
+    def steps(self) -> int:
+        """T: steps per trajectory."""
+        return int(self.observations.shape[1])
+
+    def batch(
+        self,
+        step: int,
+        n_traj: int = 256,
+        steps_per_traj: int = 4,
+        *,
+        relabel: float | None = None,
+        text_dropout: float | None = None,
+        examples: np.ndarray | None = None,
+    ) -> GoalBatch:
+        """The batch of optimiser step ``step``: a pure function of ``(seed, step)`` and the arguments.
+
+        ``examples`` fixes the descriptions used (e.g. a validation set's); ``relabel`` and
+        ``text_dropout`` override the dataset's shares (0 and 0 give the deployment's setting:
+        final goal, prompt kept).
+        """
+        rng = np.random.default_rng([self.seed, int(step)])
+        relabel = self.relabel if relabel is None else relabel
+        drop = self.text_dropout if text_dropout is None else text_dropout
+        ex = rng.integers(0, len(self), n_traj) if examples is None else np.asarray(examples, dtype=np.int64)
+        b = ex.shape[0]
+        k = int(steps_per_traj)
+        traj = self.example_rows[ex]
+        hindsight: np.ndarray = np.asarray(rng.random(b) < relabel)
+        dropped: np.ndarray = np.asarray(~hindsight & (rng.random(b) < drop))
+        horizon = self.steps
+        t = rng.integers(0, horizon, (b, k))
+        t_goal = np.where(hindsight[:, None], t + (rng.random((b, k)) * (horizon - t)).astype(np.int64), horizon - 1)
+        t_goal = np.minimum(t_goal, horizon - 1)
+        rows_flat = np.repeat(np.arange(b), k)
+        traj_flat = traj[rows_flat]
+        t_flat = t.reshape(-1)
+        tg_flat = t_goal.reshape(-1)
+        empty = hindsight | dropped
+        lengths: np.ndarray = np.where(empty, self.empty_text.size, self.text_lengths[ex])
+        width = int(lengths.max())
+        ids = np.full((b, width), self.pad_id, dtype=np.int64)
+        mask = np.zeros((b, width), dtype=bool)
+        for i in range(b):
+            src = self.empty_text if empty[i] else self.text_ids[ex[i], : lengths[i]]
+            ids[i, : src.size] = src
+            mask[i, : src.size] = True
+        return GoalBatch(
+            text_ids=torch.from_numpy(ids),
+            text_mask=torch.from_numpy(mask),
+            rows=torch.from_numpy(rows_flat.astype(np.int64)),
+            observations=torch.from_numpy(self.observations[traj_flat, t_flat]),
+            poses=torch.from_numpy(self.poses[traj_flat, t_flat]),
+            goals=torch.from_numpy(self.positions[traj_flat, tg_flat]),
+            steps_left=torch.from_numpy((tg_flat - t_flat + 1).astype(np.float32)),
+            actions=torch.from_numpy(self.actions[traj_flat, t_flat].astype(np.int64)),
+            relabelled=torch.from_numpy(np.repeat(hindsight, k)),
+        )
+
+    def __repr__(self) -> str:
+        return (
+            f"GoalDataset(descriptions={len(self)}, trajectories={self.n_trajectories}, steps={self.steps}, "
+            f"relabel={self.relabel}, text_dropout={self.text_dropout}, missing={self.n_missing})"
+        )

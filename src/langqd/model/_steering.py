@@ -1,0 +1,359 @@
+"""The steering policy network: text prefix + goal-aware closed-loop step, exact 0.1-grid action head.
+
+Why a second model beside :class:`~langqd.model.LanguageBDTransformer`: the paper's robot is
+chaotic in closed loop (half a rounding step of wheel noise moves the end point by 7 % of the
+diagonal), so a target read only at the start cannot be reached; the policy has to correct all
+the way, which needs "where am I relative to the target". :class:`SteeringModel` gets that at
+every step from its **own history**: the pose dead-reckoned from its past actions and bumpers
+(:class:`~langqd.envs.Odometry`), the goal in the robot's frame and the steps remaining
+(:func:`goal_features`). The prompt is encoded once by a small bidirectional transformer (the
+text prefix) that every step reads through cross-attention.
+
+Reading order: :class:`ActionGrid` (the action alphabet), :class:`SteeringConfig`,
+:func:`goal_features` (the inputs, the same function in training and deployment), the pieces,
+then :class:`SteeringModel`: ``encode_text`` once per prompt, ``hidden`` per step, the action
+head (``log_likelihood`` for training, ``sample`` for deployment).
+
+Action head. The repertoire's actions lie on a 0.1 grid (the paper rounds them) clipped to
++-4: 81 values per wheel. ``head="autoregressive"`` predicts the left wheel, then the right wheel
+given the left, so the joint distribution over the 81 x 81 pairs is exact and keeps the two
+wheels' coordination (going straight = equal wheels); ``head="independent"`` predicts both
+wheels independently (the per-dimension codec's factorisation, on the exact grid).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Literal
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+from torch import Tensor, nn
+
+from langqd.errors import InputError
+
+__all__ = ["ActionGrid", "SteeringConfig", "SteeringModel", "goal_features"]
+
+Head = Literal["autoregressive", "independent"]
+
+
+class ActionGrid:
+    """Wheel displacements on a regular grid: ``-limit, -limit + step, ..., +limit`` (81 values by default).
+
+    ``encode`` clips to the limit (as the simulator does) and rounds to the nearest grid value,
+    so the index of an action the simulator applies is exact.
+    """
+
+    def __init__(self, limit: float = 4.0, step: float = 0.1) -> None:
+        if not (limit > 0 and step > 0) or abs(round(limit / step) - limit / step) > 1e-6:
+            raise InputError(f"the grid limit must be a positive multiple of its step, got {limit} and {step}")
+        self.limit = float(limit)
+        self.step = float(step)
+        self.size = round(2 * limit / step) + 1
+
+    def encode(self, actions: np.ndarray) -> np.ndarray:
+        """(..., 2) wheel displacements -> (..., 2) int64 grid indices."""
+        a = np.clip(np.asarray(actions, dtype=np.float64), -self.limit, self.limit)
+        return np.rint((a + self.limit) / self.step).astype(np.int64)
+
+    def decode(self, indices: np.ndarray | Tensor) -> np.ndarray:
+        """(..., 2) grid indices -> (..., 2) float32 wheel displacements (rounded to the grid's decimals)."""
+        idx = indices.cpu().numpy() if isinstance(indices, Tensor) else np.asarray(indices)
+        values = idx.astype(np.float64) * self.step - self.limit
+        decimals = max(0, -math.floor(math.log10(self.step) + 1e-9))
+        return np.round(values, decimals).astype(np.float32)
+
+    def __repr__(self) -> str:
+        return f"ActionGrid(limit={self.limit:g}, step={self.step:g}, size={self.size})"
+
+
+class SteeringConfig(BaseModel):
+    """Every size of :class:`SteeringModel` and what its inputs are; the defaults are the shipped model's.
+
+    ``world_size``, ``horizon``, ``max_speed`` and ``obs_scale`` describe the maze the model is
+    trained for (they scale the inputs); ``walls`` is the odometry's rule for refused moves
+    (:class:`~langqd.envs.Odometry`), recorded so that deployment repeats it.
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    vocab_size: int = Field(gt=0, description="text vocabulary size (the tokenizer's vocab_size_)")
+    max_text: int = Field(226, gt=1, description="text budget in tokens ([CLS] and [SEP] included)")
+    text_embd: int = Field(128, gt=0, description="width of the text encoder")
+    text_layers: int = Field(2, ge=1, description="bidirectional transformer blocks over the prompt")
+    n_head: int = Field(4, gt=0, description="attention heads (text encoder and cross-attention)")
+    hidden: int = Field(384, gt=0, description="width of the per-step trunk")
+    n_block: int = Field(4, ge=1, description="residual MLP blocks of the trunk")
+    cross_at: tuple[int, ...] = Field((1, 3), description="trunk blocks after which the step reads the text")
+    frequencies: int = Field(6, ge=0, le=12, description="Fourier octaves of the pose and goal coordinates")
+    head: Head = Field("autoregressive", description="action head: autoregressive or independent wheels")
+    obs_scale: tuple[float, ...] = Field((100.0, 100.0, 100.0, 1.0, 1.0), description="observation divisors")
+    world_size: float = Field(600.0, gt=0, description="side of the square world (positions are divided by it)")
+    horizon: int = Field(400, gt=0, description="episode length: the steps remaining at the start")
+    max_speed: float = Field(4.0, gt=0, description="wheel limit; the grid spans +-max_speed")
+    grid_step: float = Field(0.1, gt=0, description="action grid step")
+    walls: Literal["bumpers", "map"] = Field("map", description="odometry rule for refused moves")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> SteeringConfig:
+        if self.text_embd % self.n_head:
+            raise ValueError(f"n_head={self.n_head} must divide text_embd={self.text_embd}")
+        if any(not 0 <= b < self.n_block for b in self.cross_at):
+            raise ValueError(f"cross_at={self.cross_at} must name trunk blocks 0..{self.n_block - 1}")
+        if not self.obs_scale or any(not (math.isfinite(s) and s > 0) for s in self.obs_scale):
+            raise ValueError(f"obs_scale must be positive numbers, got {self.obs_scale}")
+        ActionGrid(self.max_speed, self.grid_step)  # raises if the grid does not fit
+        return self
+
+    @property
+    def obs_dim(self) -> int:
+        """Observation size D (lasers then bumpers)."""
+        return len(self.obs_scale)
+
+    @property
+    def n_features(self) -> int:
+        """Width of :func:`goal_features`' output."""
+        return self.obs_dim + 16 + 8 * self.frequencies
+
+    def grid(self) -> ActionGrid:
+        """The action grid of the head."""
+        return ActionGrid(self.max_speed, self.grid_step)
+
+
+def _fourier(values: Tensor, frequencies: int) -> Tensor:
+    """(..., k) values in [0, 1] -> (..., 2 k F) ``sin, cos(2^j pi v)``, j < F."""
+    if frequencies == 0:
+        return values.new_zeros((*values.shape[:-1], 0))
+    scales = math.pi * 2.0 ** torch.arange(frequencies, dtype=values.dtype, device=values.device)
+    u = (values[..., None] * scales).flatten(-2)
+    return torch.cat([torch.sin(u), torch.cos(u)], dim=-1)
+
+
+def goal_features(
+    observations: Tensor, poses: Tensor, goals: Tensor, steps_left: Tensor, config: SteeringConfig
+) -> Tensor:
+    """The per-step inputs of :class:`SteeringModel`, computed the same way in training and deployment.
+
+    ``observations`` (S, D) raw sensor readings; ``poses`` (S, 3) the robot's *own estimate*
+    ``[x, y, theta]`` (world frame, from :class:`~langqd.envs.Odometry`); ``goals`` (S, 2) the
+    world-frame position to reach; ``steps_left`` (S,) how many actions remain until it must be
+    there (``horizon - t`` for the final target). Returns (S, ``config.n_features``) float32:
+    scaled observations; the pose; the goal; the goal in the robot's frame (forward, left),
+    its distance and bearing, at two scales (the whole maze and 30 units, for the last
+    approach); the steps remaining and the speed they require; Fourier features of the pose
+    and of the goal.
+    """
+    obs = observations.float() / torch.tensor(config.obs_scale, dtype=torch.float32, device=observations.device)
+    w = config.world_size
+    p = poses.double()
+    g = goals.double()
+    x, y, th = p[:, 0] / w, p[:, 1] / w, p[:, 2]
+    gx, gy = g[:, 0] / w, g[:, 1] / w
+    c, s = torch.cos(th), torch.sin(th)
+    dx, dy = gx - x, gy - y
+    fwd, side = dx * c + dy * s, -dx * s + dy * c  # the goal in the robot's frame (maze units)
+    dist = torch.sqrt(dx * dx + dy * dy)
+    unit = torch.where(dist > 1e-9, 1.0 / dist.clamp_min(1e-9), torch.zeros_like(dist))
+    left = steps_left.double().clamp_min(0.0)
+    near = w / 30.0  # 30 world units
+    speed = (dist * w / left.clamp_min(1.0)) / config.max_speed
+    parts = [
+        torch.stack(
+            [
+                x,
+                y,
+                c,
+                s,
+                gx,
+                gy,
+                4.0 * fwd,
+                4.0 * side,
+                4.0 * dist,
+                fwd * unit,
+                side * unit,
+                torch.tanh(near * fwd),
+                torch.tanh(near * side),
+                left / config.horizon,
+                torch.tanh(speed),
+                (left <= 0).double(),
+            ],
+            dim=-1,
+        ).float(),
+        _fourier(torch.stack([x, y], dim=-1).float(), config.frequencies),
+        _fourier(torch.stack([gx, gy], dim=-1).float(), config.frequencies),
+    ]
+    return torch.cat([obs, *parts], dim=-1)
+
+
+class _EncoderBlock(nn.Module):
+    """Pre-LayerNorm bidirectional transformer block over the prompt tokens (padding masked)."""
+
+    def __init__(self, embd: int, n_head: int) -> None:
+        super().__init__()
+        self.n_head = n_head
+        self.ln_1 = nn.LayerNorm(embd)
+        self.qkv = nn.Linear(embd, 3 * embd)
+        self.proj = nn.Linear(embd, embd)
+        self.ln_2 = nn.LayerNorm(embd)
+        self.fc = nn.Linear(embd, 4 * embd)
+        self.fc_out = nn.Linear(4 * embd, embd)
+
+    def forward(self, x: Tensor, mask: Tensor) -> Tensor:
+        b, n, e = x.shape
+        q, k, v = self.qkv(self.ln_1(x)).split(e, dim=2)
+        q, k, v = (t.view(b, n, self.n_head, -1).transpose(1, 2) for t in (q, k, v))  # (B, nh, N, hd)
+        y = F.scaled_dot_product_attention(q, k, v, attn_mask=mask[:, None, None, :])
+        x = x + self.proj(y.transpose(1, 2).reshape(b, n, e))
+        out: Tensor = x + self.fc_out(F.gelu(self.fc(self.ln_2(x))))
+        return out
+
+
+class _CrossAttention(nn.Module):
+    """One query per step (from the trunk) attending over that step's prompt tokens."""
+
+    def __init__(self, hidden: int, embd: int, n_head: int) -> None:
+        super().__init__()
+        self.n_head = n_head
+        self.ln = nn.LayerNorm(hidden)
+        self.q = nn.Linear(hidden, embd)
+        self.kv = nn.Linear(embd, 2 * embd)
+        self.out = nn.Linear(embd, hidden)
+
+    def forward(self, h: Tensor, memory: Tensor, mask: Tensor, rows: Tensor | None) -> Tensor:
+        """``h`` (S, H); ``memory`` (B, L, E) and ``mask`` (B, L) the prompts; ``rows`` (S,) each step's prompt.
+
+        Keys and values are projected once per prompt, then gathered per step (``rows=None``:
+        step i reads prompt i).
+        """
+        _b, n, e = memory.shape
+        kv = self.kv(memory)  # (B, L, 2E)
+        if rows is not None:
+            kv, mask = kv[rows], mask[rows]
+        s = h.shape[0]
+        q = self.q(self.ln(h)).view(s, self.n_head, 1, -1)  # (S, nh, 1, hd)
+        k, v = kv.split(e, dim=2)
+        k, v = (t.reshape(s, n, self.n_head, -1).transpose(1, 2) for t in (k, v))  # (S, nh, L, hd)
+        y = F.scaled_dot_product_attention(q, k, v, attn_mask=mask[:, None, None, :])  # (S, nh, 1, hd)
+        out: Tensor = h + self.out(y.reshape(s, e))
+        return out
+
+
+class _ResBlock(nn.Module):
+    def __init__(self, hidden: int) -> None:
+        super().__init__()
+        self.ln = nn.LayerNorm(hidden)
+        self.fc = nn.Linear(hidden, 2 * hidden)
+        self.out = nn.Linear(2 * hidden, hidden)
+
+    def forward(self, h: Tensor) -> Tensor:
+        out: Tensor = h + self.out(F.gelu(self.fc(self.ln(h))))
+        return out
+
+
+class SteeringModel(nn.Module):
+    """Text prefix + goal-aware per-step trunk + 0.1-grid action head; see the module docstring.
+
+    Training: ``memory, mask = model.encode_text(ids, text_mask)`` once per batch of prompts,
+    then ``model(features, memory, mask, rows, actions)`` (the mean negative log-likelihood) for
+    the step rows (``rows`` maps each step to its prompt). Deployment: ``encode_text`` once per episode, then
+    ``model.sample(model.hidden(features, memory, mask), ...)`` at every step.
+    """
+
+    def __init__(self, config: SteeringConfig, *, seed: int | None = 0) -> None:
+        super().__init__()
+        self.config = config
+        cfg = config
+        self.n_actions = cfg.grid().size
+        if seed is not None:
+            state = torch.get_rng_state()
+            torch.manual_seed(seed)
+        self.tok = nn.Embedding(cfg.vocab_size, cfg.text_embd)
+        self.pos = nn.Embedding(cfg.max_text, cfg.text_embd)
+        self.text_blocks = nn.ModuleList([_EncoderBlock(cfg.text_embd, cfg.n_head) for _ in range(cfg.text_layers)])
+        self.text_ln = nn.LayerNorm(cfg.text_embd)
+        self.inp = nn.Linear(cfg.n_features, cfg.hidden)
+        self.blocks = nn.ModuleList([_ResBlock(cfg.hidden) for _ in range(cfg.n_block)])
+        self.cross = nn.ModuleDict(
+            {str(b): _CrossAttention(cfg.hidden, cfg.text_embd, cfg.n_head) for b in cfg.cross_at}
+        )
+        self.head_ln = nn.LayerNorm(cfg.hidden)
+        self.left = nn.Linear(cfg.hidden, self.n_actions)
+        self.left_emb = nn.Embedding(self.n_actions, cfg.hidden)
+        self.right_fc = nn.Linear(cfg.hidden, cfg.hidden)
+        self.right = nn.Linear(cfg.hidden, self.n_actions)
+        if seed is not None:
+            torch.set_rng_state(state)
+
+    def num_parameters(self) -> int:
+        """Number of trainable parameters."""
+        return sum(p.numel() for p in self.parameters() if p.requires_grad)
+
+    # -- text --------------------------------------------------------------------------------
+    def encode_text(self, text_ids: Tensor, text_mask: Tensor) -> tuple[Tensor, Tensor]:
+        """(B, L) ids and (B, L) bool mask -> (B, L, E) prompt memory and its mask."""
+        if text_ids.ndim != 2 or text_ids.shape != text_mask.shape:
+            raise InputError(f"text_ids and text_mask must be (B, L), got {tuple(text_ids.shape)}")
+        n = text_ids.shape[1]
+        if n > self.config.max_text:
+            raise InputError(f"prompts of {n} tokens exceed the model's max_text={self.config.max_text}")
+        x = self.tok(text_ids) + self.pos(torch.arange(n, device=text_ids.device))
+        mask = text_mask.bool()
+        for block in self.text_blocks:
+            x = block(x, mask)
+        return self.text_ln(x), mask
+
+    # -- one step ----------------------------------------------------------------------------
+    def hidden(self, features: Tensor, memory: Tensor, mask: Tensor, rows: Tensor | None = None) -> Tensor:
+        """(S, F) features, the prompts' memory (B, L, E) / mask (B, L) and each step's prompt ``rows`` -> (S, H).
+
+        ``rows=None`` means one prompt per step (B = S), as in deployment.
+        """
+        h = self.inp(features)
+        for b, block in enumerate(self.blocks):
+            h = block(h)
+            if str(b) in self.cross:
+                h = self.cross[str(b)](h, memory, mask, rows)
+        out: Tensor = self.head_ln(h)
+        return out
+
+    def _right_logits(self, h: Tensor, left: Tensor) -> Tensor:
+        if self.config.head == "autoregressive":
+            h = h + self.left_emb(left)
+        out: Tensor = self.right(F.gelu(self.right_fc(h)))
+        return out
+
+    def log_likelihood(self, h: Tensor, actions: Tensor) -> Tensor:
+        """(S,) log-probability of the grid actions (S, 2) int64 under the head (the training objective)."""
+        left_lp = F.log_softmax(self.left(h).float(), dim=-1).gather(1, actions[:, :1]).squeeze(1)
+        right = self._right_logits(h, actions[:, 0]).float()
+        right_lp = F.log_softmax(right, dim=-1).gather(1, actions[:, 1:]).squeeze(1)
+        return left_lp + right_lp
+
+    def sample(
+        self, h: Tensor, *, temperature: float = 1.0, generator: torch.Generator | None = None, greedy: bool = False
+    ) -> Tensor:
+        """(S, H) states -> (S, 2) int64 grid actions: the left wheel, then the right given it."""
+
+        def pick(logits: Tensor) -> Tensor:
+            if greedy:
+                return logits.argmax(dim=-1)
+            probs = torch.softmax(logits.float() / temperature, dim=-1)
+            return torch.multinomial(probs, 1, generator=generator).squeeze(1)
+
+        left = pick(self.left(h))
+        right = pick(self._right_logits(h, left))
+        return torch.stack([left, right], dim=1)
+
+    def forward(self, features: Tensor, memory: Tensor, mask: Tensor, rows: Tensor | None, actions: Tensor) -> Tensor:
+        """Mean negative log-likelihood of ``actions`` (S, 2) at the steps ``features`` (S, F)."""
+        return -self.log_likelihood(self.hidden(features, memory, mask, rows), actions).mean()
+
+    def extra_repr(self) -> str:
+        return f"parameters={self.num_parameters():,}, head={self.config.head}"
+
+    @staticmethod
+    def config_json(config: SteeringConfig) -> dict[str, Any]:
+        """The config as JSON-ready values (checkpoints store it)."""
+        return config.model_dump(mode="json")

@@ -1,0 +1,239 @@
+"""Deploying a :class:`SteeringModel`: prompts and targets in, wheel commands for a batch of robots out.
+
+:meth:`SteeringPolicy.condition` binds B prompts and B world-frame targets and returns a
+:class:`SteeringConditioned` (an :class:`langqd.envs.Policy`). ``reset(B)`` encodes the prompts
+once and starts an :class:`~langqd.envs.Odometry` at the layout's start pose; every ``act``
+first updates the odometry with the previous command and the observation that followed it,
+then computes :func:`~langqd.model.goal_features` from the observation, the *estimated* pose,
+the target and the steps remaining, and samples one grid action per robot. The simulator's
+pose is never read.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import numpy.typing as npt
+import torch
+
+from langqd._core._types import FloatArray
+from langqd.envs import MazeConfig, MazeLayout, Odometry, paper_layout
+from langqd.errors import ConfigError, InputError
+from langqd.model._policy import Overflow, encode_prompts
+from langqd.model._steering import SteeringModel, goal_features
+from langqd.model._tokenizer import TextTokenizer
+
+if TYPE_CHECKING:
+    from langqd.model._checkpoint import LoadedSteering
+
+__all__ = ["SteeringConditioned", "SteeringPolicy"]
+
+
+class SteeringPolicy:
+    """A trained :class:`SteeringModel` with its tokenizer, ready to be conditioned (a ``GenerativePolicy``).
+
+    Args:
+        model: the network (put in ``eval()`` mode).
+        tokenizer: the fitted tokenizer it was trained with.
+        layout: the maze it is deployed in (start pose, and walls for the odometry); default the paper's.
+        maze: robot and sensor settings (default :class:`~langqd.envs.MazeConfig`); its observation
+            size must be the model's.
+        sampling: ``"sample"`` from the head's distribution (default) or ``"argmax"`` (the most
+            likely action: deterministic rollouts).
+        temperature: divides the logits before sampling (1 = the trained distribution).
+        seed: seeds the sampler at every ``reset``; ``deploy`` passes one per batch.
+        overflow: a prompt over the text budget raises (``"error"``) or is cut (``"truncate"``).
+        device: where the model runs.
+    """
+
+    def __init__(
+        self,
+        model: SteeringModel,
+        tokenizer: TextTokenizer,
+        *,
+        layout: MazeLayout | None = None,
+        maze: MazeConfig | None = None,
+        sampling: str = "sample",
+        temperature: float = 1.0,
+        seed: int = 0,
+        overflow: Overflow = "error",
+        device: str | torch.device = "cpu",
+    ) -> None:
+        cfg = model.config
+        if sampling not in ("sample", "argmax"):
+            raise ConfigError(
+                f"sampling must be 'sample' or 'argmax' for the steering policy, got {sampling!r} "
+                "(nucleus sampling is the transformer's)"
+            )
+        if not temperature > 0:
+            raise ConfigError(
+                f"temperature must be > 0 (sampling='argmax' takes the likeliest action), got {temperature}"
+            )
+        if overflow not in ("error", "truncate"):
+            raise ConfigError(f"overflow must be 'error' or 'truncate', got {overflow!r}")
+        if not tokenizer.fitted or tokenizer.vocab_size_ > cfg.vocab_size:
+            raise ConfigError("pass the fitted tokenizer the model was trained with (its vocabulary is too large)")
+        self.layout = layout if layout is not None else paper_layout()
+        self.maze = maze if maze is not None else MazeConfig(episode_steps=cfg.horizon)
+        if self.maze.obs_dim != cfg.obs_dim:
+            raise ConfigError(
+                f"the maze gives {self.maze.obs_dim} observation channels but the model was trained on {cfg.obs_dim}"
+            )
+        if self.maze.max_wheel_speed != cfg.max_speed:
+            raise ConfigError(f"the maze clips wheels at {self.maze.max_wheel_speed}, the model at {cfg.max_speed}")
+        self.device = torch.device(device)
+        self.model = model.to(self.device).eval()
+        self.tokenizer = tokenizer
+        self.temperature = float(temperature)
+        self.sampling = sampling
+        self.greedy = sampling == "argmax"
+        self.seed = int(seed)
+        self.overflow: Overflow = overflow
+        self.grid = cfg.grid()
+
+    def condition(
+        self, prompts: Sequence[str], target_bds: npt.ArrayLike, *, seed: int | None = None
+    ) -> SteeringConditioned:
+        """Bind B prompts and (B, 2) world-frame targets; robot i follows ``prompts[i]`` to ``target_bds[i]``."""
+        ids, mask = encode_prompts(self.tokenizer, prompts, self.model.config.max_text, self.overflow)
+        goals = np.asarray(target_bds, dtype=np.float64)
+        b = ids.shape[0]
+        if goals.shape != (b, 2):
+            raise InputError(
+                f"target_bds must have shape ({b}, 2): one world-frame (x, y) per prompt, got {goals.shape}"
+            )
+        size = self.layout.world_size
+        outside = ~np.isfinite(goals).all(axis=1) | (goals < 0).any(axis=1) | (goals > size).any(axis=1)
+        if outside.any():
+            i = int(np.flatnonzero(outside)[0])
+            raise InputError(
+                f"target BD {i} = {goals[i].tolist()} lies outside the world [0, {size:g}]^2; "
+                "give world-frame (x, y) coordinates inside the maze"
+            )
+        return SteeringConditioned(self, ids, mask, goals, self.seed if seed is None else int(seed))
+
+    @classmethod
+    def from_checkpoint(cls, checkpoint: LoadedSteering, **options: Any) -> SteeringPolicy:
+        """The policy of :func:`~langqd.model.load_steering_checkpoint`'s result, on the maze it was trained for.
+
+        ``options`` go to the constructor. ``layout`` defaults to the checkpoint's when that is
+        the paper's maze (other layouts must be passed); a layout of another name is refused,
+        since the odometry would predict the wrong walls. ``maze`` defaults to the checkpoint's.
+        """
+        model, tokenizer, meta = checkpoint
+        layout = options.get("layout")
+        if layout is None:
+            paper = paper_layout()
+            if meta.layout != paper.name:
+                raise ConfigError(
+                    f"the checkpoint {meta.path} was trained on layout {meta.layout!r}; pass that layout as layout="
+                )
+            options["layout"] = paper
+        elif layout.name != meta.layout:
+            raise ConfigError(
+                f"the checkpoint {meta.path} was trained on layout {meta.layout!r}, not {layout.name!r}: its odometry "
+                "would predict the wrong walls; deploy it on its own layout or train one for this layout"
+            )
+        if options.get("maze") is None and meta.maze:
+            options["maze"] = MazeConfig.model_validate(dict(meta.maze))
+        return cls(model, tokenizer, **options)
+
+    def __repr__(self) -> str:
+        cfg = self.model.config
+        return (
+            f"SteeringPolicy(hidden={cfg.hidden}, head={cfg.head!r}, walls={cfg.walls!r}, "
+            f"sampling={self.sampling!r}, temperature={self.temperature})"
+        )
+
+
+class SteeringConditioned:
+    """B robots steered towards B targets by one :class:`SteeringPolicy`: an :class:`langqd.envs.Policy`."""
+
+    def __init__(
+        self,
+        policy: SteeringPolicy,
+        text_ids: npt.NDArray[np.int64],
+        text_mask: npt.NDArray[np.bool_],
+        goals: npt.NDArray[np.float64],
+        seed: int,
+    ) -> None:
+        self.policy = policy
+        self.text_ids = torch.from_numpy(np.ascontiguousarray(text_ids)).to(policy.device)
+        self.text_mask = torch.from_numpy(np.ascontiguousarray(text_mask)).to(policy.device)
+        self.goals = torch.from_numpy(goals.copy()).to(policy.device)
+        self.seed = seed
+        self.odometry = Odometry(policy.layout, policy.maze, walls=policy.model.config.walls)
+        self._generator = torch.Generator(device=policy.device)
+        self._memory: tuple[torch.Tensor, torch.Tensor] | None = None
+        self._prev: np.ndarray | None = None
+        self._t = 0
+
+    @property
+    def batch_size(self) -> int:
+        """B: robots (prompts) driven."""
+        return int(self.text_ids.shape[0])
+
+    @property
+    def steps_taken(self) -> int:
+        """Steps acted since the last ``reset``."""
+        return self._t
+
+    @property
+    def estimated_poses(self) -> np.ndarray:
+        """(B, 3) where the robots believe they are (the odometry), world frame."""
+        return self.odometry.poses
+
+    def reset(self, n: int) -> None:
+        """Start an episode of ``n`` robots (must equal the number of prompts): encode the prompts, reseed."""
+        if n != self.batch_size:
+            raise InputError(
+                f"this policy was conditioned on {self.batch_size} prompts but reset for {n} robots; "
+                f"simulate n={self.batch_size} robots or condition on {n} prompts"
+            )
+        with torch.inference_mode():
+            self._memory = self.policy.model.encode_text(self.text_ids, self.text_mask)
+        self.odometry.reset(n)
+        self._generator.manual_seed(self.seed)
+        self._prev = None
+        self._t = 0
+
+    def act(self, observations: FloatArray) -> FloatArray:
+        """(B, D) raw observations -> (B, 2) float32 wheel commands on the 0.1 grid."""
+        if self._memory is None:
+            raise InputError("call reset(n) before act(observations)")
+        policy = self.policy
+        obs = np.asarray(observations, dtype=np.float32)
+        if obs.shape != (self.batch_size, policy.model.config.obs_dim):
+            raise InputError(
+                f"observations must have shape ({self.batch_size}, {policy.model.config.obs_dim}), got {obs.shape}"
+            )
+        if not np.isfinite(obs).all():
+            raise InputError("observations contain NaN or infinite values")
+        if self._prev is not None:
+            self.odometry.update(self._prev, obs)
+        cfg = policy.model.config
+        with torch.inference_mode():
+            left = torch.full((self.batch_size,), float(cfg.horizon - self._t), device=policy.device)
+            features = goal_features(
+                torch.from_numpy(obs).to(policy.device),
+                torch.from_numpy(self.odometry.poses).to(policy.device),
+                self.goals,
+                left,
+                cfg,
+            )
+            memory, mask = self._memory
+            ids = policy.model.sample(
+                policy.model.hidden(features, memory, mask),
+                temperature=policy.temperature,
+                generator=self._generator,
+                greedy=policy.greedy,
+            )
+        action = policy.grid.decode(ids)
+        self._prev = action
+        self._t += 1
+        return action
+
+    def __repr__(self) -> str:
+        return f"SteeringConditioned(robots={self.batch_size}, steps_taken={self._t}, seed={self.seed})"

@@ -1,0 +1,399 @@
+"""Training a :class:`SteeringModel`: i.i.d. hindsight batches, closed-loop validation, exact resume.
+
+:class:`SteeringTrainer` minimises the negative log-likelihood of the repertoire's grid actions
+given :func:`~langqd.model.goal_features` and the prompt, on batches that
+:meth:`GoalDataset.batch` draws as a pure function of ``(seed, step)``: resuming from a
+checkpoint needs no iterator state and, in fp32 with the same thread count, ends with the same
+weights as an uninterrupted run.
+
+Model selection is **closed loop**, on what a user sees: every ``eval_every`` steps the
+current model drives one rollout per validation case (its description as the prompt, its final
+position as the target) and the checkpoint with the lowest mean BD error over those rollouts is
+kept in ``out_dir/best``. The action NLL on validation steps is logged beside it.
+
+Files under ``out_dir``: ``metrics.jsonl`` (one JSON record per line), ``best/`` and ``final/``
+(loadable with :func:`~langqd.model.load_steering_checkpoint`) and
+``checkpoints/step-XXXXXXXX/`` (the model plus the optimiser state, safetensors + JSON).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+from torch import nn
+
+from langqd._core._io import atomic_write_json, read_json
+from langqd._core._progress import ProgressBar
+from langqd.envs import BatchSimulator, MazeConfig, MazeLayout, paper_layout, rollout
+from langqd.errors import ConfigError, FormatError
+from langqd.model._checkpoint import (
+    load_state_into,
+    load_tensors,
+    read_manifest,
+    save_steering_checkpoint,
+    save_tensors,
+)
+from langqd.model._goal_dataset import GoalBatch, GoalDataset
+from langqd.model._steering import SteeringModel, goal_features
+from langqd.model._steering_policy import SteeringConditioned, SteeringPolicy
+from langqd.model._tokenizer import TextTokenizer
+from langqd.model._train import (
+    _append_metrics,
+    _optimizer_from_files,
+    _optimizer_to_files,
+    _replace_dir,
+    latest_checkpoint,
+    lr_at,
+    physical_cores,
+    weight_decay_groups,
+)
+
+__all__ = ["SteeringTrainConfig", "SteeringTrainResult", "SteeringTrainer", "closed_loop_errors"]
+
+_STATE_JSON = "train_state.json"
+_OPTIM = "optimizer.safetensors"
+_STATE_FORMAT = "langqd.steering_train_state"
+_RESUMABLE = frozenset({"eval_every", "checkpoint_every", "log_every", "keep_checkpoints", "num_threads", "val_cases"})
+
+
+class SteeringTrainConfig(BaseModel):
+    """Optimisation settings of :class:`SteeringTrainer` (frozen); the defaults trained the shipped model."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    lr: float = Field(1e-3, gt=0, description="peak learning rate, reached at the end of the warm-up")
+    min_lr: float = Field(5e-5, ge=0, description="learning rate at max_steps (end of the cosine)")
+    warmup_steps: int = Field(200, ge=0, description="optimiser steps of linear warm-up")
+    max_steps: int = Field(6000, ge=1, description="optimiser steps in total")
+    n_traj: int = Field(128, ge=1, description="(description, trajectory) slots per batch")
+    steps_per_traj: int = Field(8, ge=1, description="random steps per slot (batch = n_traj x steps_per_traj)")
+    weight_decay: float = Field(0.01, ge=0, description="AdamW decoupled weight decay on matrices")
+    betas: tuple[float, float] = (0.9, 0.95)
+    grad_clip: float = Field(1.0, gt=0, description="clip the global gradient norm to this")
+    bf16: bool = Field(False, description="bf16 autocast (about 2x faster on CPUs with AMX, slower without)")
+    eval_every: int = Field(500, ge=1, description="closed-loop validation every this many steps (and at the end)")
+    val_cases: int = Field(200, ge=1, description="validation cases driven at each evaluation (one rollout each)")
+    checkpoint_every: int = Field(500, ge=1, description="write a resumable checkpoint every this many steps")
+    log_every: int = Field(50, ge=1, description="write a metrics record this often")
+    keep_checkpoints: int = Field(2, ge=1, description="resumable checkpoints kept")
+    num_threads: int | None = Field(None, ge=1, description="torch threads; None: physical cores")
+    seed: int = Field(0, ge=0, description="seeds the validation rollouts (the batches follow the dataset's seed)")
+
+    @model_validator(mode="after")
+    def _check(self) -> SteeringTrainConfig:
+        if self.min_lr > self.lr:
+            raise ValueError(f"min_lr ({self.min_lr}) must not exceed lr ({self.lr})")
+        if self.warmup_steps > self.max_steps:
+            raise ValueError(f"warmup_steps ({self.warmup_steps}) must not exceed max_steps ({self.max_steps})")
+        return self
+
+
+@dataclass(frozen=True, slots=True)
+class SteeringTrainResult:
+    """What :meth:`SteeringTrainer.fit` returns: the best checkpoint (closed loop), the last, the history."""
+
+    checkpoint: Path
+    last_checkpoint: Path
+    best_step: int
+    best_val_error: float
+    history: tuple[dict[str, Any], ...]
+    resumed_from: int | None = None
+
+
+def closed_loop_errors(
+    policy: SteeringPolicy, dataset: GoalDataset, examples: np.ndarray, *, seed: int = 0, maze: MazeConfig | None = None
+) -> np.ndarray:
+    """BD errors (fractions of the diagonal) of one rollout per validation example, prompt and final target as given."""
+    ids = dataset.text_ids[examples]
+    width = int(dataset.text_lengths[examples].max())
+    ids = ids[:, :width]
+    mask = np.arange(width)[None, :] < dataset.text_lengths[examples][:, None]
+    goals = dataset.positions[dataset.example_rows[examples], -1].astype(np.float64)
+    conditioned = SteeringConditioned(policy, ids, mask, goals, seed)
+    settings = maze if maze is not None else policy.maze
+    out = rollout(conditioned, BatchSimulator(policy.layout, settings, n=len(examples)), steps=dataset.steps)
+    reached = out.poses[:, -1, :2]
+    err: np.ndarray = np.linalg.norm(reached - goals, axis=1) / policy.layout.diagonal
+    return err
+
+
+def _batch_loss(model: SteeringModel, batch: GoalBatch, bf16: bool) -> torch.Tensor:
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+        memory, mask = model.encode_text(batch.text_ids, batch.text_mask)
+        features = goal_features(batch.observations, batch.poses, batch.goals, batch.steps_left, model.config)
+        loss: torch.Tensor = model(features, memory, mask, batch.rows, batch.actions)
+    return loss
+
+
+class SteeringTrainer:
+    """Trains a :class:`SteeringModel` on a :class:`GoalDataset`; see the module docstring."""
+
+    def __init__(self, config: SteeringTrainConfig | None = None) -> None:
+        self.config = config if config is not None else SteeringTrainConfig()
+
+    def fit(
+        self,
+        model: SteeringModel,
+        train: GoalDataset,
+        val: GoalDataset | None,
+        out_dir: str | os.PathLike[str],
+        *,
+        tokenizer: TextTokenizer,
+        layout: MazeLayout | None = None,
+        maze: MazeConfig | None = None,
+        progress: bool = True,
+        resume: bool = True,
+    ) -> SteeringTrainResult:
+        """Train ``model`` in place for ``config.max_steps`` steps; write everything under ``out_dir``.
+
+        ``layout`` / ``maze``: the maze of the data (default: the paper's), recorded in every
+        checkpoint and used by the closed-loop validation. An ``out_dir`` with checkpoints is
+        resumed (``resume=False`` refuses to); the model and training settings must match.
+        """
+        cfg = self.config
+        layout = layout if layout is not None else paper_layout()
+        maze = maze if maze is not None else MazeConfig(episode_steps=train.steps)
+        if not tokenizer.fitted or tokenizer.vocab_size_ > model.config.vocab_size:
+            raise ConfigError(
+                "the tokenizer is unfitted or larger than the model's vocabulary; build the model from it"
+            )
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        previous_threads = torch.get_num_threads()
+        torch.set_num_threads(cfg.num_threads or physical_cores())
+        try:
+            return self._fit(model, train, val, out, tokenizer, layout, maze, progress, resume)
+        finally:
+            torch.set_num_threads(previous_threads)
+
+    def _fit(
+        self,
+        model: SteeringModel,
+        train: GoalDataset,
+        val: GoalDataset | None,
+        out: Path,
+        tokenizer: TextTokenizer,
+        layout: MazeLayout,
+        maze: MazeConfig,
+        progress: bool,
+        resume: bool,
+    ) -> SteeringTrainResult:
+        cfg = self.config
+        groups = weight_decay_groups(model, cfg.weight_decay)
+        optimizer = torch.optim.AdamW(
+            [{"params": g["params"], "weight_decay": g["weight_decay"]} for g in groups],
+            lr=lr_at(cfg, 0),
+            betas=cfg.betas,
+            foreach=False,
+        )
+        saving = _Saver(out, model, tokenizer, layout, maze, cfg)
+        state: dict[str, Any] = {"step": 0, "best_val": math.inf, "best_step": 0, "history": []}
+        found = latest_checkpoint(out)
+        resumed_from: int | None = None
+        if found is not None:
+            if not resume:
+                raise ConfigError(
+                    f"{out} already holds checkpoints ({found.name}); pass resume=True or a fresh out_dir"
+                )
+            state = saving.restore(found, optimizer)
+            resumed_from = int(state["step"])
+            _append_metrics(out, {"event": "resume", "step": resumed_from})
+        else:
+            _append_metrics(
+                out,
+                {
+                    "event": "start",
+                    "train_config": cfg.model_dump(mode="json"),
+                    "model_config": model.config.model_dump(mode="json"),
+                    "parameters": model.num_parameters(),
+                    "threads": torch.get_num_threads(),
+                },
+            )
+        examples = None
+        if val is not None:
+            examples = np.random.default_rng(cfg.seed).permutation(len(val))[: cfg.val_cases]
+        model.train()
+        started = time.perf_counter()
+        losses: list[float] = []
+        with ProgressBar(total=cfg.max_steps, initial=state["step"], desc="train", enabled=progress) as bar:
+            while state["step"] < cfg.max_steps:
+                step = int(state["step"])
+                lr = lr_at(cfg, step)
+                for group in optimizer.param_groups:
+                    group["lr"] = lr
+                loss = _batch_loss(model, train.batch(step, cfg.n_traj, cfg.steps_per_traj), cfg.bf16)
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()  # type: ignore[no-untyped-call]
+                nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+                optimizer.step()
+                state["step"] = step + 1
+                losses.append(float(loss.item()))
+                bar.update(1, loss=f"{losses[-1]:.3f}", lr=f"{lr:.1e}")
+                done = state["step"] == cfg.max_steps
+                evaluate = val is not None and examples is not None and (state["step"] % cfg.eval_every == 0 or done)
+                if state["step"] % cfg.log_every == 0 or evaluate or done:
+                    record: dict[str, Any] = {
+                        "step": state["step"],
+                        "lr": lr,
+                        "loss": float(np.mean(losses)),
+                        "elapsed_s": time.perf_counter() - started,
+                    }
+                    losses = []
+                    if evaluate and val is not None and examples is not None:
+                        record.update(self._validate(model, tokenizer, val, examples, layout, maze))
+                        if record["val_mean_error"] < state["best_val"]:
+                            state["best_val"], state["best_step"] = record["val_mean_error"], state["step"]
+                            saving.model(out / "best", state, kind="best")
+                    state["history"].append(record)
+                    _append_metrics(out, record)
+                if state["step"] % cfg.checkpoint_every == 0 or done:
+                    saving.resumable(optimizer, state)
+        saving.model(out / "final", state, kind="final")
+        best = out / "best" if math.isfinite(state["best_val"]) else out / "final"
+        return SteeringTrainResult(
+            checkpoint=best,
+            last_checkpoint=out / "final",
+            best_step=int(state["best_step"]),
+            best_val_error=float(state["best_val"]) if math.isfinite(state["best_val"]) else math.nan,
+            history=tuple(state["history"]),
+            resumed_from=resumed_from,
+        )
+
+    def _validate(
+        self,
+        model: SteeringModel,
+        tokenizer: TextTokenizer,
+        val: GoalDataset,
+        examples: np.ndarray,
+        layout: MazeLayout,
+        maze: MazeConfig,
+    ) -> dict[str, float]:
+        model.eval()
+        try:
+            with torch.no_grad():
+                nll = float(_batch_loss(model, val.batch(0, relabel=0.0, text_dropout=0.0, examples=examples), False))
+            policy = SteeringPolicy(model, tokenizer, layout=layout, maze=maze, seed=self.config.seed)
+            errors = closed_loop_errors(policy, val, examples, seed=self.config.seed)
+        finally:
+            model.train()
+        return {
+            "val_nll": nll,
+            "val_mean_error": float(errors.mean()),
+            "val_median_error": float(np.median(errors)),
+            "val_success": float((errors <= 0.05).mean()),
+        }
+
+
+class _Saver:
+    """Writes the best / final model checkpoints and the resumable ones, and restores the latter."""
+
+    def __init__(
+        self,
+        out: Path,
+        model: SteeringModel,
+        tokenizer: TextTokenizer,
+        layout: MazeLayout,
+        maze: MazeConfig,
+        config: SteeringTrainConfig,
+    ) -> None:
+        self.out, self.net, self.tokenizer, self.layout, self.maze, self.config = (
+            out,
+            model,
+            tokenizer,
+            layout,
+            maze,
+            config,
+        )
+
+    def _write_model(self, directory: Path, extra: dict[str, Any]) -> None:
+        save_steering_checkpoint(
+            directory,
+            self.net,
+            self.tokenizer,
+            layout=self.layout.name,
+            maze=self.maze.model_dump(mode="json"),
+            extra=extra,
+        )
+
+    def model(self, directory: Path, state: dict[str, Any], *, kind: str) -> None:
+        best = state["best_val"]
+        extra = {
+            "kind": kind,
+            "step": int(state["step"]),
+            "val_mean_error": best if kind == "best" and math.isfinite(best) else None,
+            "train_config": self.config.model_dump(mode="json"),
+        }
+        _replace_dir(directory, lambda tmp: self._write_model(tmp, extra))
+
+    def resumable(self, optimizer: torch.optim.Optimizer, state: dict[str, Any]) -> None:
+        def write(tmp: Path) -> None:
+            self._write_model(tmp, {"kind": "resumable", "step": int(state["step"])})
+            tensors, optim_meta = _optimizer_to_files(optimizer)
+            tensors["rng"] = torch.get_rng_state()
+            sha = save_tensors(tmp / _OPTIM, tensors)
+            best = state["best_val"]
+            document = {
+                "format": _STATE_FORMAT,
+                "version": 1,
+                "train_config": self.config.model_dump(mode="json"),
+                "model_config": self.net.config.model_dump(mode="json"),
+                "step": int(state["step"]),
+                "best_val": best if math.isfinite(best) else None,
+                "best_step": int(state["best_step"]),
+                "history": state["history"],
+                "optimizer": optim_meta,
+                "tensors_sha256": sha,
+            }
+            atomic_write_json(tmp / _STATE_JSON, document)  # last: marks a complete checkpoint
+
+        target = self.out / "checkpoints" / f"step-{int(state['step']):08d}"
+        _replace_dir(target, write)
+        kept = sorted(p for p in target.parent.glob("step-*") if p.name[5:].isdigit())
+        for old in kept[: -self.config.keep_checkpoints]:
+            shutil.rmtree(old, ignore_errors=True)
+
+    def restore(self, directory: Path, optimizer: torch.optim.Optimizer) -> dict[str, Any]:
+        document = read_json(directory / _STATE_JSON, what="training state")
+        if not isinstance(document, dict) or document.get("format") != _STATE_FORMAT:
+            raise FormatError(f"{directory / _STATE_JSON} is not a steering training state; remove {directory}")
+        if document.get("model_config") != self.net.config.model_dump(mode="json"):
+            raise ConfigError(
+                f"the checkpoint {directory} was trained with another SteeringConfig; resume with the same model "
+                "configuration or use a fresh out_dir"
+            )
+        saved = dict(document.get("train_config", {}))
+        mine = self.config.model_dump(mode="json")
+        changed = sorted(k for k in mine if k not in _RESUMABLE and saved.get(k) != mine[k])
+        if changed:
+            detail = ", ".join(f"{k}: {saved.get(k)!r} -> {mine[k]!r}" for k in changed)
+            raise ConfigError(
+                f"cannot resume {directory}: the training settings changed ({detail}); use a fresh out_dir"
+            )
+        manifest = read_manifest(directory)
+        weights = manifest["files"]["weights"]
+        load_state_into(
+            self.net,
+            load_tensors(directory / weights["name"], sha256=weights.get("sha256"), what="weights file"),
+            directory,
+        )
+        tensors = load_tensors(directory / _OPTIM, sha256=document.get("tensors_sha256"), what="optimiser state file")
+        rng = tensors.pop("rng", None)
+        _optimizer_from_files(optimizer, tensors, document.get("optimizer", {}), directory)
+        if rng is not None:
+            torch.set_rng_state(rng)
+        best = document.get("best_val")
+        return {
+            "step": int(document["step"]),
+            "best_val": math.inf if best is None else float(best),
+            "best_step": int(document.get("best_step", 0)),
+            "history": list(document.get("history", [])),
+        }
