@@ -18,7 +18,7 @@ from langqd.envs._generator import generate_maze, reachable_mask
 from langqd.envs._geometry import RayCaster, ray_box_distance, wrap_angle
 from langqd.envs._layout import MazeLayout, Pose, SemanticObject, TileGrid, paper_layout
 from langqd.envs._maze_env import SemanticMazeEnv
-from langqd.envs._odometry import Odometry, OdometryWalls, dead_reckon, odometry_drift
+from langqd.envs._odometry import Odometry, dead_reckon, odometry_drift
 from langqd.envs._protocols import SemanticEnv, SemanticLayout
 from langqd.envs._registration import SEMANTIC_MAZE_ID, register_envs
 from langqd.envs._render import render_layout
@@ -32,7 +32,6 @@ __all__ = [
     "MazeConfig",
     "MazeLayout",
     "Odometry",
-    "OdometryWalls",
     "Perturbation",
     "Policy",
     "Pose",
