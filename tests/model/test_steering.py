@@ -298,6 +298,7 @@ def test_checkpoint_round_trip_and_dispatch(tokenizer: TextTokenizer, tmp_path: 
     save_steering_checkpoint(tmp_path / "ck", model, tokenizer, layout="paper-maze", maze=MazeConfig().model_dump())
     assert checkpoint_kind(tmp_path / "ck") == "steering"
     loaded_model, loaded_tok, meta = load_steering_checkpoint(tmp_path / "ck")
+    assert loaded_tok.encode(PROMPTS[2]).tolist() == tokenizer.encode(PROMPTS[2]).tolist()
     assert meta.layout == "paper-maze" and meta.model_config == model.config
     for a, b in zip(model.state_dict().values(), loaded_model.state_dict().values(), strict=True):
         assert torch.equal(a, b)
