@@ -16,6 +16,7 @@ from langqd.errors import ConfigError, FormatError, InputError
 from langqd.model import (
     ActionGrid,
     GoalDataset,
+    PromptMemory,
     SteeringConfig,
     SteeringModel,
     SteeringPolicy,
@@ -118,9 +119,9 @@ def test_goal_features_put_the_goal_in_the_robots_frame(tokenizer: TextTokenizer
 def test_the_head_is_a_distribution_over_the_whole_grid(tokenizer: TextTokenizer, head: str) -> None:
     model = SteeringModel(small_config(tokenizer, head=head)).eval()
     ids, mask = tokenizer.encode_batch(PROMPTS[:1])
-    memory, mmask = model.encode_text(torch.from_numpy(ids), torch.from_numpy(mask))
+    prompts = model.encode_text(torch.from_numpy(ids), torch.from_numpy(mask))
     features = torch.randn(1, model.config.n_features)
-    h = model.hidden(features, memory, mmask)
+    h = model.hidden(features, prompts)
     n = model.n_actions
     pairs = torch.cartesian_prod(torch.arange(n), torch.arange(n))
     with torch.no_grad():
@@ -131,12 +132,12 @@ def test_the_head_is_a_distribution_over_the_whole_grid(tokenizer: TextTokenizer
 def test_rows_gather_equals_one_prompt_per_step(tokenizer: TextTokenizer) -> None:
     model = SteeringModel(small_config(tokenizer)).eval()
     ids, mask = tokenizer.encode_batch(PROMPTS)
-    memory, mmask = model.encode_text(torch.from_numpy(ids), torch.from_numpy(mask))
+    prompts = model.encode_text(torch.from_numpy(ids), torch.from_numpy(mask))
     rows = torch.tensor([2, 0, 0, 1, 2])
     features = torch.randn(5, model.config.n_features)
     with torch.no_grad():
-        a = model.hidden(features, memory, mmask, rows)
-        b = model.hidden(features, memory[rows], mmask[rows])
+        a = model.hidden(features, prompts, rows)
+        b = model.hidden(features, PromptMemory(tuple(kv[rows] for kv in prompts.kv), prompts.mask[rows]))
     assert torch.allclose(a, b, atol=1e-6)
 
 
@@ -146,10 +147,10 @@ def test_padding_does_not_change_a_prompts_encoding(tokenizer: TextTokenizer) ->
     batch = tokenizer.encode_batch(PROMPTS)  # padded to the longest
     features = torch.randn(1, model.config.n_features)
     with torch.no_grad():
-        m1, k1 = model.encode_text(torch.from_numpy(alone[0]), torch.from_numpy(alone[1]))
-        m3, k3 = model.encode_text(torch.from_numpy(batch[0]), torch.from_numpy(batch[1]))
-        h1 = model.hidden(features, m1, k1)
-        h3 = model.hidden(features, m3, k3, torch.tensor([1]))
+        p1 = model.encode_text(torch.from_numpy(alone[0]), torch.from_numpy(alone[1]))
+        p3 = model.encode_text(torch.from_numpy(batch[0]), torch.from_numpy(batch[1]))
+        h1 = model.hidden(features, p1)
+        h3 = model.hidden(features, p3, torch.tensor([1]))
     assert torch.allclose(h1, h3, atol=1e-5)
 
 

@@ -24,7 +24,8 @@
   policy; ``"paper-maze-v1"``, the earlier transformer); :func:`load_policy`: the deployable
   policy of any checkpoint directory.
 * The steering policy, which goes where it is told: :class:`SteeringConfig`, :class:`SteeringModel`
-  (text prefix + goal-aware closed-loop step + 0.1-grid action head), :class:`ActionGrid`,
+  (text prefix read through :class:`PromptMemory`, goal-aware closed-loop step, 0.1-grid action
+  head), :class:`ActionGrid`,
   :func:`goal_features` (inputs from the policy's own history, the same in training and
   deployment), :class:`GoalDataset` / :class:`GoalBatch` (hindsight relabelling),
   :class:`SteeringTrainer`, :class:`SteeringTrainConfig`, :class:`SteeringTrainResult`,
@@ -65,7 +66,7 @@ from langqd.model._pretrained import (
     pretrained_path,
     pretrained_policy,
 )
-from langqd.model._steering import ActionGrid, SteeringConfig, SteeringModel, goal_features
+from langqd.model._steering import ActionGrid, PromptMemory, SteeringConfig, SteeringModel, goal_features
 from langqd.model._steering_policy import SteeringConditioned, SteeringPolicy
 from langqd.model._steering_train import SteeringTrainConfig, SteeringTrainer, SteeringTrainResult
 from langqd.model._tokenizer import TextTokenizer
@@ -100,6 +101,7 @@ __all__ = [
     "LossParts",
     "ModelOutput",
     "Normalisation",
+    "PromptMemory",
     "SteeringConditioned",
     "SteeringConfig",
     "SteeringMeta",

@@ -24,7 +24,7 @@ wheels independently (the per-dimension codec's factorisation, on the exact grid
 from __future__ import annotations
 
 import math
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple, cast
 
 import numpy as np
 import torch
@@ -34,7 +34,7 @@ from torch import Tensor, nn
 
 from langqd.errors import InputError
 
-__all__ = ["ActionGrid", "SteeringConfig", "SteeringModel", "goal_features"]
+__all__ = ["ActionGrid", "PromptMemory", "SteeringConfig", "SteeringModel", "goal_features"]
 
 Head = Literal["autoregressive", "independent"]
 
@@ -210,6 +210,17 @@ class _EncoderBlock(nn.Module):
         return out
 
 
+class PromptMemory(NamedTuple):
+    """A batch of encoded prompts, ready for every step to read.
+
+    ``kv``: per cross-attention layer, the keys and values of the prompt tokens (B, L, 2E),
+    projected once per prompt; ``mask`` (B, L): True on real tokens.
+    """
+
+    kv: tuple[Tensor, ...]
+    mask: Tensor
+
+
 class _CrossAttention(nn.Module):
     """One query per step (from the trunk) attending over that step's prompt tokens."""
 
@@ -221,22 +232,19 @@ class _CrossAttention(nn.Module):
         self.kv = nn.Linear(embd, 2 * embd)
         self.out = nn.Linear(embd, hidden)
 
-    def forward(self, h: Tensor, memory: Tensor, mask: Tensor, rows: Tensor | None) -> Tensor:
-        """``h`` (S, H); ``memory`` (B, L, E) and ``mask`` (B, L) the prompts; ``rows`` (S,) each step's prompt.
+    def forward(self, h: Tensor, kv: Tensor, mask: Tensor, rows: Tensor | None) -> Tensor:
+        """``h`` (S, H); this layer's prompt keys and values ``kv`` (B, L, 2E) and ``mask`` (B, L).
 
-        Keys and values are projected once per prompt, then gathered per step (``rows=None``:
-        step i reads prompt i).
+        ``rows`` (S,) names each step's prompt (None: step i reads prompt i).
         """
-        _b, n, e = memory.shape
-        kv = self.kv(memory)  # (B, L, 2E)
         if rows is not None:
             kv, mask = kv[rows], mask[rows]
-        s = h.shape[0]
+        s, n, e2 = kv.shape
         q = self.q(self.ln(h)).view(s, self.n_head, 1, -1)  # (S, nh, 1, hd)
-        k, v = kv.split(e, dim=2)
+        k, v = torch.split(kv, e2 // 2, dim=2)
         k, v = (t.reshape(s, n, self.n_head, -1).transpose(1, 2) for t in (k, v))  # (S, nh, L, hd)
         y = F.scaled_dot_product_attention(q, k, v, attn_mask=mask[:, None, None, :])  # (S, nh, 1, hd)
-        out: Tensor = h + self.out(y.reshape(s, e))
+        out: Tensor = h + self.out(y.reshape(s, e2 // 2))
         return out
 
 
@@ -255,10 +263,10 @@ class _ResBlock(nn.Module):
 class SteeringModel(nn.Module):
     """Text prefix + goal-aware per-step trunk + 0.1-grid action head; see the module docstring.
 
-    Training: ``memory, mask = model.encode_text(ids, text_mask)`` once per batch of prompts,
-    then ``model(features, memory, mask, rows, actions)`` (the mean negative log-likelihood) for
-    the step rows (``rows`` maps each step to its prompt). Deployment: ``encode_text`` once per episode, then
-    ``model.sample(model.hidden(features, memory, mask), ...)`` at every step.
+    Training: ``prompts = model.encode_text(ids, text_mask)`` once per batch of prompts, then
+    ``model(features, prompts, rows, actions)`` (the mean negative log-likelihood) for the step
+    rows (``rows`` maps each step to its prompt). Deployment: ``encode_text`` once per episode,
+    then ``model.sample(model.hidden(features, prompts), ...)`` at every step.
     """
 
     def __init__(self, config: SteeringConfig, *, seed: int | None = 0) -> None:
@@ -291,8 +299,8 @@ class SteeringModel(nn.Module):
         return sum(p.numel() for p in self.parameters() if p.requires_grad)
 
     # -- text --------------------------------------------------------------------------------
-    def encode_text(self, text_ids: Tensor, text_mask: Tensor) -> tuple[Tensor, Tensor]:
-        """(B, L) ids and (B, L) bool mask -> (B, L, E) prompt memory and its mask."""
+    def encode_text(self, text_ids: Tensor, text_mask: Tensor) -> PromptMemory:
+        """(B, L) ids and (B, L) bool mask -> the prompts' :class:`PromptMemory` (encoded, projected once)."""
         if text_ids.ndim != 2 or text_ids.shape != text_mask.shape:
             raise InputError(f"text_ids and text_mask must be (B, L), got {tuple(text_ids.shape)}")
         n = text_ids.shape[1]
@@ -302,19 +310,22 @@ class SteeringModel(nn.Module):
         mask = text_mask.bool()
         for block in self.text_blocks:
             x = block(x, mask)
-        return self.text_ln(x), mask
+        x = self.text_ln(x)
+        layers = [cast(_CrossAttention, self.cross[str(b)]) for b in self.config.cross_at]
+        return PromptMemory(tuple(layer.kv(x) for layer in layers), mask)
 
     # -- one step ----------------------------------------------------------------------------
-    def hidden(self, features: Tensor, memory: Tensor, mask: Tensor, rows: Tensor | None = None) -> Tensor:
-        """(S, F) features, the prompts' memory (B, L, E) / mask (B, L) and each step's prompt ``rows`` -> (S, H).
+    def hidden(self, features: Tensor, prompts: PromptMemory, rows: Tensor | None = None) -> Tensor:
+        """(S, F) features, the prompts and each step's prompt ``rows`` (S,) -> (S, H) state.
 
         ``rows=None`` means one prompt per step (B = S), as in deployment.
         """
         h = self.inp(features)
+        layer = dict(zip(self.config.cross_at, prompts.kv, strict=True))
         for b, block in enumerate(self.blocks):
             h = block(h)
-            if str(b) in self.cross:
-                h = self.cross[str(b)](h, memory, mask, rows)
+            if b in layer:
+                h = self.cross[str(b)](h, layer[b], prompts.mask, rows)
         out: Tensor = self.head_ln(h)
         return out
 
@@ -346,9 +357,9 @@ class SteeringModel(nn.Module):
         right = pick(self._right_logits(h, left))
         return torch.stack([left, right], dim=1)
 
-    def forward(self, features: Tensor, memory: Tensor, mask: Tensor, rows: Tensor | None, actions: Tensor) -> Tensor:
+    def forward(self, features: Tensor, prompts: PromptMemory, rows: Tensor | None, actions: Tensor) -> Tensor:
         """Mean negative log-likelihood of ``actions`` (S, 2) at the steps ``features`` (S, F)."""
-        return -self.log_likelihood(self.hidden(features, memory, mask, rows), actions).mean()
+        return -self.log_likelihood(self.hidden(features, prompts, rows), actions).mean()
 
     def extra_repr(self) -> str:
         return f"parameters={self.num_parameters():,}, head={self.config.head}"

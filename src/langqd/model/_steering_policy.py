@@ -22,7 +22,7 @@ from langqd._core._types import FloatArray
 from langqd.envs import MazeConfig, MazeLayout, Odometry, paper_layout
 from langqd.errors import ConfigError, InputError
 from langqd.model._policy import Overflow, encode_prompts
-from langqd.model._steering import SteeringModel, goal_features
+from langqd.model._steering import PromptMemory, SteeringModel, goal_features
 from langqd.model._tokenizer import TextTokenizer
 
 if TYPE_CHECKING:
@@ -166,7 +166,7 @@ class SteeringConditioned:
         self.seed = seed
         self.odometry = Odometry(policy.layout, policy.maze, walls=policy.model.config.walls)
         self._generator = torch.Generator(device=policy.device)
-        self._memory: tuple[torch.Tensor, torch.Tensor] | None = None
+        self._memory: PromptMemory | None = None
         self._prev: np.ndarray | None = None
         self._t = 0
 
@@ -223,9 +223,8 @@ class SteeringConditioned:
                 left,
                 cfg,
             )
-            memory, mask = self._memory
             ids = policy.model.sample(
-                policy.model.hidden(features, memory, mask),
+                policy.model.hidden(features, self._memory),
                 temperature=policy.temperature,
                 generator=self._generator,
                 greedy=policy.greedy,

@@ -128,9 +128,9 @@ def closed_loop_errors(
 
 def _batch_loss(model: SteeringModel, batch: GoalBatch, bf16: bool) -> torch.Tensor:
     with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-        memory, mask = model.encode_text(batch.text_ids, batch.text_mask)
+        prompts = model.encode_text(batch.text_ids, batch.text_mask)
         features = goal_features(batch.observations, batch.poses, batch.goals, batch.steps_left, model.config)
-        loss: torch.Tensor = model(features, memory, mask, batch.rows, batch.actions)
+        loss: torch.Tensor = model(features, prompts, batch.rows, batch.actions)
     return loss
 
 
