@@ -227,6 +227,7 @@ def _summary(settings: DemoSettings) -> dict[str, Any]:
             "rollouts": s["rollouts"],
             "median_best_bd_error": s["median_best_bd_error"],
             "mean_all_bd_error": s["mean_all_bd_error"],
+            "success_one": s.get("success_one"),
             "median_event_score": _judge_median(s, "event"),
             "median_path_score": _judge_median(s, "path"),
         }
@@ -277,6 +278,8 @@ def _print_table(summary: dict[str, Any], seconds: float) -> None:
             f"median BD error, best of {t['rollouts']}",
             " | ".join(_fmt(x["median_best_bd_error"], True) for x in (t, r, p)),
         ),
+        ("mean BD error, all rollouts", " | ".join(_fmt(x["mean_all_bd_error"], True) for x in (t, r, p))),
+        ("success in one rollout (<= 5 %)", " | ".join(_fmt(x["success_one"], True) for x in (t, r, p))),
         ("median event-judge score", " | ".join(_fmt(x["median_event_score"]) for x in (t, r, p))),
         ("median path-judge score", " | ".join(_fmt(x["median_path_score"]) for x in (t, r, p))),
         ("wall time of this session", f"{seconds:.0f} s"),

@@ -32,6 +32,7 @@ from langqd.evaluate._bd_error import bd_error
 from langqd.evaluate._cases import EvalCase, cases_from_split, load_cases, save_cases
 from langqd.evaluate._checks import CHECK_PROMPTS, check_judge, example_pair
 from langqd.evaluate._deploy import (
+    SUCCESS_RADIUS,
     BDErrorSummary,
     Deployment,
     GenerativePolicy,
@@ -78,6 +79,7 @@ __all__ = [
     "PROMPT_VARIANTS",
     "REPORT_FORMAT",
     "SCORES",
+    "SUCCESS_RADIUS",
     "AgreementReport",
     "BDErrorSummary",
     "CalibrationBin",

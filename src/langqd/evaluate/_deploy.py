@@ -31,6 +31,7 @@ from langqd.evaluate._cases import EvalCase, check_cases_in_world, check_unique_
 from langqd.qd import DEFAULT_LAYER_SIZES, MLPPolicy, Repertoire, genome_size, uniform_genomes
 
 __all__ = [
+    "SUCCESS_RADIUS",
     "BDErrorSummary",
     "Deployment",
     "GenerativePolicy",
@@ -42,6 +43,9 @@ __all__ = [
 ]
 
 _SEED_BOUND = 2**31 - 1
+
+#: A rollout "reaches" its target when it ends within this fraction of the maze diagonal (5 %).
+SUCCESS_RADIUS = 0.05
 
 
 @runtime_checkable
@@ -119,7 +123,10 @@ class BDErrorSummary:
     ``*_best``: over cases, of each case's best rollout (the paper's "best of n");
     ``*_all``: over every rollout of every case; ``mean_case_std``: the mean over cases of the
     standard deviation of the BD error over a case's rollouts (how consistent the policy is).
-    Standard deviations are population ones (``ddof=0``).
+    Standard deviations are population ones (``ddof=0``). ``success_one``: the share of all
+    rollouts that end within :data:`SUCCESS_RADIUS` (5 %) of the diagonal of their target, i.e.
+    how often ONE rollout gets there; ``success_best``: the same for the best rollout of each
+    case (what best-of-n buys).
     """
 
     n_cases: int
@@ -131,6 +138,8 @@ class BDErrorSummary:
     mean_all: float
     std_all: float
     mean_case_std: float
+    success_one: float = math.nan
+    success_best: float = math.nan
 
     def to_json_dict(self) -> dict[str, float | int]:
         """The fields as a JSON-ready dict."""
@@ -269,6 +278,8 @@ class Deployment:
             mean_all=float(every.mean()),
             std_all=float(every.std()),
             mean_case_std=float(self.std_bd_errors.mean()),
+            success_one=float((every <= SUCCESS_RADIUS).mean()),
+            success_best=float((best <= SUCCESS_RADIUS).mean()),
         )
 
     def __repr__(self) -> str:

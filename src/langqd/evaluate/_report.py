@@ -328,6 +328,8 @@ def _markdown(report: EvalReport, *, worst: int) -> str:
         f"| mean BD error, all rollouts | {_pct(bd.mean_all)} | {_PAPER['mean_all']} |",
         f"| std BD error, all rollouts | {_pct(bd.std_all)} | {_PAPER['std_all']} |",
         f"| mean std over a case's rollouts | {_pct(bd.mean_case_std)} | |",
+        f"| success in one rollout (within 5 % of the diagonal) | {_pct(bd.success_one)} | |",
+        f"| success, best of {r} | {_pct(bd.success_best)} | |",
     ]
     for j in report.judges:
         lines.append(f"| median judge score ({_cell(j.judge)}) | {_num(j.median)} | {_PAPER['judge_median']} |")

@@ -200,6 +200,7 @@ def run_evaluate(
         "rollouts": dep.n_rollouts,
         "median_best_bd_error": report.bd.median_best,
         "mean_all_bd_error": report.bd.mean_all,
+        "success_one": report.bd.success_one,
         "judges": {
             j.judge: {
                 "n": j.n,
