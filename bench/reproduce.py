@@ -106,7 +106,90 @@ def _load_data(out: Path) -> tuple[Repertoire, list[Any], dict[str, np.ndarray]]
 
 
 def stage_train(out: Path, args: argparse.Namespace) -> None:
-    """Tokenizer + codec on the training rows, then the model trained for ``args.max_steps`` steps."""
+    """The model of ``--model`` trained on the training rows (the steering policy by default)."""
+    if args.model == "steering":
+        repertoire, descriptions, split = _load_data(out)
+        train_steering(out / "train", repertoire, descriptions, split["train"], split["val"], args)
+    else:
+        stage_train_transformer(out, args)
+
+
+def steering_config(tokenizer: Any, args: argparse.Namespace) -> Any:
+    """The SteeringConfig of the command line (the defaults are the shipped model's)."""
+    from langqd.model import SteeringConfig
+
+    return SteeringConfig(
+        vocab_size=tokenizer.vocab_size_,
+        hidden=args.hidden,
+        n_block=args.blocks,
+        text_layers=args.text_layers,
+        head=args.head,
+        walls=args.walls,
+    )
+
+
+def train_steering(
+    train_dir: Path,
+    repertoire: Repertoire,
+    descriptions: list[Any],
+    train_rows: np.ndarray,
+    val_rows: np.ndarray,
+    args: argparse.Namespace,
+    *,
+    max_steps: int | None = None,
+) -> Path:
+    """Tokenizer on the training rows' descriptions, then a SteeringModel trained on them; returns ``best``."""
+    from langqd.model import GoalDataset, SteeringModel, SteeringTrainConfig, SteeringTrainer, TextTokenizer
+
+    train_dir.mkdir(parents=True, exist_ok=True)
+    if (train_dir / "final" / "checkpoint.json").exists():
+        return train_dir / "best"
+    wanted = set(train_rows.tolist())
+    tokenizer = TextTokenizer().fit(d.text for d in descriptions if d.trajectory_index in wanted)
+    config = steering_config(tokenizer, args)
+    train = GoalDataset.build(
+        repertoire,
+        descriptions,
+        tokenizer,
+        config,
+        rows=train_rows,
+        relabel=args.relabel,
+        text_dropout=args.text_dropout,
+        seed=args.seed,
+    )
+    val = GoalDataset.build(repertoire, descriptions, tokenizer, config, rows=val_rows, seed=args.seed + 1)
+    steps = max_steps if max_steps is not None else args.max_steps
+    settings = SteeringTrainConfig(
+        max_steps=steps,
+        warmup_steps=min(200, steps // 10),
+        lr=args.lr,
+        min_lr=args.lr / 20,
+        n_traj=args.n_traj,
+        steps_per_traj=args.steps_per_traj,
+        bf16=args.bf16,
+        eval_every=max(1, steps // 10),
+        checkpoint_every=max(1, steps // 10),
+        val_cases=args.val_cases,
+        num_threads=args.threads or None,
+        seed=args.seed,
+    )
+    model = SteeringModel(config, seed=args.seed)
+    _log(
+        f"train {train_dir}: {model.num_parameters():,} parameters, {train.n_trajectories} trajectories, {steps} steps"
+    )
+    command = " ".join(["python", "bench/reproduce.py", *sys.argv[1:]])
+    atomic_write_json(train_dir / "command.json", {"command": command})
+    start = time.perf_counter()
+    result = SteeringTrainer(settings).fit(model, train, val, train_dir, tokenizer=tokenizer, progress=True)
+    _log(
+        f"train: done in {time.perf_counter() - start:.0f} s, best closed-loop val error "
+        f"{result.best_val_error:.4f} at step {result.best_step}"
+    )
+    return result.checkpoint
+
+
+def stage_train_transformer(out: Path, args: argparse.Namespace) -> None:
+    """Tokenizer + codec on the training rows, then the transformer trained for ``args.max_steps`` steps."""
     from langqd.model import (
         DescribedDataset,
         KMeansActionCodec,
@@ -239,7 +322,7 @@ def stage_evaluate(out: Path, args: argparse.Namespace) -> dict[str, Any]:
     import torch
 
     from langqd.evaluate import RandomElitePolicy, RetrievalPolicy, cases_from_split, deploy
-    from langqd.model import TransformerPolicy, load_checkpoint
+    from langqd.model import load_policy
 
     repertoire, descriptions, split = _load_data(out)
     data = out / "data"
@@ -247,9 +330,14 @@ def stage_evaluate(out: Path, args: argparse.Namespace) -> dict[str, Any]:
     ann_path = data / "annotations.jsonl"
     annotations = [Annotation.from_dict(json.loads(line)) for line in ann_path.read_text().splitlines() if line]
     (out / "evaluate").mkdir(parents=True, exist_ok=True)
-    loaded = load_checkpoint(out / "train" / "best")
-    torch.set_num_threads(args.threads or torch.get_num_threads())
-    policy = TransformerPolicy.from_checkpoint(loaded, sampling=args.sampling, seed=args.seed, overflow="truncate")
+    torch.set_num_threads(args.eval_threads or torch.get_num_threads())
+    policy = load_policy(
+        out / "train" / "best",
+        sampling=args.sampling,
+        temperature=args.temperature,
+        seed=args.seed,
+        overflow="truncate",
+    )
     test = split["test"][: args.n_cases] if args.n_cases else split["test"]
     sets: dict[str, tuple[Any, Any]] = {}
     cases_i = list(cases_from_split(repertoire, descriptions, test))
@@ -308,32 +396,280 @@ def stage_evaluate(out: Path, args: argparse.Namespace) -> dict[str, Any]:
 
 
 def stage_ship(out: Path, args: argparse.Namespace) -> Path:
-    """Copy the best checkpoint into the package as ``langqd/model/pretrained/paper-maze``, with its provenance."""
-    from langqd.model import load_checkpoint, read_metrics, save_checkpoint
+    """Copy the best checkpoint into the package as ``langqd/model/pretrained/<--ship-name>``, with its provenance."""
+    from langqd.model import (
+        checkpoint_kind,
+        load_checkpoint,
+        load_steering_checkpoint,
+        read_metrics,
+        save_checkpoint,
+        save_steering_checkpoint,
+    )
 
-    model, tokenizer, codec, meta = load_checkpoint(out / "train" / "best")
-    start = next((r for r in read_metrics(out / "train") if r.get("event") == "start"), {})
+    source = out / "train" / "best"
     results_path = out / "evaluate" / "results_partial.json"
     results = json.loads(results_path.read_text()) if results_path.exists() else {}
     command_path = out / "train" / "command.json"
     command = json.loads(command_path.read_text())["command"] if command_path.exists() else "bench/reproduce.py"
     command += " (see docs/results.md)"
-    extra = {
+    start = next((r for r in read_metrics(out / "train") if r.get("event") == "start"), {})
+    metrics = ("median_best", "mean_all", "success_one", "event_median")
+    extra: dict[str, Any] = {
         "training": {
-            "steps": int(meta.extra.get("step", 0)),
-            "val_loss": meta.extra.get("val_loss"),
             "data": "3 Novelty Search runs (seeds 0-2, 1000 generations) of the paper maze, merged: "
             "15 839 trajectories, offline grammar descriptions (train wording), split seed 0",
-            "trainer": start.get("config", {}),
+            "trainer": start.get("train_config", start.get("config", {})),
             "command": command,
         },
-        "results": {k: {m: v.get(m) for m in ("median_best", "mean_all", "event_median")} for k, v in results.items()},
+        "results": {k: {m: v.get(m) for m in metrics} for k, v in results.items()},
     }
-    target = Path(__file__).resolve().parents[1] / "src" / "langqd" / "model" / "pretrained" / "paper-maze"
-    save_checkpoint(target, model, tokenizer, codec, extra=extra, normalisation=meta.normalisation)
+    target = Path(__file__).resolve().parents[1] / "src" / "langqd" / "model" / "pretrained" / args.ship_name
+    if checkpoint_kind(source) == "steering":
+        model, tokenizer, meta = load_steering_checkpoint(source)
+        extra["training"].update(
+            {"steps": int(meta.extra.get("step", 0)), "val_mean_error": meta.extra.get("val_mean_error")}
+        )
+        save_steering_checkpoint(target, model, tokenizer, layout=meta.layout, maze=dict(meta.maze), extra=extra)
+    else:
+        tmodel, ttok, codec, tmeta = load_checkpoint(source)
+        extra["training"].update({"steps": int(tmeta.extra.get("step", 0)), "val_loss": tmeta.extra.get("val_loss")})
+        save_checkpoint(target, tmodel, ttok, codec, extra=extra, normalisation=tmeta.normalisation)
     size = sum(f.stat().st_size for f in target.iterdir())
     _log(f"shipped {target} ({size / 2**20:.1f} MiB)")
     return target
+
+
+# -- fair tests: where a generative policy must beat retrieval (issue 13, item 6) ----------------------
+T1_CENTRE = (300.0, 300.0)  # world frame: the middle of the maze
+T1_RADIUS = 90.0
+T2_SIZES = (250, 1000, 4000)
+T3_PAIRS = (("bathtub", "green"), ("statue", "red"), ("wood cabinet", "purple"))
+T3_TEMPLATE = "Please go past the {obj}, and finally finish on the {tile} tile."
+T4_PUSH = {"step": 100, "distance": 30.0, "seed": 0}
+
+
+def _deploy_summary(
+    policy: Any, cases: list[Any], args: argparse.Namespace, *, rollouts: int, config: Any = None
+) -> Any:
+    from langqd.evaluate import deploy
+
+    return deploy(
+        policy, cases, n_rollouts=rollouts, seed=args.seed, batch_size=args.deploy_batch, config=config, progress=False
+    )
+
+
+def _row(deployment: Any, scores: np.ndarray | None = None) -> dict[str, Any]:
+    row: dict[str, Any] = dict(deployment.summary().to_json_dict())
+    if scores is not None:
+        row["event_median"] = float(np.nanmedian(scores))
+        row["event_mean"] = float(np.nanmean(scores))
+    return row
+
+
+def _steering_policy(best: Path, args: argparse.Namespace) -> Any:
+    from langqd.model import load_policy
+
+    return load_policy(best, sampling=args.sampling, temperature=args.temperature, seed=args.seed, overflow="truncate")
+
+
+def fair_t1(out: Path, args: argparse.Namespace) -> dict[str, Any]:
+    """T1: every trajectory ending in a disc of radius 90 is dropped from training and retrieval; targets inside it."""
+    from langqd.evaluate import RetrievalPolicy, cases_from_split
+
+    repertoire, descriptions, split = _load_data(out)
+    centre = np.asarray(T1_CENTRE)
+    inside = np.linalg.norm(repertoire.bds - centre, axis=1) < T1_RADIUS
+    train_rows = split["train"][~inside[split["train"]]]
+    test_rows = split["test"][inside[split["test"]]]
+    best = train_steering(
+        out / "fair" / "t1" / "train",
+        repertoire,
+        descriptions,
+        train_rows,
+        split["val"],
+        args,
+        max_steps=args.fair_steps,
+    )
+    cases = list(cases_from_split(repertoire, descriptions, test_rows))
+    ours = _deploy_summary(_steering_policy(best, args), cases, args, rollouts=args.n_rollouts)
+    retrieval = _deploy_summary(RetrievalPolicy(repertoire.select(train_rows)), cases, args, rollouts=1)
+    depth = T1_RADIUS - np.linalg.norm(np.stack([c.target_bd for c in cases]) - centre, axis=1)
+    bins = []
+    for lo, hi in ((0, 30), (30, 60), (60, 90)):
+        m = (depth >= lo) & (depth < hi)
+        if m.any():
+            bins.append(
+                {
+                    "depth": [lo, hi],
+                    "cases": int(m.sum()),
+                    "ours_median_best": float(np.median(ours.best_bd_errors[m])),
+                    "ours_mean_all": float(ours.bd_errors[m].mean()),
+                    "ours_success_one": float((ours.bd_errors[m] <= 0.05).mean()),
+                    "retrieval_median": float(np.median(retrieval.best_bd_errors[m])),
+                }
+            )
+    return {
+        "train_trajectories": int(train_rows.size),
+        "dropped": int(inside[split["train"]].sum()),
+        "ours": _row(ours),
+        "retrieval": _row(retrieval),
+        "by_depth": bins,
+    }
+
+
+def fair_t2(out: Path, args: argparse.Namespace) -> dict[str, Any]:
+    """T2: training and retrieval from 250 / 1000 / 4000 random training elites; the first test cases."""
+    from langqd.evaluate import RetrievalPolicy, cases_from_split
+
+    repertoire, descriptions, split = _load_data(out)
+    cases = list(cases_from_split(repertoire, descriptions, split["test"][: args.n_ablation]))
+    results: dict[str, Any] = {}
+    for size in T2_SIZES:
+        rows = np.sort(np.random.default_rng(args.seed + size).choice(split["train"], size, replace=False))
+        best = train_steering(
+            out / "fair" / f"t2_{size}" / "train",
+            repertoire,
+            descriptions,
+            rows,
+            split["val"],
+            args,
+            max_steps=args.fair_steps,
+        )
+        ours = _deploy_summary(_steering_policy(best, args), cases, args, rollouts=args.n_rollouts)
+        retrieval = _deploy_summary(RetrievalPolicy(repertoire.select(rows)), cases, args, rollouts=1)
+        results[str(size)] = {"ours": _row(ours), "retrieval": _row(retrieval)}
+        _log(
+            f"T2 {size}: ours {results[str(size)]['ours']['median_best']:.3f}, retrieval "
+            f"{results[str(size)]['retrieval']['median_best']:.3f}"
+        )
+    return results
+
+
+def _passes(program: Any, obj: str) -> bool:
+    return any(e.kind == "object" and e.name == obj for e in program.events[:-1]) or any(
+        o.endswith(obj) for o in program.end_objects
+    )
+
+
+def fair_t3(out: Path, args: argparse.Namespace) -> dict[str, Any]:
+    """T3: "pass A, then end on tile T" for pairs whose trajectories are all dropped from training."""
+    from langqd.annotate import event_program
+    from langqd.evaluate import EvalCase, EventJudge
+
+    repertoire, descriptions, split = _load_data(out)
+    annotations = [
+        Annotation.from_dict(json.loads(line))
+        for line in (out / "data" / "annotations.jsonl").read_text().splitlines()
+        if line
+    ]
+    programs = [event_program(a) for a in annotations]
+    both = np.zeros(len(repertoire), dtype=bool)
+    for obj, tile in T3_PAIRS:
+        both |= np.asarray([_passes(p, obj) and p.end_tile == tile for p in programs])
+    train_rows = split["train"][~both[split["train"]]]
+    best = train_steering(
+        out / "fair" / "t3" / "train",
+        repertoire,
+        descriptions,
+        train_rows,
+        split["val"],
+        args,
+        max_steps=args.fair_steps,
+    )
+    judge = EventJudge(LAYOUT)
+    annotator = Annotator(layout=LAYOUT)
+    cases: list[Any] = []
+    for obj, tile in T3_PAIRS:
+        rows = [
+            int(r)
+            for r in np.concatenate([split["test"], split["val"]])
+            if _passes(programs[r], obj) and programs[r].end_tile == tile
+        ]
+        prompt = T3_TEMPLATE.format(obj=obj, tile=tile)
+        cases += [EvalCase(prompt, repertoire.bds[r], case_id=f"{obj}-{tile}-{r}") for r in rows[: args.t3_cases]]
+    # text-aware retrieval: the nearest BD among training trajectories the judge scores >= 0.7 for the prompt
+    chosen = []
+    for case in cases:
+        scores = np.asarray([judge.judge(case.prompt, annotations[r]).score for r in train_rows])
+        good = train_rows[scores >= 0.7]
+        pool = good if good.size else train_rows
+        chosen.append(int(pool[np.argmin(np.linalg.norm(repertoire.bds[pool] - case.target_bd, axis=1))]))
+    from langqd.evaluate import RetrievalPolicy
+
+    retrieval = RetrievalPolicy(repertoire.select(np.asarray(chosen)))
+    ours = _deploy_summary(_steering_policy(best, args), cases, args, rollouts=args.n_rollouts)
+    text_retrieval = _deploy_summary(retrieval, cases, args, rollouts=1)
+    plain = _deploy_summary(RetrievalPolicy(repertoire.select(train_rows)), cases, args, rollouts=1)
+
+    def scores_of(dep: Any) -> np.ndarray:
+        return np.asarray(
+            [
+                judge.judge(c.prompt, annotator.annotate(b.trajectory)).score
+                for c, b in zip(cases, dep.best(), strict=True)
+            ]
+        )
+
+    reference = np.asarray([judge.judge(c.prompt, annotations[int(c.case_id.rsplit("-", 1)[1])]).score for c in cases])
+    return {
+        "pairs": [list(p) for p in T3_PAIRS],
+        "cases": len(cases),
+        "dropped": int(both[split["train"]].sum()),
+        "text_pool_sizes": None,
+        "ours": _row(ours, scores_of(ours)),
+        "text_retrieval": _row(text_retrieval, scores_of(text_retrieval)),
+        "retrieval": _row(plain, scores_of(plain)),
+        "reference_event_median": float(np.median(reference)),
+    }
+
+
+def fair_t4(out: Path, args: argparse.Namespace) -> dict[str, Any]:
+    """T4: every robot is pushed 30 units at step 100; the shipped-settings model against retrieval."""
+    from langqd.envs import MazeConfig, Perturbation
+    from langqd.evaluate import RetrievalPolicy, cases_from_split
+
+    repertoire, descriptions, split = _load_data(out)
+    cases = list(cases_from_split(repertoire, descriptions, split["test"][: args.n_ablation]))
+    pushed = MazeConfig(perturbation=Perturbation(**T4_PUSH))
+    policy = _steering_policy(out / "train" / "best", args)
+    retrieval = RetrievalPolicy(repertoire.select(split["train"]))
+    return {
+        "push": T4_PUSH,
+        "ours": _row(_deploy_summary(policy, cases, args, rollouts=args.n_rollouts, config=pushed)),
+        "retrieval": _row(_deploy_summary(retrieval, cases, args, rollouts=1, config=pushed)),
+        "ours_unpushed": _row(_deploy_summary(policy, cases, args, rollouts=args.n_rollouts)),
+    }
+
+
+def stage_drift(out: Path) -> dict[str, Any]:
+    """How far dead reckoning ends from the truth over the whole repertoire, with and without the map."""
+    from langqd.envs import dead_reckon, odometry_drift
+
+    repertoire = Repertoire.load(out / "data" / "merged")
+    drift = {}
+    for walls in ("bumpers", "map"):
+        beliefs = dead_reckon(repertoire.actions, repertoire.observations, walls=walls)
+        drift[walls] = odometry_drift(beliefs, repertoire.poses)
+        _log(f"odometry drift, walls={walls}: {drift[walls]}")
+    atomic_write_json(out / "drift.json", drift)
+    return drift
+
+
+FAIR = {"t1": fair_t1, "t2": fair_t2, "t3": fair_t3, "t4": fair_t4}
+
+
+def stage_fair(out: Path, args: argparse.Namespace) -> dict[str, Any]:
+    """Run the fair tests of ``--fair`` (cached per test in ``<out>/fair/results.json``)."""
+    path = out / "fair" / "results.json"
+    results: dict[str, Any] = json.loads(path.read_text()) if path.exists() else {}
+    for name in args.fair.split(","):
+        if name in results:
+            continue
+        start = time.perf_counter()
+        results[name] = {**FAIR[name](out, args), "seconds": time.perf_counter() - start}
+        _log(f"{name}: {json.dumps(results[name])[:400]}")
+        (out / "fair").mkdir(parents=True, exist_ok=True)
+        atomic_write_json(path, results)
+    return results
 
 
 _LABELS = {
@@ -353,8 +689,8 @@ def results_markdown(results: dict[str, Any]) -> str:
     """The results table of ``docs/results.md`` from the evaluate stage's numbers."""
     lines = [
         "| test set | cases x rollouts | median BD error, best | mean BD error, best | mean BD error, all "
-        "| mean std over rollouts | event judge median | event judge mean |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|",
+        "| mean std over rollouts | success in one rollout | event judge median | event judge mean |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for key, label in _LABELS.items():
         r = results.get(key)
@@ -362,7 +698,8 @@ def results_markdown(results: dict[str, Any]) -> str:
             continue
         lines.append(
             f"| {label} | {r['n_cases']} x {r['n_rollouts']} | {r['median_best']:.1%} | {r['mean_best']:.1%} | "
-            f"{r['mean_all']:.1%} | {r['mean_case_std']:.1%} | {r['event_median']:.2f} | {r['event_mean']:.2f} |"
+            f"{r['mean_all']:.1%} | {r['mean_case_std']:.1%} | {r.get('success_one', float('nan')):.1%} | "
+            f"{r['event_median']:.2f} | {r['event_mean']:.2f} |"
         )
     if "reference_event" in results:
         lines.append(
@@ -375,11 +712,27 @@ def results_markdown(results: dict[str, Any]) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", default="runs/reproduce")
-    parser.add_argument("--stage", choices=["data", "train", "evaluate", "ship", "all"], default="all")
+    parser.add_argument("--stage", choices=["data", "drift", "train", "evaluate", "fair", "ship", "all"], default="all")
+    parser.add_argument("--fair", default="t1,t2,t3,t4", help="fair tests to run (comma-separated)")
+    parser.add_argument("--fair-steps", type=int, default=3000, help="training steps of each fair-test model")
+    parser.add_argument("--t3-cases", type=int, default=100, help="T3 cases per (object, tile) pair")
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--generations", type=int, default=1000)
     parser.add_argument("--n-test", type=int, default=900)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--model", choices=["steering", "transformer"], default="steering")
+    parser.add_argument("--hidden", type=int, default=384, help="steering: trunk width")
+    parser.add_argument("--blocks", type=int, default=4, help="steering: residual blocks")
+    parser.add_argument("--text-layers", type=int, default=1, help="steering: text encoder blocks")
+    parser.add_argument("--head", choices=["autoregressive", "independent"], default="autoregressive")
+    parser.add_argument("--walls", choices=["map", "bumpers"], default="map", help="steering: odometry rule")
+    parser.add_argument("--relabel", type=float, default=0.5, help="steering: share of hindsight goals")
+    parser.add_argument("--text-dropout", type=float, default=0.1, help="steering: final goals with no prompt")
+    parser.add_argument("--n-traj", type=int, default=128, help="steering: prompts per batch")
+    parser.add_argument("--steps-per-traj", type=int, default=8, help="steering: steps per prompt")
+    parser.add_argument("--val-cases", type=int, default=200, help="steering: closed-loop validation cases")
+    parser.add_argument("--temperature", type=float, default=1.0)
+    parser.add_argument("--eval-threads", type=int, default=0, help="torch threads while deploying (0: default)")
     parser.add_argument("--preset", choices=["cpu", "paper"], default="cpu")
     parser.add_argument("--n-embd", type=int, default=0)
     parser.add_argument("--window", type=int, default=64, help="0: whole episode")
@@ -398,12 +751,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--n-uniform", type=int, default=300)
     parser.add_argument("--n-ablation", type=int, default=300, help="test cases of the ablations (0: all)")
     parser.add_argument("--deploy-batch", type=int, default=1500)
+    parser.add_argument("--ship-name", default="paper-maze", help="ship: the pretrained name to write")
     parser.add_argument("--threads", type=int, default=0, help="torch threads for training and deployment (0: default)")
     args = parser.parse_args(argv)
     out = Path(args.out)
     info: dict[str, Any] = {}
     if args.stage in ("data", "all"):
         stage_data(out, args.runs, args.generations, args.n_test, args.seed)
+    if args.stage in ("drift", "all"):
+        info["drift"] = stage_drift(out)
     if args.stage in ("train", "all"):
         stage_train(out, args)
     if args.stage in ("evaluate", "all"):
@@ -412,6 +768,8 @@ def main(argv: list[str] | None = None) -> int:
         table = results_markdown(info["results"])
         (out / "results.md").write_text(table, encoding="utf-8")
         print(table)
+    if args.stage in ("fair", "all"):
+        info["fair"] = stage_fair(out, args)
     if args.stage == "ship":
         stage_ship(out, args)
     return 0

@@ -12,7 +12,8 @@ tokenized text. :meth:`GoalDataset.batch` draws a batch as a pure function of ``
   with probability ``text_dropout``, so that an empty prompt means "no instruction");
 * with probability ``relabel``, **hindsight**: for each step, the position reached at a later
   step ``t_g`` drawn uniformly in ``[t, T - 1]``, with ``t_g - t + 1`` steps remaining, and the
-  empty prompt, since the description talks about the final place, not about ``t_g``'s.
+  empty prompt, since the description talks about the final place, not about ``t_g``'s
+  (``relabel_text="keep"`` keeps it there too: the measured alternative, see the model guide).
 
 Hindsight relabelling multiplies the goals per trajectory by the horizon and teaches "be at g
 after h steps" from every part of every trajectory; the text is kept only where it is true.
@@ -23,6 +24,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -89,6 +91,8 @@ class GoalDataset:
         relabel: float,
         text_dropout: float,
         n_missing: int,
+        relabel_text: str = "drop",
+        goal_noise: float = 0.0,
     ) -> None:
         """Store prepared columns; use :meth:`build` rather than calling this directly."""
         self.observations = observations
@@ -104,6 +108,8 @@ class GoalDataset:
         self.seed = seed
         self.relabel = relabel
         self.text_dropout = text_dropout
+        self.relabel_text = relabel_text
+        self.goal_noise = goal_noise
         #: Rows asked for that had no description and were skipped.
         self.n_missing = n_missing
 
@@ -120,14 +126,24 @@ class GoalDataset:
         maze: MazeConfig | None = None,
         relabel: float = 0.5,
         text_dropout: float = 0.1,
+        relabel_text: Literal["drop", "keep"] = "drop",
+        goal_noise: float = 0.0,
         seed: int | np.random.Generator | None = 0,
     ) -> GoalDataset:
         """Pair the trajectories of ``rows`` with their descriptions; dead-reckon every trajectory once.
 
         ``layout`` / ``maze``: the maze the repertoire was made in (default: the paper's), used
         by the odometry (``config.walls``). ``relabel``: share of batch slots with hindsight
-        goals; ``text_dropout``: share of final-goal slots whose prompt is emptied.
+        goals; ``text_dropout``: share of final-goal slots whose prompt is emptied;
+        ``relabel_text``: ``"drop"`` (hindsight goals get the empty prompt) or ``"keep"``;
+        ``goal_noise``: standard deviation (world units) of Gaussian noise added to the final
+        goals of slots that keep their prompt, so that the exact BD cannot name the demonstrator
+        and the prompt has to tell the route.
         """
+        if isinstance(goal_noise, bool) or not isinstance(goal_noise, (int, float)) or not goal_noise >= 0:
+            raise ConfigError(f"goal_noise must be a number >= 0 (world units), got {goal_noise!r}")
+        if relabel_text not in ("drop", "keep"):
+            raise ConfigError(f"relabel_text must be 'drop' or 'keep', got {relabel_text!r}")
         if not isinstance(repertoire, Repertoire):
             raise InputError(f"repertoire must be a langqd.qd.Repertoire, got {type(repertoire).__name__}")
         if not isinstance(tokenizer, TextTokenizer) or not tokenizer.fitted:
@@ -192,6 +208,8 @@ class GoalDataset:
             relabel=float(relabel),
             text_dropout=float(text_dropout),
             n_missing=n_missing,
+            relabel_text=relabel_text,
+            goal_noise=float(goal_noise),
         )
 
     def __len__(self) -> int:
@@ -232,7 +250,7 @@ class GoalDataset:
         k = int(steps_per_traj)
         traj = self.example_rows[ex]
         hindsight: np.ndarray = np.asarray(rng.random(b) < relabel)
-        dropped: np.ndarray = np.asarray(~hindsight & (rng.random(b) < drop))
+        dropped: np.ndarray = np.asarray((rng.random(b) < drop) & ~(hindsight & (self.relabel_text == "drop")))
         horizon = self.steps
         t = rng.integers(0, horizon, (b, k))
         t_goal = np.where(hindsight[:, None], t + (rng.random((b, k)) * (horizon - t)).astype(np.int64), horizon - 1)
@@ -241,7 +259,7 @@ class GoalDataset:
         traj_flat = traj[rows_flat]
         t_flat = t.reshape(-1)
         tg_flat = t_goal.reshape(-1)
-        empty = hindsight | dropped
+        empty = dropped | (hindsight & (self.relabel_text == "drop"))
         lengths: np.ndarray = np.where(empty, self.empty_text.size, self.text_lengths[ex])
         width = int(lengths.max())
         ids = np.full((b, width), self.pad_id, dtype=np.int64)
@@ -250,13 +268,17 @@ class GoalDataset:
             src = self.empty_text if empty[i] else self.text_ids[ex[i], : lengths[i]]
             ids[i, : src.size] = src
             mask[i, : src.size] = True
+        goals = self.positions[traj_flat, tg_flat]
+        if self.goal_noise > 0:
+            noisy = np.repeat(~empty & ~hindsight, k)
+            goals = goals + (noisy[:, None] * rng.normal(0.0, self.goal_noise, goals.shape)).astype(np.float32)
         return GoalBatch(
             text_ids=torch.from_numpy(ids),
             text_mask=torch.from_numpy(mask),
             rows=torch.from_numpy(rows_flat.astype(np.int64)),
             observations=torch.from_numpy(self.observations[traj_flat, t_flat]),
             poses=torch.from_numpy(self.poses[traj_flat, t_flat]),
-            goals=torch.from_numpy(self.positions[traj_flat, tg_flat]),
+            goals=torch.from_numpy(goals),
             steps_left=torch.from_numpy((tg_flat - t_flat + 1).astype(np.float32)),
             actions=torch.from_numpy(self.actions[traj_flat, t_flat].astype(np.int64)),
             relabelled=torch.from_numpy(np.repeat(hindsight, k)),
