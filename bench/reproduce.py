@@ -614,7 +614,6 @@ def fair_t3(out: Path, args: argparse.Namespace) -> dict[str, Any]:
         "pairs": [list(p) for p in T3_PAIRS],
         "cases": len(cases),
         "dropped": int(both[split["train"]].sum()),
-        "text_pool_sizes": None,
         "ours": _row(ours, scores_of(ours)),
         "text_retrieval": _row(text_retrieval, scores_of(text_retrieval)),
         "retrieval": _row(plain, scores_of(plain)),
@@ -658,17 +657,19 @@ FAIR = {"t1": fair_t1, "t2": fair_t2, "t3": fair_t3, "t4": fair_t4}
 
 
 def stage_fair(out: Path, args: argparse.Namespace) -> dict[str, Any]:
-    """Run the fair tests of ``--fair`` (cached per test in ``<out>/fair/results.json``)."""
-    path = out / "fair" / "results.json"
-    results: dict[str, Any] = json.loads(path.read_text()) if path.exists() else {}
+    """Run the fair tests of ``--fair``, each cached in ``<out>/fair/<test>.json`` (two commands may share the work)."""
+    folder = out / "fair"
+    folder.mkdir(parents=True, exist_ok=True)
     for name in args.fair.split(","):
-        if name in results:
+        path = folder / f"{name}.json"
+        if path.exists():
             continue
         start = time.perf_counter()
-        results[name] = {**FAIR[name](out, args), "seconds": time.perf_counter() - start}
-        _log(f"{name}: {json.dumps(results[name])[:400]}")
-        (out / "fair").mkdir(parents=True, exist_ok=True)
-        atomic_write_json(path, results)
+        result = {**FAIR[name](out, args), "seconds": time.perf_counter() - start}
+        _log(f"{name}: {json.dumps(result)[:400]}")
+        atomic_write_json(path, result)
+    results = {p.stem: json.loads(p.read_text()) for p in sorted(folder.glob("t*.json"))}
+    atomic_write_json(folder / "results.json", results)
     return results
 
 

@@ -149,8 +149,9 @@ def test_demo_quick_runs_resumes_after_an_interrupt_and_refuses_other_settings(
     assert summary["elites"] > 100 and 0.05 < summary["coverage"] <= 1.0
     assert summary["descriptions"] == summary["elites"] == summary["descriptions_valid"]
     assert set(summary["styles"]) == {"request", "instruction", "narrative"}
-    assert summary["train_steps"] == 12 and summary["parameters"] > 500_000  # the cpu preset
-    for policy in ("transformer", "retrieval", "pretrained"):
+    assert summary["train_steps"] == 12 and summary["parameters"] > 50_000  # the cpu preset
+    assert summary["model"] == "steering" and 0.0 <= summary["best_val_error"] < 1.0
+    for policy in ("trained", "retrieval", "pretrained"):
         numbers = summary["policies"][policy]
         assert numbers["cases"] == 6 and numbers["rollouts"] == 2
         assert 0.0 <= numbers["median_best_bd_error"] < 1.0
@@ -183,7 +184,7 @@ def test_demo_quick_runs_resumes_after_an_interrupt_and_refuses_other_settings(
     assert not read_manifest(interrupted).complete
     assert main(["demo", "--quick", "--out", str(interrupted), "--quiet", "--resume"]) == 0
     again = json.loads((interrupted / "summary.json").read_text())
-    for key in ("elites", "coverage", "descriptions", "best_val_loss", "policies", "styles"):
+    for key in ("elites", "coverage", "descriptions", "best_val_error", "policies", "styles"):
         assert again[key] == summary[key], key
     # resuming with other settings is refused
     assert main(["demo", "--quick", "--out", str(interrupted), "--quiet", "--resume", "--seed", "3"]) == 2

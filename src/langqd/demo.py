@@ -6,8 +6,9 @@ folder with its ``manifest.json``, on a CPU, without network, key or GPU:
 1. ``repertoire/``: Novelty Search on the paper's maze (one run of 1000 generations);
 2. ``annotate/``: the semantic annotation of every trajectory;
 3. ``describe/``: offline descriptions in the three styles (request, instruction, narrative);
-4. ``train/``: the ``cpu`` transformer preset, trained for a few minutes (800 steps);
-5. ``deploy/``: the transformer on held-out test cases, 5 rollouts each;
+4. ``train/``: the ``cpu`` preset: the steering policy (goal-aware, dead-reckoning, text
+   prefix), trained for a few minutes (1500 steps);
+5. ``deploy/``: the trained policy on held-out test cases, 5 rollouts each;
    ``deploy-retrieval/``: the retrieval baseline on the same cases, for comparison;
    ``deploy-pretrained/``: the ``paper-maze`` policy shipped in the package (trained for
    issue 8 on three Novelty Search runs, seeds 0 to 2, which include this demo's seed-0
@@ -55,6 +56,15 @@ from langqd.pipeline import (
 __all__ = ["DemoSettings", "run_demo"]
 
 
+def _bf16_fast() -> bool:
+    """Whether this CPU has AMX (bf16 matrix units): there bf16 autocast is about twice as fast, elsewhere slower."""
+    try:
+        with open("/proc/cpuinfo", encoding="ascii", errors="replace") as handle:
+            return "amx_bf16" in handle.read()
+    except OSError:
+        return False
+
+
 class _DemoConfig(StageConfig):
     """What a demo run directory was made with (its manifest's configuration)."""
 
@@ -85,30 +95,37 @@ class DemoSettings:
             trainer: dict[str, Any] = {
                 "max_steps": 12,
                 "warmup_steps": 4,
-                "batch_size": 8,
+                "n_traj": 8,
+                "steps_per_traj": 4,
                 "eval_every": 12,
+                "val_cases": 8,
                 "checkpoint_every": 6,
                 "log_every": 3,
                 "num_threads": 1,
             }
+            steering: dict[str, Any] = {"hidden": 64, "n_block": 2, "cross_at": [1]}
             cases, rollouts, val_rows, batch = 6, 2, 8, None
         else:
             trainer = {
-                "max_steps": 800,
-                "warmup_steps": 50,
-                "batch_size": 16,
-                "eval_every": 400,
-                "checkpoint_every": 100,
-                "log_every": 10,
+                "max_steps": 1500,
+                "warmup_steps": 100,
+                "n_traj": 64,
+                "steps_per_traj": 8,
+                "bf16": _bf16_fast(),
+                "eval_every": 500,
+                "val_cases": 40,
+                "checkpoint_every": 250,
+                "log_every": 25,
                 "num_threads": 1,
             }
+            steering = {"hidden": 256, "text_layers": 1}
             cases, rollouts, val_rows, batch = 40, 5, 40, 50
         deploy = {"max_cases": cases, "n_rollouts": rollouts, "batch_size": batch, "num_threads": 1}
         return {
             "repertoire": RepertoireStageConfig.cpu(generations=self.generations),
             "annotate": AnnotateStageConfig.cpu(),
             "describe": DescribeStageConfig.cpu(),
-            "train": TrainStageConfig.cpu(max_val_rows=val_rows, trainer=trainer),
+            "train": TrainStageConfig.cpu(max_val_rows=val_rows, steering=steering, steering_trainer=trainer),
             "deploy": DeployStageConfig.cpu(**deploy),
             "deploy-retrieval": DeployStageConfig.cpu(policy="retrieval", **deploy),
             "deploy-pretrained": DeployStageConfig.cpu(policy="pretrained", **deploy),
@@ -123,11 +140,11 @@ _WHAT = {
     "repertoire": "Novelty Search on the paper maze (checkpointed)",
     "annotate": "objects and tiles near each path, every 40 steps (SPEC section 4)",
     "describe": "offline grammar backend, three styles (resumable log)",
-    "train": "the cpu transformer preset on the training rows",
-    "deploy": "the transformer on held-out test cases",
+    "train": "the cpu preset (the steering policy) on the training rows",
+    "deploy": "the trained policy on held-out test cases",
     "deploy-retrieval": "the retrieval baseline on the same cases",
     "deploy-pretrained": "the pretrained paper-maze policy shipped in the package, same cases",
-    "evaluate": "event and path judges of the transformer's best rollouts",
+    "evaluate": "event and path judges of the trained policy's best rollouts",
     "evaluate-retrieval": "event and path judges of the retrieval baseline",
     "evaluate-pretrained": "event and path judges of the pretrained policy",
     "report": "Markdown + JSON report and PNG figures",
@@ -217,7 +234,7 @@ def _summary(settings: DemoSettings) -> dict[str, Any]:
     rep, desc, train = m["repertoire"].summary, m["describe"].summary, m["train"].summary
     policies = {}
     for label, name in (
-        ("transformer", "evaluate"),
+        ("trained", "evaluate"),
         ("retrieval", "evaluate-retrieval"),
         ("pretrained", "evaluate-pretrained"),
     ):
@@ -243,7 +260,9 @@ def _summary(settings: DemoSettings) -> dict[str, Any]:
         "styles": desc["styles"],
         "train_steps": train["steps"],
         "parameters": train["parameters"],
-        "best_val_loss": train["best_val_loss"],
+        "model": train.get("model", "transformer"),
+        "best_val_loss": train.get("best_val_loss"),
+        "best_val_error": train.get("best_val_error"),
         "test_rows": train["test_rows"],
         "policies": policies,
         "report": str(report.output("markdown")),
@@ -260,7 +279,11 @@ def _report_figures(path: Path) -> list[str]:
 
 
 def _print_table(summary: dict[str, Any], seconds: float) -> None:
-    t, r, p = (summary["policies"][k] for k in ("transformer", "retrieval", "pretrained"))
+    t, r, p = (summary["policies"][k] for k in ("trained", "retrieval", "pretrained"))
+    if summary["model"] == "steering":
+        selection = f"best closed-loop val error {_fmt(summary['best_val_error'], True)}"
+    else:
+        selection = f"best val {_fmt(summary['best_val_loss'])}"
     rows = [
         ("Novelty Search generations", str(summary["generations"])),
         ("elites in the archive", str(summary["elites"])),
@@ -268,9 +291,8 @@ def _print_table(summary: dict[str, Any], seconds: float) -> None:
         ("descriptions (valid / all)", f"{summary['descriptions_valid']} / {summary['descriptions']}"),
         ("styles", ", ".join(f"{k} {v}" for k, v in summary["styles"].items())),
         (
-            "transformer (cpu preset)",
-            f"{summary['parameters']:,} parameters, {summary['train_steps']} steps, "
-            f"best val {_fmt(summary['best_val_loss'])}",
+            f"{summary['model']} policy (cpu preset)",
+            f"{summary['parameters']:,} parameters, {summary['train_steps']} steps, {selection}",
         ),
         ("held-out test cases", f"{t['cases']} x {t['rollouts']} rollouts"),
         ("", "trained here | retrieval | pretrained"),

@@ -76,6 +76,9 @@ def _labels(dirs: Sequence[Path]) -> list[str]:
     labels: list[str] = []
     for d in dirs:
         base = str(deployment_meta(find_upstream(d, "deploy")).get("policy", "policy"))
+        if base == "transformer":  # the policy of the train stage: name it by its model
+            train = _upstream(d, "train")
+            base = str(train.summary.get("model", "transformer")) if train is not None else base
         label, k = base, 2
         while label in labels:
             label, k = f"{base}-{k}", k + 1
@@ -92,14 +95,20 @@ def _fmt_num(value: Any) -> str:
 
 
 def _training_curve(metrics: Path) -> tuple[list[int], list[float], list[int], list[float]]:
+    """(steps, training loss, validation steps, validation values) of either trainer's metrics log.
+
+    The transformer's rows hold ``train_loss`` / ``val_loss``; the steering trainer's ``loss``
+    (action NLL) / ``val_mean_error`` (closed-loop mean BD error, a fraction of the diagonal).
+    """
     by_step: dict[int, dict[str, Any]] = {}
     for row in read_jsonl(metrics, what="metrics log"):
-        if "train_loss" in row and "step" in row:
+        if "step" in row and ("train_loss" in row or "loss" in row):
             by_step[int(row["step"])] = row
     steps = sorted(by_step)
-    train = [float(by_step[s]["train_loss"]) for s in steps]
-    val_steps = [s for s in steps if by_step[s].get("val_loss") is not None]
-    return steps, train, val_steps, [float(by_step[s]["val_loss"]) for s in val_steps]
+    train = [float(by_step[s]["train_loss"] if "train_loss" in by_step[s] else by_step[s]["loss"]) for s in steps]
+    key = "val_loss" if any("val_loss" in by_step[s] for s in steps) else "val_mean_error"
+    val_steps = [s for s in steps if by_step[s].get(key) is not None]
+    return steps, train, val_steps, [float(by_step[s][key]) for s in val_steps]
 
 
 def _figures(
@@ -129,13 +138,19 @@ def _figures(
     if train_manifest is not None:
         steps, train, val_steps, val = _training_curve(train_manifest.output("metrics"))
         if steps:
+            steering = train_manifest.summary.get("model") == "steering"
             fig, ax = plt.subplots(figsize=(6.0, 4.0))
             ax.plot(steps, train, label="training loss")
-            if val:
-                ax.plot(val_steps, val, "o-", label="validation criterion")
             ax.set_xlabel("optimiser step")
-            ax.set_ylabel("loss (focal + offset)")
+            ax.set_ylabel("action NLL (nats)" if steering else "loss (focal + offset)")
             ax.set_title("Training")
+            if val and steering:  # another unit: its own axis
+                twin = ax.twinx()
+                twin.plot(val_steps, [100 * v for v in val], "o-", color="C1", label="closed-loop val BD error")
+                twin.set_ylabel("mean BD error of one rollout (% of diagonal)")
+                twin.legend(fontsize=8, loc="upper center")
+            elif val:
+                ax.plot(val_steps, val, "o-", label="validation criterion")
             ax.legend(fontsize=8)
             names.append(_png(fig, figures / "training_loss.png"))
     if config.gallery:
@@ -258,9 +273,16 @@ def _markdown(config: ReportStageConfig, data: dict[str, Any]) -> str:
         t = pipe["train"]
         rows += [
             ("rows train / val / test", f"{t['train_rows']} / {t['val_rows']} / {t['test_rows']}"),
-            ("transformer", f"{t['parameters']:,} parameters, {t['steps']} steps, vocabulary {t['vocab_size']}"),
-            ("best validation criterion", _fmt_num(t["best_val_loss"]) + f" (step {t['best_step']})"),
+            (
+                str(t.get("model", "transformer")),
+                f"{t['parameters']:,} parameters, {t['steps']} steps, vocabulary {t['vocab_size']}",
+            ),
         ]
+        if t.get("model") == "steering":
+            best = _fmt_pct(t.get("best_val_error")) + f" (step {t['best_step']})"
+            rows.append(("best closed-loop validation BD error", best))
+        else:
+            rows.append(("best validation criterion", _fmt_num(t["best_val_loss"]) + f" (step {t['best_step']})"))
     if rows:
         lines += ["## Pipeline", "", "| quantity | value |", "|---|---|"]
         lines += [f"| {k} | {v} |" for k, v in rows]

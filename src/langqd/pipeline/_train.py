@@ -23,6 +23,8 @@ __all__ = ["TrainStageConfig", "read_split", "run_train"]
 
 #: TransformerConfig fields that come from the fitted tokenizer and codec, never from the configuration.
 _FROM_DATA = ("vocab_size", "head_bins")
+#: SteeringConfig fields that come from the tokenizer and the maze of the data.
+_STEERING_FROM_DATA = ("vocab_size", "obs_scale", "world_size", "horizon", "max_speed")
 _REPERTOIRE_FILES = ("repertoire/repertoire.json", "repertoire/repertoire.npz")
 
 
@@ -40,6 +42,19 @@ def _trainer_defaults(preset: Preset) -> dict[str, Any]:
     return {k: v for k, v in config.model_dump(mode="json").items() if k != "seed"}
 
 
+def _steering_defaults(preset: Preset) -> dict[str, Any]:
+    from langqd.model import SteeringConfig
+
+    config = SteeringConfig(vocab_size=1500)
+    return {k: v for k, v in config.model_dump(mode="json").items() if k not in _STEERING_FROM_DATA}
+
+
+def _steering_trainer_defaults(preset: Preset) -> dict[str, Any]:
+    from langqd.model import SteeringTrainConfig
+
+    return {k: v for k, v in SteeringTrainConfig().model_dump(mode="json").items() if k != "seed"}
+
+
 def _check_table(
     name: str, values: Mapping[str, Any], model: Any, fixed: tuple[str, ...], **extra: Any
 ) -> dict[str, Any]:
@@ -48,7 +63,7 @@ def _check_table(
     if wrong:
         raise ValueError(
             f"{name}.{wrong[0]} cannot be set: it comes from "
-            + ("the stage seed" if wrong[0] == "seed" else "the fitted tokenizer and codec")
+            + ("the stage seed" if wrong[0] == "seed" else "the fitted tokenizer and codec, or the maze of the data")
         )
     unknown = sorted(set(values) - set(model.model_fields))
     if unknown:
@@ -84,11 +99,19 @@ class TrainStageConfig(StageConfig):
     * ``max_val_rows``: validate on at most this many validation rows (None: all);
     * ``valid_only``: train only on descriptions the validator accepted;
     * ``start_fraction``: with an attention window, the share of training crops that start at
-      step 0 (``cpu()``: 0.5; see :meth:`langqd.model.DescribedDataset.build`).
+      step 0 (``cpu()``: 0.5; see :meth:`langqd.model.DescribedDataset.build`);
+    * ``model``: ``"transformer"`` (the paper's :class:`~langqd.model.LanguageBDTransformer`, the
+      ``paper`` preset) or ``"steering"`` (:class:`~langqd.model.SteeringModel`, the ``cpu``
+      preset: the policy that goes where it is told);
+    * ``steering``: :class:`~langqd.model.SteeringConfig` fields but those that come from the
+      tokenizer and the maze, TOML ``[train.steering]``; ``steering_trainer``:
+      :class:`~langqd.model.SteeringTrainConfig` fields but ``seed``, ``[train.steering_trainer]``;
+    * ``relabel``, ``text_dropout``, ``relabel_text``, ``goal_noise``: the hindsight batches of
+      :meth:`langqd.model.GoalDataset.build`.
     """
 
     stage: ClassVar[str] = "train"
-    CPU_PRESET: ClassVar[dict[str, Any]] = {"preset": "cpu", "start_fraction": 0.5}
+    CPU_PRESET: ClassVar[dict[str, Any]] = {"preset": "cpu", "start_fraction": 0.5, "model": "steering"}
 
     preset: Preset = Field("paper", description="model and optimiser preset: paper or cpu")
     transformer: dict[str, Any] = Field(
@@ -104,6 +127,15 @@ class TrainStageConfig(StageConfig):
     max_val_rows: int | None = Field(None, ge=1, description="validate on at most this many rows (None: all)")
     valid_only: bool = Field(False, description="train only on descriptions the validator accepted")
     start_fraction: float = Field(0.0, ge=0, le=1, description="windowed training: crops that start at step 0")
+    model: Literal["transformer", "steering"] = Field("transformer", description="which policy to train")
+    steering: dict[str, Any] = Field(default_factory=dict, description="SteeringConfig fields ([train.steering])")
+    steering_trainer: dict[str, Any] = Field(
+        default_factory=dict, description="SteeringTrainConfig fields ([train.steering_trainer])"
+    )
+    relabel: float = Field(0.5, ge=0, le=1, description="steering: share of hindsight-relabelled goals")
+    text_dropout: float = Field(0.1, ge=0, le=1, description="steering: final goals trained without their prompt")
+    relabel_text: Literal["drop", "keep"] = Field("drop", description="steering: the prompt of hindsight goals")
+    goal_noise: float = Field(0.0, ge=0, description="steering: noise (world units) on prompted final goals")
 
     @model_validator(mode="before")
     @classmethod
@@ -117,6 +149,8 @@ class TrainStageConfig(StageConfig):
         for key, defaults, model_name, fixed in (
             ("transformer", _transformer_defaults, "TransformerConfig", _FROM_DATA),
             ("trainer", _trainer_defaults, "TrainConfig", ("seed",)),
+            ("steering", _steering_defaults, "SteeringConfig", _STEERING_FROM_DATA),
+            ("steering_trainer", _steering_trainer_defaults, "SteeringTrainConfig", ("seed",)),
         ):
             given = values.get(key, {})
             if not isinstance(given, Mapping):
@@ -124,7 +158,11 @@ class TrainStageConfig(StageConfig):
             from langqd import model as model_module
 
             merged = {**defaults(preset), **given}
-            extra: dict[str, Any] = {"vocab_size": 1500, "head_bins": (4, 4)} if key == "transformer" else {}
+            extras: dict[str, dict[str, Any]] = {
+                "transformer": {"vocab_size": 1500, "head_bins": (4, 4)},
+                "steering": {"vocab_size": 1500},
+            }
+            extra = extras.get(key, {})
             values[key] = _check_table(key, merged, getattr(model_module, model_name), fixed, **extra)
         return values
 
@@ -193,7 +231,7 @@ def run_train(
     if stage.done:
         return stage.out
     rep = load_repertoire(rep_dir)
-    max_steps = int(config.transformer["max_steps"])
+    max_steps = int(config.transformer["max_steps"]) if config.model == "transformer" else rep.steps
     if rep.steps > max_steps:
         raise ConfigError(
             f"[train] transformer.max_steps = {max_steps} is shorter than the repertoire's {rep.steps}-step "
@@ -229,16 +267,23 @@ def run_train(
     )
     train_set = {int(r) for r in train_rows}
     tok_path, codec_path = folder / "tokenizer.json", folder / "codec.json"
+    max_text = int((config.transformer if config.model == "transformer" else config.steering)["max_text"])
     if tok_path.exists():
         tokenizer = TextTokenizer.load(tok_path)
     else:
         tokenizer = TextTokenizer(
             vocab_size=config.vocab_size,
             min_frequency=config.min_frequency,
-            max_length=int(config.transformer["max_text"]),
+            max_length=max_text,
             overflow="truncate",
         ).fit(d.text for d in texts if d.trajectory_index in train_set)
         tokenizer.save(tok_path)
+    if config.model == "steering":
+        outputs, summary = _train_steering(
+            config, rep, texts, tokenizer, (train_rows, val_rows, test_rows), seed, progress, folder
+        )
+        stage.complete(outputs, summary)
+        return folder
     if codec_path.exists():
         codec = KMeansActionCodec.load(codec_path)
     else:
@@ -275,6 +320,7 @@ def run_train(
     )
     last = result.history[-1] if result.history else None
     summary = {
+        "model": "transformer",
         "train_rows": len(train_rows),
         "val_rows": len(val_rows),
         "val_rows_used": 0 if val_data is None else val_data.n_trajectories,
@@ -299,6 +345,86 @@ def run_train(
     }
     stage.complete(outputs, summary)
     return folder
+
+
+def _train_steering(
+    config: TrainStageConfig,
+    rep: Any,
+    texts: list[Description],
+    tokenizer: Any,
+    rows: tuple[np.ndarray, np.ndarray, np.ndarray],
+    seed: int,
+    progress: bool,
+    folder: Path,
+) -> tuple[dict[str, str], dict[str, Any]]:
+    """The steering policy on the training rows; returns the stage's outputs and summary."""
+    from langqd.envs import MazeConfig, paper_layout
+    from langqd.model import GoalDataset, SteeringConfig, SteeringModel, SteeringTrainConfig, SteeringTrainer
+
+    train_rows, val_rows, test_rows = rows
+    layout = paper_layout()
+    maze = MazeConfig(episode_steps=rep.steps)
+    if maze.obs_dim != rep.obs_dim:
+        raise ConfigError(f"the repertoire has {rep.obs_dim} observation channels, the maze settings {maze.obs_dim}")
+    scale = (float(maze.laser_range),) * maze.n_lasers + (1.0, 1.0)
+    model_config = SteeringConfig(
+        vocab_size=tokenizer.vocab_size_,
+        obs_scale=scale,
+        world_size=layout.world_size,
+        horizon=rep.steps,
+        max_speed=maze.max_wheel_speed,
+        **config.steering,
+    )
+    train_data = GoalDataset.build(
+        rep,
+        texts,
+        tokenizer,
+        model_config,
+        rows=train_rows,
+        layout=layout,
+        maze=maze,
+        seed=seed,
+        relabel=config.relabel,
+        text_dropout=config.text_dropout,
+        relabel_text=config.relabel_text,
+        goal_noise=config.goal_noise,
+    )
+    val_part = val_rows if config.max_val_rows is None else val_rows[: config.max_val_rows]
+    val_data = None
+    if len(val_part) and any(d.trajectory_index in set(val_part.tolist()) for d in texts):
+        val_data = GoalDataset.build(
+            rep, texts, tokenizer, model_config, rows=val_part, layout=layout, maze=maze, seed=seed + 1
+        )
+    model = SteeringModel(model_config, seed=seed)
+    trainer_config = SteeringTrainConfig(seed=seed, **config.steering_trainer)
+    result = SteeringTrainer(trainer_config).fit(
+        model, train_data, val_data, folder / "run", tokenizer=tokenizer, layout=layout, maze=maze, progress=progress
+    )
+    last = result.history[-1] if result.history else {}
+    summary = {
+        "model": "steering",
+        "train_rows": len(train_rows),
+        "val_rows": len(val_rows),
+        "val_rows_used": 0 if val_data is None else val_data.n_trajectories,
+        "test_rows": len(test_rows),
+        "train_examples": len(train_data),
+        "vocab_size": tokenizer.vocab_size_,
+        "parameters": model.num_parameters(),
+        "steps": trainer_config.max_steps,
+        "best_val_loss": None,
+        "best_val_error": None if math.isnan(result.best_val_error) else result.best_val_error,
+        "best_step": result.best_step,
+        "final_train_loss": last.get("loss"),
+        "resumed_from": result.resumed_from,
+    }
+    outputs = {
+        "split": "split.json",
+        "tokenizer": "tokenizer.json",
+        "checkpoint": os.path.relpath(result.checkpoint, folder),
+        "final_checkpoint": os.path.relpath(result.last_checkpoint, folder),
+        "metrics": "run/metrics.jsonl",
+    }
+    return outputs, summary
 
 
 def checkpoint_dir(train_dir: str | os.PathLike[str], which: Literal["best", "final"]) -> Path:
