@@ -589,9 +589,12 @@ def fair_t3(out: Path, args: argparse.Namespace) -> dict[str, Any]:
         cases += [EvalCase(prompt, repertoire.bds[r], case_id=f"{obj}-{tile}-{r}") for r in rows[: args.t3_cases]]
     # text-aware retrieval: the nearest BD among training trajectories the judge scores >= 0.7 for the prompt
     chosen = []
+    pools: dict[str, np.ndarray] = {}
     for case in cases:
-        scores = np.asarray([judge.judge(case.prompt, annotations[r]).score for r in train_rows])
-        good = train_rows[scores >= 0.7]
+        if case.prompt not in pools:  # one template per pair: judge the training set once per prompt
+            scores = np.asarray([judge.judge(case.prompt, annotations[r]).score for r in train_rows])
+            pools[case.prompt] = train_rows[scores >= 0.7]
+        good = pools[case.prompt]
         pool = good if good.size else train_rows
         chosen.append(int(pool[np.argmin(np.linalg.norm(repertoire.bds[pool] - case.target_bd, axis=1))]))
     from langqd.evaluate import RetrievalPolicy
