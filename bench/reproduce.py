@@ -567,12 +567,13 @@ def fair_t3(out: Path, args: argparse.Namespace) -> dict[str, Any]:
     for obj, tile in T3_PAIRS:
         both |= np.asarray([_passes(p, obj) and p.end_tile == tile for p in programs])
     train_rows = split["train"][~both[split["train"]]]
+    val_rows = split["val"][~both[split["val"]]]  # val rows that are T3 cases never select a checkpoint
     best = train_steering(
         out / "fair" / "t3" / "train",
         repertoire,
         descriptions,
         train_rows,
-        split["val"],
+        val_rows,
         args,
         max_steps=args.fair_steps,
     )
