@@ -486,7 +486,7 @@ def fair_t1(out: Path, args: argparse.Namespace) -> dict[str, Any]:
         repertoire,
         descriptions,
         train_rows,
-        split["val"],
+        split["val"][~inside[split["val"]]],  # nothing inside the region selects a checkpoint either
         args,
         max_steps=args.fair_steps,
     )
