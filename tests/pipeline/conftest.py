@@ -30,6 +30,7 @@ REPERTOIRE = RepertoireStageConfig.cpu(
     runs=2, pop_size=10, offspring=10, archive_add=4, generations=6, episode_steps=60, checkpoint_every=2
 )
 TRAIN = TrainStageConfig.cpu(
+    model="transformer",
     split=(0.6, 0.2, 0.2),
     transformer={"n_embd": 32, "n_head": 2, "window": 16, "offset_hidden": 32, "cls_hidden": 16},
     trainer={

@@ -12,13 +12,14 @@ import pytest
 from langqd.errors import ConfigError
 from langqd.evaluate import load_cases
 from langqd.llm import read_descriptions
-from langqd.model import TextTokenizer, load_checkpoint
+from langqd.model import TextTokenizer, load_checkpoint, load_steering_checkpoint
 from langqd.pipeline import (
     PIPELINE_REPORT_FORMAT,
     AnnotateStageConfig,
     DeployStageConfig,
     RepertoireStageConfig,
     ReportStageConfig,
+    TrainStageConfig,
     find_upstream,
     load_deployment,
     read_annotations,
@@ -29,6 +30,7 @@ from langqd.pipeline import (
     run_deploy,
     run_repertoire,
     run_report,
+    run_train,
 )
 from langqd.pipeline._manifest import sha256_file
 from langqd.qd import Repertoire
@@ -104,6 +106,36 @@ def test_train_splits_fits_and_checkpoints(chain: Chain) -> None:
     assert manifest.config == TRAIN.to_json()
     assert find_upstream(chain.train, "repertoire") == chain.repertoire.resolve()
     assert set(manifest.inputs) == {"repertoire", "descriptions"}
+
+
+def test_the_cpu_preset_trains_the_steering_policy_and_deploys_it(chain: Chain, tmp_path: Path) -> None:
+    config = TrainStageConfig.cpu(
+        split=(0.6, 0.2, 0.2),
+        steering={"hidden": 32, "n_block": 2, "cross_at": [0], "text_embd": 32, "frequencies": 2},
+        steering_trainer={
+            "max_steps": 4,
+            "warmup_steps": 1,
+            "n_traj": 4,
+            "steps_per_traj": 2,
+            "eval_every": 2,
+            "val_cases": 3,
+            "checkpoint_every": 2,
+            "num_threads": 1,
+        },
+    )
+    assert config.model == "steering" and TrainStageConfig.paper().model == "transformer"
+    train = run_train(config, chain.describe, out=tmp_path / "train", progress=False)
+    manifest = read_manifest(train)
+    assert manifest.summary["model"] == "steering" and manifest.summary["steps"] == 4
+    assert 0.0 <= manifest.summary["best_val_error"] < 1.0 and manifest.summary["best_step"] in (2, 4)
+    loaded = load_steering_checkpoint(manifest.output("checkpoint"))
+    assert loaded.meta.model_config.horizon == 60 and loaded.meta.model_config.hidden == 32
+    deployed = run_deploy(DEPLOY, train, out=tmp_path / "deploy", progress=False)
+    assert load_deployment(deployed).n_cases == 4
+    with pytest.raises(ConfigError, match="steering.horizon cannot be set"):
+        TrainStageConfig.cpu(steering={"horizon": 10})
+    with pytest.raises(ConfigError, match="steering.hiden: unknown field"):
+        TrainStageConfig.cpu(steering={"hiden": 10})
 
 
 def test_deploy_uses_the_test_rows(chain: Chain) -> None:
