@@ -10,6 +10,7 @@ import pytest
 from langqd.envs import MazeConfig, Policy, Rollouts
 from langqd.errors import ConfigError, InputError
 from langqd.evaluate import (
+    SUCCESS_RADIUS,
     BDErrorSummary,
     Deployment,
     EvalCase,
@@ -60,7 +61,16 @@ def test_retrieval_reaches_its_own_targets(repertoire: Repertoire, cases: tuple[
     assert isinstance(summary, BDErrorSummary)
     assert summary.n_cases == 8 and summary.n_rollouts == 2
     assert summary.median_best == pytest.approx(0.0, abs=1e-12)
-    assert set(summary.to_json_dict()) >= {"median_best", "mean_all", "std_all", "mean_case_std"}
+    assert set(summary.to_json_dict()) >= {"median_best", "mean_all", "std_all", "mean_case_std", "success_one"}
+    assert summary.success_one == summary.success_best == 1.0
+
+
+def test_success_counts_rollouts_within_five_percent_of_the_diagonal(cases: tuple[EvalCase, ...]) -> None:
+    dep = deploy(RandomMLPPolicy(0), cases[:4], n_rollouts=3, seed=1, config=CONFIG, progress=False)
+    summary = dep.summary()
+    assert summary.success_one == pytest.approx(float((dep.bd_errors <= SUCCESS_RADIUS).mean()))
+    assert summary.success_best == pytest.approx(float((dep.best_bd_errors <= 0.05).mean()))
+    assert all((dep.best_bd_errors[c] <= 0.05) >= (dep.bd_errors[c] <= 0.05).any() for c in range(dep.n_cases))
 
 
 def test_best_of_n_and_records(cases: tuple[EvalCase, ...]) -> None:
