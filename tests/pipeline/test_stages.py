@@ -132,9 +132,9 @@ def test_the_cpu_preset_trains_the_steering_policy_and_deploys_it(chain: Chain, 
     assert loaded.meta.model_config.horizon == 60 and loaded.meta.model_config.hidden == 32
     deployed = run_deploy(DEPLOY, train, out=tmp_path / "deploy", progress=False)
     assert load_deployment(deployed).n_cases == 4
-    with pytest.raises(ConfigError, match="steering.horizon cannot be set"):
+    with pytest.raises(ConfigError, match=r"steering\.horizon cannot be set"):
         TrainStageConfig.cpu(steering={"horizon": 10})
-    with pytest.raises(ConfigError, match="steering.hiden: unknown field"):
+    with pytest.raises(ConfigError, match=r"steering\.hiden: unknown field"):
         TrainStageConfig.cpu(steering={"hiden": 10})
 
 
