@@ -467,9 +467,13 @@ def _row(deployment: Any, scores: np.ndarray | None = None) -> dict[str, Any]:
 
 
 def _steering_policy(best: Path, args: argparse.Namespace) -> Any:
-    from langqd.model import load_policy
+    """The deployable policy of a checkpoint (either kind) with the command line's sampling options."""
+    from langqd.model import checkpoint_kind, load_policy
 
-    return load_policy(best, sampling=args.sampling, temperature=args.temperature, seed=args.seed, overflow="truncate")
+    options: dict[str, Any] = {"bf16": args.deploy_bf16} if checkpoint_kind(best) == "steering" else {}
+    return load_policy(
+        best, sampling=args.sampling, temperature=args.temperature, seed=args.seed, overflow="truncate", **options
+    )
 
 
 def fair_t1(out: Path, args: argparse.Namespace) -> dict[str, Any]:
@@ -737,6 +741,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps-per-traj", type=int, default=8, help="steering: steps per prompt")
     parser.add_argument("--val-cases", type=int, default=200, help="steering: closed-loop validation cases")
     parser.add_argument("--temperature", type=float, default=1.0)
+    parser.add_argument("--deploy-bf16", action="store_true", help="steering: deploy under bf16 autocast (AMX)")
     parser.add_argument("--eval-threads", type=int, default=0, help="torch threads while deploying (0: default)")
     parser.add_argument("--preset", choices=["cpu", "paper"], default="cpu")
     parser.add_argument("--n-embd", type=int, default=0)

@@ -271,6 +271,13 @@ def test_policy_rollouts_are_seeded(tokenizer: TextTokenizer) -> None:
     assert np.array_equal(a, b)
 
 
+def test_bf16_deployment_is_seeded_and_on_the_grid(tokenizer: TextTokenizer) -> None:
+    policy = SteeringPolicy(SteeringModel(small_config(tokenizer)), tokenizer, bf16=True)
+    a = rollout(policy.condition(PROMPTS, TARGETS, seed=4), BatchSimulator(n=3), steps=20).actions
+    b = rollout(policy.condition(PROMPTS, TARGETS, seed=4), BatchSimulator(n=3), steps=20).actions
+    assert np.array_equal(a, b) and np.allclose(np.round(a * 10), a * 10, atol=1e-4)
+
+
 def test_policy_refuses_bad_input(tokenizer: TextTokenizer) -> None:
     model = SteeringModel(small_config(tokenizer))
     policy = SteeringPolicy(model, tokenizer)

@@ -74,12 +74,14 @@ def load_policy(
     device: str = "cpu",
     overflow: Overflow = "error",
     layout: MazeLayout | None = None,
+    bf16: bool = False,
 ) -> TransformerPolicy | SteeringPolicy:
     """The deployable policy of any checkpoint directory: a :class:`SteeringPolicy` or a :class:`TransformerPolicy`.
 
     The options mean the same for both (``top_p`` is the transformer's nucleus mass; the
     steering policy takes ``"sample"`` or ``"argmax"`` and deploys on ``layout``, by default the
-    one it was trained on). A transformer checkpoint keeps its own input scaling.
+    one it was trained on, and runs under bf16 autocast with ``bf16=True``). A transformer
+    checkpoint keeps its own input scaling.
     """
     if checkpoint_kind(directory) == "steering":
         return SteeringPolicy.from_checkpoint(
@@ -90,6 +92,7 @@ def load_policy(
             device=device,
             overflow=overflow,
             layout=layout,
+            bf16=bf16,
         )
     return TransformerPolicy.from_checkpoint(
         load_checkpoint(directory),

@@ -46,6 +46,8 @@ class SteeringPolicy:
         seed: seeds the sampler at every ``reset``; ``deploy`` passes one per batch.
         overflow: a prompt over the text budget raises (``"error"``) or is cut (``"truncate"``).
         device: where the model runs.
+        bf16: run each step under bfloat16 autocast (about twice as fast on CPUs with AMX,
+            slower on others); sampling still normalises in float32.
     """
 
     def __init__(
@@ -60,6 +62,7 @@ class SteeringPolicy:
         seed: int = 0,
         overflow: Overflow = "error",
         device: str | torch.device = "cpu",
+        bf16: bool = False,
     ) -> None:
         cfg = model.config
         if sampling not in ("sample", "argmax"):
@@ -92,6 +95,7 @@ class SteeringPolicy:
         self.seed = int(seed)
         self.overflow: Overflow = overflow
         self.grid = cfg.grid()
+        self.bf16 = bool(bf16)
 
     def condition(
         self, prompts: Sequence[str], target_bds: npt.ArrayLike, *, seed: int | None = None
@@ -214,7 +218,8 @@ class SteeringConditioned:
         if self._prev is not None:
             self.odometry.update(self._prev, obs)
         cfg = policy.model.config
-        with torch.inference_mode():
+        autocast = torch.autocast(self.policy.device.type, dtype=torch.bfloat16, enabled=policy.bf16)
+        with torch.inference_mode(), autocast:
             left = torch.full((self.batch_size,), float(cfg.horizon - self._t), device=policy.device)
             features = goal_features(
                 torch.from_numpy(obs).to(policy.device),
