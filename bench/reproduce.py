@@ -322,7 +322,6 @@ def stage_evaluate(out: Path, args: argparse.Namespace) -> dict[str, Any]:
     import torch
 
     from langqd.evaluate import RandomElitePolicy, RetrievalPolicy, cases_from_split, deploy
-    from langqd.model import load_policy
 
     repertoire, descriptions, split = _load_data(out)
     data = out / "data"
@@ -331,13 +330,7 @@ def stage_evaluate(out: Path, args: argparse.Namespace) -> dict[str, Any]:
     annotations = [Annotation.from_dict(json.loads(line)) for line in ann_path.read_text().splitlines() if line]
     (out / "evaluate").mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(args.eval_threads or torch.get_num_threads())
-    policy = load_policy(
-        out / "train" / "best",
-        sampling=args.sampling,
-        temperature=args.temperature,
-        seed=args.seed,
-        overflow="truncate",
-    )
+    policy = _steering_policy(out / "train" / "best", args)
     test = split["test"][: args.n_cases] if args.n_cases else split["test"]
     sets: dict[str, tuple[Any, Any]] = {}
     cases_i = list(cases_from_split(repertoire, descriptions, test))
