@@ -422,7 +422,9 @@ def stage_ship(out: Path, args: argparse.Namespace) -> Path:
         extra["training"].update(
             {"steps": int(meta.extra.get("step", 0)), "val_mean_error": meta.extra.get("val_mean_error")}
         )
-        save_steering_checkpoint(target, model, tokenizer, layout=meta.layout, maze=dict(meta.maze), extra=extra)
+        save_steering_checkpoint(
+            target, model, tokenizer, layout=meta.layout, maze=dict(meta.maze), extra=extra, weights_dtype="bfloat16"
+        )
     else:
         tmodel, ttok, codec, tmeta = load_checkpoint(source)
         extra["training"].update({"steps": int(tmeta.extra.get("step", 0)), "val_loss": tmeta.extra.get("val_loss")})

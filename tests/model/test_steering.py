@@ -320,6 +320,23 @@ def test_checkpoint_round_trip_and_dispatch(tokenizer: TextTokenizer, tmp_path: 
         load_checkpoint(tmp_path / "ck")
 
 
+def test_bf16_storage_halves_the_weights_and_loads_back_close(tokenizer: TextTokenizer, tmp_path: Path) -> None:
+    model = SteeringModel(small_config(tokenizer), seed=1)
+    maze = MazeConfig().model_dump()
+    save_steering_checkpoint(tmp_path / "f32", model, tokenizer, layout="paper-maze", maze=maze)
+    save_steering_checkpoint(
+        tmp_path / "bf16", model, tokenizer, layout="paper-maze", maze=maze, weights_dtype="bfloat16"
+    )
+    big = (tmp_path / "f32" / "model.safetensors").stat().st_size
+    small = (tmp_path / "bf16" / "model.safetensors").stat().st_size
+    assert small < 0.55 * big
+    loaded = load_steering_checkpoint(tmp_path / "bf16").model
+    for (name, a), b in zip(model.state_dict().items(), loaded.state_dict().values(), strict=True):
+        assert b.dtype == a.dtype and torch.allclose(a, b, rtol=1e-2, atol=1e-2), name
+    with pytest.raises(ConfigError, match="weights_dtype"):
+        save_steering_checkpoint(tmp_path / "x", model, tokenizer, layout="p", maze=maze, weights_dtype="int8")
+
+
 def test_a_checkpoint_refuses_another_layout(tokenizer: TextTokenizer, tmp_path: Path) -> None:
     model = SteeringModel(small_config(tokenizer))
     save_steering_checkpoint(tmp_path / "ck", model, tokenizer, layout="paper-maze", maze=MazeConfig().model_dump())

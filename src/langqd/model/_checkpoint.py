@@ -346,14 +346,19 @@ def save_steering_checkpoint(
     layout: str,
     maze: Mapping[str, Any],
     extra: Mapping[str, Any] | None = None,
+    weights_dtype: str = "float32",
 ) -> Path:
     """Write a loadable checkpoint of a :class:`~langqd.model.SteeringModel` and its tokenizer.
 
     ``layout`` is the name of the layout it was trained on and ``maze`` the
     :class:`~langqd.envs.MazeConfig` as JSON (``config.model_dump(mode="json")``): the policy's
     odometry needs both, and a deployment on another maze is refused. Same file layout and
-    atomicity as :func:`save_checkpoint`, without the codec.
+    atomicity as :func:`save_checkpoint`, without the codec. ``weights_dtype="bfloat16"`` stores
+    the floating-point tensors in half the bytes (the shipped checkpoint); loading casts them
+    back into the model's float32 parameters.
     """
+    if weights_dtype not in ("float32", "bfloat16"):
+        raise ConfigError(f"weights_dtype must be 'float32' or 'bfloat16', got {weights_dtype!r}")
     out = Path(directory)
     payload = dict(extra or {})
     try:
@@ -362,13 +367,17 @@ def save_steering_checkpoint(
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"checkpoint extra and maze must be JSON-serialisable: {exc}") from exc
     out.mkdir(parents=True, exist_ok=True)
-    weights_sha = save_tensors(out / WEIGHTS, model.state_dict(), metadata={"format": f"{CHECKPOINT_FORMAT}.weights"})
+    state = model.state_dict()
+    if weights_dtype == "bfloat16":
+        state = {k: v.to(torch.bfloat16) if v.is_floating_point() else v for k, v in state.items()}
+    weights_sha = save_tensors(out / WEIGHTS, state, metadata={"format": f"{CHECKPOINT_FORMAT}.weights"})
     tokenizer.save(out / TOKENIZER)
     manifest = {
         "format": CHECKPOINT_FORMAT,
         "version": CHECKPOINT_VERSION,
         "langqd_version": __version__,
         "model_class": STEERING_CLASS,
+        "weights_dtype": weights_dtype,
         "model_config": model.config.model_dump(mode="json"),
         "layout": str(layout),
         "maze": dict(maze),
