@@ -617,6 +617,7 @@ def fair_t3(out: Path, args: argparse.Namespace) -> dict[str, Any]:
         "pairs": [list(p) for p in T3_PAIRS],
         "cases": len(cases),
         "dropped": int(both[split["train"]].sum()),
+        "text_pool_sizes": {prompt: int(pool.size) for prompt, pool in pools.items()},
         "ours": _row(ours, scores_of(ours)),
         "text_retrieval": _row(text_retrieval, scores_of(text_retrieval)),
         "retrieval": _row(plain, scores_of(plain)),
