@@ -220,6 +220,44 @@ def _pairs(descriptions: Sequence[Description] | Mapping[int, str]) -> list[tupl
     return out
 
 
+def described_rows(
+    descriptions: Sequence[Description] | Mapping[int, str], rows: Sequence[int] | np.ndarray | None, n: int
+) -> tuple[list[tuple[int, str, str]], list[int], int]:
+    """The descriptions of ``rows`` (default: all ``n``) as sorted (row, text, style) triples.
+
+    Also returns the described rows and how many rows asked for have no description (logged).
+    Refuses malformed or duplicate rows and descriptions of rows the repertoire lacks.
+    """
+    if rows is None:
+        wanted = np.arange(n, dtype=np.int64)
+    else:
+        wanted = np.asarray(rows)
+        if wanted.size == 0:
+            wanted = np.zeros(0, dtype=np.int64)
+        if wanted.ndim != 1 or not np.issubdtype(wanted.dtype, np.integer):
+            raise InputError(f"rows must be a 1-d sequence of ints, got {wanted.dtype} {wanted.shape}")
+        if wanted.size and (wanted.min() < 0 or wanted.max() >= n):
+            raise InputError(f"rows must lie in [0, {n}) for a repertoire of {n}")
+        if np.unique(wanted).size != wanted.size:
+            raise InputError("rows contains duplicates; pass each repertoire row once")
+    wanted_set = set(wanted.tolist())
+    pairs = []
+    for index, text, style in _pairs(descriptions):
+        if not 0 <= index < n:
+            raise InputError(
+                f"a description refers to trajectory {index} but the repertoire has {n} rows; descriptions "
+                "must index the repertoire they were written for (split with split_rows, not qd.split)"
+            )
+        if index in wanted_set:
+            pairs.append((index, text, style))
+    pairs.sort(key=lambda p: p[0])  # stable: descriptions of one trajectory keep their order
+    described = sorted({p[0] for p in pairs})
+    n_missing = len(wanted_set) - len(described)
+    if n_missing:
+        logger.info("%d of %d trajectories have no description and were skipped", n_missing, len(wanted_set))
+    return pairs, described, n_missing
+
+
 def _check_window(window: int | None, steps: int) -> int | None:
     if window is None:
         return None
@@ -343,33 +381,7 @@ class DescribedDataset(Dataset[dict[str, torch.Tensor]]):
         ):
             raise ConfigError(f"start_fraction must be a number in [0, 1], got {start_fraction!r}")
         base_seed = int(as_generator(seed).integers(0, 2**63 - 1))
-        if rows is None:
-            wanted = np.arange(n, dtype=np.int64)
-        else:
-            wanted = np.asarray(rows)
-            if wanted.size == 0:
-                wanted = np.zeros(0, dtype=np.int64)
-            if wanted.ndim != 1 or not np.issubdtype(wanted.dtype, np.integer):
-                raise InputError(f"rows must be a 1-d sequence of ints, got {wanted.dtype} {wanted.shape}")
-            if wanted.size and (wanted.min() < 0 or wanted.max() >= n):
-                raise InputError(f"rows must lie in [0, {n}) for a repertoire of {n}")
-            if np.unique(wanted).size != wanted.size:
-                raise InputError("rows contains duplicates; pass each repertoire row once")
-        wanted_set = set(wanted.tolist())
-        pairs = []
-        for index, text, style in _pairs(descriptions):
-            if not 0 <= index < n:
-                raise InputError(
-                    f"a description refers to trajectory {index} but the repertoire has {n} rows; descriptions "
-                    "must index the repertoire they were written for (split with split_rows, not qd.split)"
-                )
-            if index in wanted_set:
-                pairs.append((index, text, style))
-        pairs.sort(key=lambda p: p[0])  # stable: descriptions of one trajectory keep their order
-        described = sorted({p[0] for p in pairs})
-        n_missing = len(wanted_set) - len(described)
-        if n_missing:
-            logger.info("%d of %d trajectories have no description and were skipped", n_missing, len(wanted_set))
+        pairs, described, n_missing = described_rows(descriptions, rows, n)
         used = np.asarray(described, dtype=np.int64)
         row_of = {int(r): k for k, r in enumerate(used)}
 

@@ -21,7 +21,6 @@ after h steps" from every part of every trajectory; the text is kept only where 
 
 from __future__ import annotations
 
-import logging
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal
@@ -34,14 +33,13 @@ from langqd._core._rng import as_generator
 from langqd.envs import MazeConfig, MazeLayout, dead_reckon
 from langqd.errors import ConfigError, InputError
 from langqd.llm import Description
-from langqd.model._dataset import _pairs
+from langqd.model._dataset import described_rows
 from langqd.model._steering import ActionGrid, SteeringConfig
 from langqd.model._tokenizer import TextTokenizer
 from langqd.qd import Repertoire
 
 __all__ = ["GoalBatch", "GoalDataset"]
 
-logger = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -158,36 +156,17 @@ class GoalDataset:
             )
         if repertoire.steps > config.horizon:
             raise InputError(f"trajectories of {repertoire.steps} steps exceed the model's horizon={config.horizon}")
-        n = len(repertoire)
-        wanted = np.arange(n, dtype=np.int64) if rows is None else np.asarray(rows, dtype=np.int64).reshape(-1)
-        if wanted.size and (wanted.min() < 0 or wanted.max() >= n):
-            raise InputError(f"rows must lie in [0, {n}) for a repertoire of {n}")
-        if np.unique(wanted).size != wanted.size:
-            raise InputError("rows contains duplicates; pass each repertoire row once")
-        wanted_set = set(wanted.tolist())
-        pairs = []
-        for index, text, _style in _pairs(descriptions):
-            if not 0 <= index < n:
-                raise InputError(
-                    f"a description refers to trajectory {index} but the repertoire has {n} rows; descriptions "
-                    "must index the repertoire they were written for"
-                )
-            if index in wanted_set:
-                pairs.append((index, text))
-        pairs.sort(key=lambda p: p[0])
-        used = np.asarray(sorted({p[0] for p in pairs}), dtype=np.int64)
+        pairs, described, n_missing = described_rows(descriptions, rows, len(repertoire))
+        used = np.asarray(described, dtype=np.int64)
         if used.size == 0:
             raise InputError("no trajectory of the rows asked for has a description; describe them first")
-        n_missing = len(wanted_set) - int(used.size)
-        if n_missing:
-            logger.info("%d of %d trajectories have no description and were skipped", n_missing, len(wanted_set))
         row_of = {int(r): k for k, r in enumerate(used)}
         obs = np.ascontiguousarray(repertoire.observations[used], dtype=np.float32)
         raw_actions = repertoire.actions[used]
         poses = dead_reckon(raw_actions, obs, layout=layout, config=maze, walls=config.walls).astype(np.float32)
         positions = np.ascontiguousarray(repertoire.poses[used, :, :2], dtype=np.float32)
         grid = ActionGrid(config.max_speed, config.grid_step).encode(raw_actions).astype(np.int16)
-        text_ids, mask = tokenizer.encode_batch([p[1] for p in pairs])
+        text_ids, mask = tokenizer.encode_batch([text for _, text, _ in pairs])
         if text_ids.shape[1] > config.max_text:
             raise InputError(
                 f"descriptions of up to {text_ids.shape[1]} tokens exceed the model's max_text={config.max_text}"
