@@ -657,6 +657,61 @@ def stage_drift(out: Path) -> dict[str, Any]:
     return drift
 
 
+#: Prompts in a person's own words (issue 13), each with the object whose free neighbourhood is the target.
+OWN_WORDS = (
+    ("Go to the sofa, then stop on the blue tile.", None),  # the README's prompt, target (500, 100)
+    ("Head over to the couch and wait there.", "sofa"),
+    ("Take me to the fridge.", "fridge"),
+    ("Drive to the bed and stop next to it.", "bed"),
+    ("Go and stand by the statue.", "statue"),
+    ("Park next to the bathtub.", "bathtub"),
+    ("Please end up near the wood cabinet.", "wood cabinet"),
+    ("Find the cactus and stay close to it.", "cactus"),
+)
+README_TARGET = (500.0, 100.0)
+
+
+def _free_target_near(name: str) -> np.ndarray:
+    """The reachable free point nearest to an object's place (world frame), at least 12 units off walls."""
+    from langqd.envs import reachable_mask
+
+    obj = next(o for o in LAYOUT.objects if o.name == name)
+    centre = LAYOUT.from_annotation_frame(np.asarray([obj.position]))[0]
+    mask = reachable_mask(LAYOUT)
+    res = LAYOUT.world_size / mask.shape[1]
+    rows, cols = np.nonzero(mask)
+    points = np.stack([(cols + 0.5) * res, (rows + 0.5) * res], axis=1)
+    free = ~LAYOUT.disc_overlaps_wall(points, 12.0)
+    points = points[free]
+    return np.asarray(points[np.argmin(np.linalg.norm(points - centre, axis=1))])
+
+
+def stage_prompts(out: Path, args: argparse.Namespace) -> dict[str, Any]:
+    """Each prompt of :data:`OWN_WORDS` with its target, 10 seeds x ONE rollout: how often it gets there."""
+    from langqd.evaluate import EvalCase, deploy
+
+    policy = _steering_policy(out / "train" / "best", args)
+    rows = []
+    for prompt, name in OWN_WORDS:
+        target = np.asarray(README_TARGET) if name is None else _free_target_near(name)
+        case = EvalCase(prompt, target, case_id="p")
+        errors = [
+            float(deploy(policy, [case], n_rollouts=1, seed=s, progress=False).bd_errors[0, 0]) for s in range(10)
+        ]
+        rows.append(
+            {
+                "prompt": prompt,
+                "target": target.tolist(),
+                "errors": errors,
+                "reached": int(sum(e <= 0.05 for e in errors)),
+            }
+        )
+        _log(f"{prompt!r} -> {target.round(1).tolist()}: {rows[-1]['reached']} / 10 within 5 %")
+    result = {"prompts": rows, "reached_total": sum(r["reached"] for r in rows), "rollouts": 10 * len(rows)}
+    atomic_write_json(out / "prompts.json", result)
+    return result
+
+
 FAIR = {"t1": fair_t1, "t2": fair_t2, "t3": fair_t3, "t4": fair_t4}
 
 
@@ -717,7 +772,9 @@ def results_markdown(results: dict[str, Any]) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", default="runs/reproduce")
-    parser.add_argument("--stage", choices=["data", "drift", "train", "evaluate", "fair", "ship", "all"], default="all")
+    parser.add_argument(
+        "--stage", choices=["data", "drift", "train", "evaluate", "prompts", "fair", "ship", "all"], default="all"
+    )
     parser.add_argument("--fair", default="t1,t2,t3,t4", help="fair tests to run (comma-separated)")
     parser.add_argument("--fair-steps", type=int, default=3000, help="training steps of each fair-test model")
     parser.add_argument("--t3-cases", type=int, default=100, help="T3 cases per (object, tile) pair")
@@ -774,6 +831,8 @@ def main(argv: list[str] | None = None) -> int:
         table = results_markdown(info["results"])
         (out / "results.md").write_text(table, encoding="utf-8")
         print(table)
+    if args.stage in ("prompts", "all"):
+        info["prompts"] = stage_prompts(out, args)
     if args.stage in ("fair", "all"):
         info["fair"] = stage_fair(out, args)
     if args.stage == "ship":
