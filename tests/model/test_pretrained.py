@@ -40,7 +40,7 @@ def test_paper_maze_is_the_steering_policy_of_the_paper_maze() -> None:
 def test_the_earlier_transformer_stays_loadable_as_v1() -> None:
     loaded = load_pretrained("paper-maze-v1")
     assert isinstance(loaded, LoadedCheckpoint)
-    model, tokenizer, codec, meta = loaded
+    model, _tokenizer, codec, meta = loaded
     assert model.config.head_bins == codec.n_bins and meta.normalisation is not None
     policy = TransformerPolicy.from_checkpoint(loaded, sampling="argmax", seed=2)
     assert policy.normalisation == meta.normalisation and policy.model is model

@@ -41,7 +41,6 @@ from langqd.qd import Repertoire
 __all__ = ["GoalBatch", "GoalDataset"]
 
 
-
 @dataclass(frozen=True, slots=True, eq=False)
 class GoalBatch:
     """One training batch: ``n_traj`` prompts and ``n_traj * steps_per_traj`` steps.

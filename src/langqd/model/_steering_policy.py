@@ -46,8 +46,9 @@ class SteeringPolicy:
         seed: seeds the sampler at every ``reset``; ``deploy`` passes one per batch.
         overflow: a prompt over the text budget raises (``"error"``) or is cut (``"truncate"``).
         device: where the model runs.
-        bf16: run each step under bfloat16 autocast (about twice as fast on CPUs with AMX,
-            slower on others); sampling still normalises in float32.
+        bf16: run each step under bfloat16 autocast; sampling still normalises in float32.
+            Measured slower than fp32 for ``paper-maze`` even with AMX (``bench/steering.py``:
+            the per-step matrices are small); it pays for wider models.
     """
 
     def __init__(
