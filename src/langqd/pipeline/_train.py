@@ -193,6 +193,22 @@ def _descriptions(describe_dir: Path, valid_only: bool) -> list[Description]:
     return read_descriptions(require_stage(describe_dir, "describe").output("descriptions"), drop_invalid=valid_only)
 
 
+def _run_summary(
+    model: str, rows: tuple[Any, Any, Any], train_data: Any, val_data: Any, tokenizer: Any
+) -> dict[str, Any]:
+    """The summary fields both models' runs share: the split's sizes, the examples, the vocabulary."""
+    train_rows, val_rows, test_rows = rows
+    return {
+        "model": model,
+        "train_rows": len(train_rows),
+        "val_rows": len(val_rows),
+        "val_rows_used": 0 if val_data is None else val_data.n_trajectories,
+        "test_rows": len(test_rows),
+        "train_examples": len(train_data),
+        "vocab_size": tokenizer.vocab_size_,
+    }
+
+
 def run_train(
     config: TrainStageConfig,
     descriptions: str | os.PathLike[str],
@@ -320,13 +336,7 @@ def run_train(
     )
     last = result.history[-1] if result.history else None
     summary = {
-        "model": "transformer",
-        "train_rows": len(train_rows),
-        "val_rows": len(val_rows),
-        "val_rows_used": 0 if val_data is None else val_data.n_trajectories,
-        "test_rows": len(test_rows),
-        "train_examples": len(train_data),
-        "vocab_size": tokenizer.vocab_size_,
+        **_run_summary("transformer", (train_rows, val_rows, test_rows), train_data, val_data, tokenizer),
         "head_bins": list(codec.n_bins),
         "parameters": model.num_parameters(),
         "steps": trainer_config.max_steps,
@@ -402,13 +412,7 @@ def _train_steering(
     )
     last = result.history[-1] if result.history else {}
     summary = {
-        "model": "steering",
-        "train_rows": len(train_rows),
-        "val_rows": len(val_rows),
-        "val_rows_used": 0 if val_data is None else val_data.n_trajectories,
-        "test_rows": len(test_rows),
-        "train_examples": len(train_data),
-        "vocab_size": tokenizer.vocab_size_,
+        **_run_summary("steering", (train_rows, val_rows, test_rows), train_data, val_data, tokenizer),
         "parameters": model.num_parameters(),
         "steps": trainer_config.max_steps,
         "best_val_loss": None,
