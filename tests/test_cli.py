@@ -47,11 +47,19 @@ def test_config_show_prints_the_settings_as_toml(stage: str, capsys: pytest.Capt
 
 def test_config_show_of_the_repertoire_holds_the_novelty_search(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["config", "show", "repertoire"]) == 0
-    parsed = tomllib.loads(capsys.readouterr().out)["repertoire"]
+    text = capsys.readouterr().out
+    parsed = tomllib.loads(text)["repertoire"]
     assert RepertoireStageConfig(**parsed).novelty_search() == NoveltySearchConfig()
     assert parsed["pop_size"] == 50 and parsed["k"] == 15 and parsed["runs"] == 5
+    assert "[env]\n" in text and "[map-elites]\n" in text  # the tables the stage also reads
     assert main(["config", "show", "env"]) == 0
-    assert tomllib.loads(capsys.readouterr().out)["env"]["episode_steps"] == 400
+    text = capsys.readouterr().out
+    assert tomllib.loads(text)["env"]["laser_range"] == 100.0 and "langqd repertoire --config" in text
+    assert "episode_steps: the [repertoire] table's (400)" in text
+    assert main(["config", "show", "map-elites"]) == 0
+    text = capsys.readouterr().out
+    assert tomllib.loads(text) == {"map-elites": {"cells": [50, 50], "batch_size": 50, "initial_size": 50}}
+    assert 'algorithm = "map-elites"' in text
 
 
 def test_unknown_stage_and_misplaced_preset_are_exit_code_2(capsys: pytest.CaptureFixture[str]) -> None:
@@ -85,6 +93,106 @@ def test_bad_config_value_fails_before_any_work(
     for part in expected:
         assert part in err, err
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    ("stage", "toml", "expected"),
+    [
+        ("repertoire", "[repertoir]\npop_size = 8\n", ["unknown table [repertoir] (did you mean [repertoire]?)"]),
+        ("repertoire", "[train]\nvocab_size = 99\n", ["no table that the repertoire stage reads", "[train] is read"]),
+        ("deploy", "[deploy]\nn_rollouts = 2\n\n[deploy-cpu]\nn_rollouts = 3\n", ["unknown table [deploy-cpu]"]),
+        ("train", "[env]\nlaser_range = 50.0\n", ["no table that the train stage reads", "[env] is read by the"]),
+    ],
+)
+def test_a_config_file_the_command_does_not_read_fails_before_any_work(
+    stage: str, toml: str, expected: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(toml)
+    args = [stage, "--out", str(tmp_path / "out"), "--config", str(cfg)]
+    for item in (f for c in COMMANDS if c.stage == stage for f in c.inputs if f.required):
+        args += [item.flag, str(tmp_path / "missing-input")]  # never read: the config fails first
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"langqd: error: config file {cfg}: ")
+    for part in [*expected, "it holds [", f"the {stage} stage reads [{stage}]"]:
+        assert part in err, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_env_table_changes_the_repertoire_episodes(tmp_path: Path) -> None:
+    plain, near = tmp_path / "plain.toml", tmp_path / "near.toml"
+    plain.write_text(TINY_NS)
+    near.write_text(TINY_NS.replace("episode_steps = 60\n", "") + "\n[env]\nlaser_range = 40.0\nepisode_steps = 30\n")
+    for cfg in (plain, near):
+        out = tmp_path / cfg.stem
+        assert main(["repertoire", "--out", str(out), "--config", str(cfg), "--generations", "2", "--quiet"]) == 0
+    default, short = (
+        Repertoire.load(tmp_path / "plain" / "repertoire"),
+        Repertoire.load(tmp_path / "near" / "repertoire"),
+    )
+    lasers = slice(0, 3)  # a laser that hits nothing reads its range
+    assert default.observations.shape[1] == 60 and default.observations[:, :, lasers].max() == 100.0
+    assert short.observations.shape[1] == 30 and short.observations[:, :, lasers].max() == 40.0
+    manifest = read_manifest(tmp_path / "near")
+    assert manifest.config["env"]["laser_range"] == 40.0 and manifest.config["episode_steps"] == 30
+    assert manifest.summary["episode_steps"] == 30
+    clash = tmp_path / "clash.toml"
+    clash.write_text(TINY_NS + "\n[env]\nepisode_steps = 30\n")
+    assert main(["repertoire", "--out", str(tmp_path / "clash"), "--config", str(clash)]) == 2
+    assert not (tmp_path / "clash").exists()
+
+
+TINY_ME = (
+    '[repertoire]\nalgorithm = "map-elites"\nruns = 2\ngenerations = 5\nepisode_steps = 60\ncheckpoint_every = 2\n\n'
+    "[map-elites]\ncells = [12, 12]\nbatch_size = 8\ninitial_size = 10\n"
+)
+
+
+def test_map_elites_builds_the_repertoire_and_resumes_exactly(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import langqd.pipeline._repertoire as stage
+
+    cfg = tmp_path / "me.toml"
+    cfg.write_text(TINY_ME)
+    whole, cut = tmp_path / "whole", tmp_path / "cut"
+    assert main(["repertoire", "--out", str(whole), "--config", str(cfg), "--quiet"]) == 0
+    rep = Repertoire.load(whole / "repertoire")
+    manifest = read_manifest(whole)
+    assert {r.algorithm for r in rep.runs} == {"map_elites"} and len(rep.runs) == 2
+    assert manifest.summary["algorithm"] == "map-elites" and manifest.summary["elites"] == len(rep) >= 4
+    assert manifest.summary["robot_steps"] == 2 * (10 + 4 * 8) * 60
+    assert manifest.config["map_elites"]["cells"] == [12, 12] and manifest.config["algorithm"] == "map-elites"
+    assert rep.steps == 60
+    history = json.loads((whole / "history.json").read_text())
+    assert [len(r["fill"]) for r in history["runs"]] == [5, 5]
+    # killed in the second run's fourth generation (its checkpoint holds generation 2), then resumed
+    calls = {"n": 0}
+    real = stage.evaluate_genomes
+
+    def dies(*args: object, **kwargs: object) -> object:
+        calls["n"] += 1
+        if calls["n"] == 5 + 4:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)  # type: ignore[arg-type]
+
+    with monkeypatch.context() as patch:
+        patch.setattr(stage, "evaluate_genomes", dies)
+        assert main(["repertoire", "--out", str(cut), "--config", str(cfg), "--quiet"]) == 130
+    assert json.loads((cut / "runs" / "run-1" / "run.json").read_text())["generation"] == 2
+    assert not (cut / "repertoire").exists()
+    capsys.readouterr()
+    assert main(["repertoire", "--out", str(cut), "--config", str(cfg), "--quiet", "--resume"]) == 0
+    assert (cut / "repertoire" / "repertoire.npz").read_bytes() == (
+        whole / "repertoire" / "repertoire.npz"
+    ).read_bytes()
+    # a resume with other MAP-Elites settings is refused
+    shutil.rmtree(cut / "repertoire")
+    other = tmp_path / "other.toml"
+    other.write_text(TINY_ME.replace("batch_size = 8", "batch_size = 9"))
+    assert main(["repertoire", "--out", str(cut), "--config", str(other), "--quiet", "--resume"]) == 2
+    assert "config.map_elites.batch_size: 8 in the directory, 9 now" in capsys.readouterr().err
 
 
 def test_missing_arguments_and_inputs_are_exit_code_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -125,12 +125,24 @@ def _fail(message: str, status: int = 2) -> int:
     return status
 
 
-def _extra_models() -> dict[str, Any]:
-    """Configurations of the building blocks (not stages) that ``config show`` also prints."""
-    from langqd.envs import MazeConfig
-    from langqd.qd import MapElitesConfig
+def _extra_models() -> dict[str, str]:
+    """The tables besides the stages' own that ``config show`` also prints, and the stage that reads each."""
+    from langqd.pipeline import STAGES
 
-    return {"env": MazeConfig, "map-elites": MapElitesConfig}
+    return {table: stage for stage, cls in STAGES.items() for table in cls.EXTRA_TABLES}
+
+
+def _toml_section(text: str, table: str) -> str:
+    """The ``[table]`` part of TOML written by ``to_toml`` (with its ``[table.sub]`` tables)."""
+    kept: list[str] = []
+    keep = False
+    for line in text.splitlines():
+        if line.startswith("["):
+            name = line.strip("[]")
+            keep = name == table or name.startswith(f"{table}.")
+        if keep:
+            kept.append(line)
+    return "\n".join(kept).rstrip("\n") + "\n"
 
 
 def _runner(stage: str) -> Callable[..., Path]:
@@ -216,7 +228,6 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 
 
 def _cmd_config_show(args: argparse.Namespace) -> int:
-    from langqd._core._toml import dumps_toml
     from langqd.pipeline import STAGES, load_config
 
     extras = _extra_models()
@@ -226,7 +237,14 @@ def _cmd_config_show(args: argparse.Namespace) -> int:
     if args.stage in extras:
         if args.preset is not None:
             return _fail(f"{args.stage} has no presets; --preset applies to the stages {list(STAGES)}")
-        print(dumps_toml({args.stage: extras[args.stage]().model_dump(mode="json")}), end="")
+        stage = extras[args.stage]
+        config = load_config(stage)
+        print(f"# the [{args.stage}] table, read by `langqd {stage} --config FILE` (see `langqd config show {stage}`)")
+        if args.stage == "env":
+            print(f"# episode_steps: the [{stage}] table's ({getattr(config, 'episode_steps', '?')}), or set it here")
+        if args.stage == "map-elites":
+            print(f'# used with [{stage}] algorithm = "map-elites"; generations, layer_sizes, eta, k, ...: [{stage}]')
+        print(_toml_section(config.to_toml(), args.stage), end="")
         return 0
     return _fail(f"unknown stage {args.stage!r}; choose from {[*STAGES, *extras]}")
 
@@ -277,7 +295,11 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument(item.flag, required=item.required, **kwargs)
         _common(p, out_required=True)
         p.add_argument(
-            "--config", metavar="FILE.toml", help=f"TOML file with a [{command.stage}] table (over the preset)"
+            "--config",
+            metavar="FILE.toml",
+            help=f"TOML file with a [{command.stage}] table (over the preset)"
+            + (", [env] and [map-elites]" if command.stage == "repertoire" else "")
+            + "; other stages' tables may sit beside it, a table no stage reads is refused",
         )
         p.add_argument(
             "--preset", choices=("paper", "cpu"), default=None, help="start from this preset (default: paper)"

@@ -122,7 +122,110 @@ def test_file_errors_are_config_errors(tmp_path: Path) -> None:
         load_config("deploy", preset="gpu")
     other = tmp_path / "other.toml"
     other.write_text("[train]\nvocab_size = 99\n")
-    assert load_config("deploy", other) == DeployStageConfig()  # no [deploy] table: the preset
+    with pytest.raises(ConfigError, match=r"no table that the deploy stage reads \(\[train\] is read by the train"):
+        load_config("deploy", other)  # no [deploy] table: refused, not the preset
+
+
+@pytest.mark.parametrize(
+    ("stage", "toml", "expected"),
+    [
+        (
+            "repertoire",
+            "[repertoir]\npop_size = 8\n",
+            [
+                "unknown table [repertoir] (did you mean [repertoire]?)",
+                "no table that the repertoire stage reads",
+                "it holds [repertoir]",
+                "reads [repertoire], [env], [map-elites]",
+            ],
+        ),
+        (
+            "deploy",
+            "[train]\nvocab_size = 99\n",
+            ["no table that the deploy stage reads", "[train] is read by the train"],
+        ),
+        (
+            "deploy",
+            "[deploy]\nn_rollouts = 2\n\n[deplyo]\nn_rollouts = 3\n",
+            ["unknown table [deplyo] (did you mean [deploy]?)"],
+        ),
+        (
+            "train",
+            "[train]\nvocab_size = 99\n\n[map_elites]\ncells = [5, 5]\n",
+            ["unknown table [map_elites] (did you mean [map-elites]?)", "the train stage reads [train]"],
+        ),
+        ("repertoire", "pop_size = 8\n", ["unknown top-level key 'pop_size'", "inside a table such as [repertoire]"]),
+        ("report", "", ["no table that the report stage reads", "it holds no table"]),
+        ("train", "[env]\nlaser_range = 50.0\n", ["[env] is read by the repertoire stage"]),
+    ],
+)
+def test_a_file_with_no_table_the_stage_reads_or_an_unknown_table_is_refused(
+    stage: str, toml: str, expected: list[str], tmp_path: Path
+) -> None:
+    path = tmp_path / "c.toml"
+    path.write_text(toml)
+    for source in (path, tomllib.loads(toml)):  # the same rule for a file and for parsed data
+        with pytest.raises(ConfigError) as info:
+            STAGES[stage].from_toml(source)
+        message = str(info.value)
+        for part in expected:
+            assert part in message, message
+    with pytest.raises(ConfigError, match=str(path)):
+        load_config(stage, path)
+
+
+def test_one_file_may_configure_a_whole_pipeline(tmp_path: Path) -> None:
+    path = tmp_path / "pipeline.toml"
+    path.write_text(
+        "[repertoire]\nruns = 2\n\n[env]\nlaser_range = 50.0\n\n[map-elites]\ncells = [10, 10]\n\n"
+        "[train.transformer]\nn_embd = 64\n\n[deploy]\nn_rollouts = 2\n"
+    )
+    rep = load_config("repertoire", path)
+    assert rep.runs == 2 and rep.env.laser_range == 50.0 and rep.map_elites.cells == (10, 10)
+    assert load_config("train", path).transformer["n_embd"] == 64
+    assert load_config("deploy", path) == DeployStageConfig(n_rollouts=2)
+    with pytest.raises(ConfigError, match="no table that the evaluate stage reads"):
+        load_config("evaluate", path)
+    only_env = tmp_path / "env.toml"
+    only_env.write_text("[env]\nlaser_range = 50.0\n")  # a table the repertoire stage reads: enough
+    assert load_config("repertoire", only_env, preset="cpu") == RepertoireStageConfig.cpu(env={"laser_range": 50.0})
+
+
+def test_the_env_and_map_elites_tables_round_trip_and_agree_with_the_repertoire_table(tmp_path: Path) -> None:
+    config = RepertoireStageConfig.cpu(
+        algorithm="map-elites",
+        episode_steps=60,
+        generations=7,
+        env={"laser_range": 50.0, "perturbation": {"step": 20, "distance": 10.0}},
+        map_elites={"cells": [10, 10], "batch_size": 6, "fitness": "novelty"},
+    )
+    assert config.maze().episode_steps == 60 and config.maze().laser_range == 50.0
+    assert config.map_elites.generations == 7 and config.map_elites.layer_sizes == config.layer_sizes
+    text = config.to_toml()
+    assert "[env]\n" in text and "[env.perturbation]\n" in text and "[map-elites]\n" in text
+    assert "[repertoire.env]" not in text
+    assert RepertoireStageConfig.from_toml(tomllib.loads(text)) == config
+    assert RepertoireStageConfig.create(**config.to_json()) == config
+    assert RepertoireStageConfig.create(**{**config.to_json(), "generations": 3}).map_elites.generations == 3
+    assert "episode_steps" not in config.to_json()["env"]  # the stage's own field holds it
+    # [env] episode_steps is the stage's episode_steps: either table, both must agree
+    assert RepertoireStageConfig.from_toml({"env": {"episode_steps": 77}}).episode_steps == 77
+    same = {"repertoire": {"episode_steps": 77}, "env": {"episode_steps": 77}}
+    assert RepertoireStageConfig.from_toml(same).maze().episode_steps == 77
+    with pytest.raises(
+        ConfigError, match=r"episode_steps is set twice and differs: 60 in \[repertoire\], 61 in \[env\]"
+    ):
+        RepertoireStageConfig.from_toml({"repertoire": {"episode_steps": 60}, "env": {"episode_steps": 61}})
+    with pytest.raises(ConfigError, match=r"\[map-elites\] generations = 5 differs from the \[repertoire\] table's"):
+        RepertoireStageConfig.from_toml({"map-elites": {"generations": 5}})
+    with pytest.raises(ConfigError, match=r"env\.lasr: unknown field; allowed fields are \['backend'"):
+        RepertoireStageConfig.from_toml({"env": {"lasr": 1}})
+    with pytest.raises(ConfigError, match=r"map-elites\.batch_size = 0"):
+        RepertoireStageConfig.from_toml({"map-elites": {"batch_size": 0}})
+    with pytest.raises(ConfigError, match=r"algorithm = 'cma-es'"):
+        RepertoireStageConfig.from_toml({"repertoire": {"algorithm": "cma-es"}})
+    with pytest.raises(ConfigError, match=r"env is set twice, as \[env\] and as \[repertoire\.env\]"):
+        RepertoireStageConfig.from_toml({"repertoire": {"env": {"laser_range": 5.0}}, "env": {"laser_range": 5.0}})
 
 
 def test_configs_are_frozen() -> None:

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import difflib
 import os
 import re
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, ClassVar, Literal, Self
 
@@ -14,7 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from langqd._core._toml import dumps_toml
 from langqd.errors import ConfigError
 
-__all__ = ["PRESETS", "BackendKind", "BackendSettings", "Preset", "StageConfig", "config_error"]
+__all__ = ["PRESETS", "BackendKind", "BackendSettings", "Preset", "StageConfig", "check_tables", "config_error"]
 
 Preset = Literal["paper", "cpu"]
 #: The presets every stage configuration offers (:meth:`StageConfig.preset`).
@@ -25,12 +26,28 @@ BackendKind = Literal["offline", "openai-compatible", "ollama"]
 _ENV_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
 
-def _describe_error(err: Mapping[str, Any], table: str, fields: Any) -> str:
-    loc = ".".join(str(p) for p in err.get("loc", ()))
-    where = f"{table}.{loc}" if loc else table
+def _fields_at(model: type[BaseModel], loc: Sequence[Any]) -> Any:
+    """The fields of the (nested) model that the error location ``loc`` points into."""
+    fields: Any = model.model_fields
+    for part in loc[:-1]:
+        annotation = getattr(fields.get(part), "annotation", None) if isinstance(fields, Mapping) else None
+        if not (isinstance(annotation, type) and issubclass(annotation, BaseModel)):
+            return fields
+        fields = annotation.model_fields
+    return fields
+
+
+def _describe_error(err: Mapping[str, Any], table: str, model: type[BaseModel]) -> str:
+    loc = [str(p) for p in err.get("loc", ())]
+    extra_tables = getattr(model, "EXTRA_TABLES", {})
+    tables = {field: name for name, field in extra_tables.items()} if isinstance(extra_tables, Mapping) else {}
+    if loc and loc[0] in tables and len(loc) > 1:  # a field of [env] or [map-elites]
+        where = f"{tables[loc[0]]}.{'.'.join(loc[1:])}"
+    else:
+        where = ".".join([table, *loc])
     message = str(err.get("msg", "invalid value")).removeprefix("Value error, ")
     if err.get("type") == "extra_forbidden":
-        return f"{where}: unknown field; allowed fields are {sorted(fields)}"
+        return f"{where}: unknown field; allowed fields are {sorted(_fields_at(model, loc))}"
     if "input" in err and loc:
         return f"{where} = {err['input']!r}: {message}"
     return f"{where}: {message}" if loc else message
@@ -38,8 +55,63 @@ def _describe_error(err: Mapping[str, Any], table: str, fields: Any) -> str:
 
 def config_error(exc: ValidationError, table: str, model: type[BaseModel]) -> ConfigError:
     """A :class:`ConfigError` naming each bad field of ``[table]``, its value and what is allowed."""
-    problems = "; ".join(_describe_error(err, table, model.model_fields) for err in exc.errors())
+    problems = "; ".join(_describe_error(err, table, model) for err in exc.errors())
     return ConfigError(f"invalid [{table}] config: {problems}")
+
+
+def _add_table(tables: dict[str, Mapping[str, Any]], name: str, data: Mapping[str, Any]) -> None:
+    """``[name]`` with the scalar entries of ``data``, then each dictionary entry as ``[name.key]``."""
+    tables[name] = {k: v for k, v in data.items() if not isinstance(v, dict)}
+    for key, value in data.items():
+        if isinstance(value, dict):
+            _add_table(tables, f"{name}.{key}", value)
+
+
+def _tables(names: Any) -> str:
+    return ", ".join(f"[{n}]" for n in names) or "(none)"
+
+
+def _entries(data: Mapping[str, Any]) -> str:
+    return ", ".join(f"[{k}]" if isinstance(v, Mapping) else f"{k} = {v!r}" for k, v in data.items()) or "no table"
+
+
+def check_tables(
+    data: Mapping[str, Any], *, reads: Sequence[str], known: Mapping[str, str], command: str, where: str
+) -> None:
+    """Refuse TOML ``data`` whose top-level entries include none of ``reads``, or one outside ``known``.
+
+    ``reads`` are the tables ``command`` reads, ``known`` every table some stage reads (one file
+    may configure a whole pipeline) with the stage that reads it; ``where`` names the source in
+    the message (``config file x.toml``). Raises :class:`ConfigError` listing the tables found,
+    those ``command`` reads and, for a misspelled name, the nearest known one
+    (:func:`difflib.get_close_matches`).
+    """
+    found = list(data)
+    allowed = list(dict.fromkeys([*reads, *known]))
+    for name in found:
+        if name in allowed and not isinstance(data[name], Mapping):
+            raise ConfigError(f"{where}: [{name}] must be a TOML table, got {type(data[name]).__name__}")
+    unknown = [name for name in found if name not in allowed]
+    read = [name for name in found if name in reads]
+    if not unknown and read:
+        return
+    problems: list[str] = []
+    for name in unknown:
+        if not isinstance(data[name], Mapping):
+            problem = f"unknown top-level key {name!r} (settings go inside a table such as [{reads[0]}])"
+        else:
+            problem = f"unknown table [{name}]"
+        close = difflib.get_close_matches(name, allowed, n=1, cutoff=0.6)
+        if close:
+            problem += f" (did you mean [{close[0]}]?)"
+        problems.append(problem)
+    if not read:
+        others = [f"[{name}] is read by the {known[name]} stage" for name in found if name in known]
+        problems.append(f"no table that {command} reads" + (f" ({'; '.join(others)})" if others else ""))
+    raise ConfigError(
+        f"{where}: {'; '.join(problems)}; it holds {_entries(data)}, {command} reads {_tables(reads)} "
+        f"(known tables: {_tables(allowed)})"
+    )
 
 
 class StageConfig(BaseModel):
@@ -50,6 +122,8 @@ class StageConfig(BaseModel):
     (:meth:`from_toml`, table ``[<stage>]``, nested tables such as ``[train.transformer]``
     for dictionary fields) and writes itself back (:meth:`to_toml`). Invalid values raise a
     :class:`~langqd.errors.ConfigError` that names the field, the value and what is allowed.
+    A stage may read more top-level tables than its own (:attr:`EXTRA_TABLES`: the repertoire
+    stage reads ``[env]`` and ``[map-elites]``).
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -60,6 +134,13 @@ class StageConfig(BaseModel):
     CPU_PRESET: ClassVar[Mapping[str, Any]] = {}
     #: Values of the ``paper`` preset that differ from the defaults (normally none).
     PAPER_PRESET: ClassVar[Mapping[str, Any]] = {}
+    #: Top-level TOML tables besides ``[<stage>]`` that the stage reads: table name -> the field it fills.
+    EXTRA_TABLES: ClassVar[Mapping[str, str]] = {}
+
+    @classmethod
+    def tables(cls) -> tuple[str, ...]:
+        """The top-level TOML tables the stage reads: ``[<stage>]`` then :attr:`EXTRA_TABLES`."""
+        return (cls.stage, *cls.EXTRA_TABLES)
 
     @classmethod
     def create(cls, **values: Any) -> Self:
@@ -98,38 +179,55 @@ class StageConfig(BaseModel):
     ) -> Self:
         """Read the ``[table]`` (default: the stage name) of a TOML file, or of already parsed TOML data.
 
-        Fields absent from the table keep the value of ``preset`` (default: the paper's). A
-        missing table gives the preset itself. Unknown fields and invalid values raise a
-        :class:`ConfigError` naming them.
+        Fields absent from the table keep the value of ``preset`` (default: the paper's).
+        Nothing is silently ignored: a source whose top-level tables include none the stage
+        reads (:meth:`tables`), or one that no stage reads (a misspelled ``[repertoir]``), raises
+        a :class:`ConfigError` listing the tables found and read and suggesting the nearest name.
+        Tables of other stages are allowed beside the stage's own, so one file can configure a
+        whole pipeline. Unknown fields and invalid values raise a :class:`ConfigError` naming them.
         """
         name = table or cls.stage
         if isinstance(source, Mapping):
             data: Mapping[str, Any] = source
+            where = "the TOML data"
         else:
             path = Path(source)
+            where = f"config file {path}"
             try:
                 data = tomllib.loads(path.read_text(encoding="utf-8"))
             except OSError as exc:
                 raise ConfigError(f"cannot read config file {path}: {exc.strerror or exc}") from None
             except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
                 raise ConfigError(f"config file {path} is not valid TOML: {exc}") from None
-        values = data.get(name, {})
-        if not isinstance(values, Mapping):
-            raise ConfigError(f"[{name}] must be a TOML table, got {type(values).__name__}")
-        return cls.from_preset(preset, **dict(values))
+        from langqd.pipeline._registry import known_tables  # the registry imports every stage's module
+
+        reads = (name, *cls.EXTRA_TABLES)
+        check_tables(data, reads=reads, known=known_tables(), command=f"the {cls.stage} stage", where=where)
+        values = dict(data.get(name, {}))
+        for extra, field in cls.EXTRA_TABLES.items():
+            if extra in data:
+                if field in values:
+                    raise ConfigError(
+                        f"{where}: {field} is set twice, as [{extra}] and as [{name}.{field}]; keep one of them"
+                    )
+                values[field] = dict(data[extra])
+        return cls.from_preset(preset, **values)
 
     def to_json(self) -> dict[str, Any]:
         """The settings as JSON-ready data (what manifests record)."""
         return self.model_dump(mode="json")
 
     def to_toml(self) -> str:
-        """The settings as a TOML ``[stage]`` table (dictionary fields as sub-tables); ``from_toml`` reads it back."""
+        """The settings as TOML: ``[stage]`` (dictionary fields as sub-tables) and the :attr:`EXTRA_TABLES`.
+
+        :meth:`from_toml` reads it back.
+        """
         data = self.to_json()
-        flat = {k: v for k, v in data.items() if not isinstance(v, dict)}
-        tables: dict[str, Mapping[str, Any]] = {self.stage: flat}
-        for key, value in data.items():
-            if isinstance(value, dict):
-                tables[f"{self.stage}.{key}"] = value
+        own = {field: extra for extra, field in self.EXTRA_TABLES.items()}
+        tables: dict[str, Mapping[str, Any]] = {}
+        _add_table(tables, self.stage, {k: v for k, v in data.items() if k not in own})
+        for field, extra in own.items():
+            _add_table(tables, extra, data[field])
         return dumps_toml(tables)
 
 

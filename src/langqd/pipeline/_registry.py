@@ -15,7 +15,7 @@ from langqd.pipeline._repertoire import RepertoireStageConfig
 from langqd.pipeline._report import ReportStageConfig
 from langqd.pipeline._train import TrainStageConfig
 
-__all__ = ["STAGES", "load_config"]
+__all__ = ["STAGES", "known_tables", "load_config"]
 
 #: Every stage's configuration class, by stage name, in pipeline order.
 STAGES: Mapping[str, type[StageConfig]] = {
@@ -32,12 +32,19 @@ STAGES: Mapping[str, type[StageConfig]] = {
 }
 
 
+def known_tables() -> dict[str, str]:
+    """Every top-level TOML table a stage reads (``repertoire``, ``env``, ...) with that stage, in pipeline order."""
+    return {table: stage for stage, cls in STAGES.items() for table in cls.tables()}
+
+
 def load_config(stage: str, path: str | os.PathLike[str] | None = None, *, preset: str | None = None) -> StageConfig:
     """The configuration of ``stage``: the ``[stage]`` table of the TOML file ``path`` over ``preset``.
 
     Without ``path`` it is the preset itself (None: the defaults, the paper's). Raises
     :class:`~langqd.errors.ConfigError` for an unknown stage or preset, an unreadable file,
-    and any invalid value (naming the field, the value and what is allowed).
+    a file with no table the stage reads or with a table no stage reads (see
+    :meth:`StageConfig.from_toml`), and any invalid value (naming the field, the value and
+    what is allowed).
     """
     if stage not in STAGES:
         raise ConfigError(f"unknown stage {stage!r}; choose one of {list(STAGES)}")

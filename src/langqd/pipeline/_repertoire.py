@@ -1,4 +1,4 @@
-"""Stage ``repertoire``: one or several Novelty Search runs, checkpointed, merged into one repertoire."""
+"""Stage ``repertoire``: Novelty Search (or MAP-Elites) runs, checkpointed, merged into one repertoire."""
 
 from __future__ import annotations
 
@@ -9,48 +9,151 @@ from pathlib import Path
 from typing import Any, ClassVar, Literal
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, field_serializer, model_validator
 
 from langqd._core._io import atomic_write_json, read_json
 from langqd.envs import MazeConfig, paper_layout
 from langqd.pipeline._config import StageConfig
 from langqd.pipeline._manifest import StageRun
-from langqd.qd import NoveltySearch, NoveltySearchConfig, Repertoire, coverage, evaluate_genomes, merge, run
+from langqd.qd import (
+    MapElites,
+    MapElitesConfig,
+    NoveltySearch,
+    NoveltySearchConfig,
+    QDAlgorithm,
+    Repertoire,
+    coverage,
+    evaluate_genomes,
+    merge,
+    run,
+)
 
 __all__ = ["RepertoireStageConfig", "run_repertoire"]
 
 
+#: The :class:`~langqd.qd.MapElitesConfig` fields MAP-Elites takes from ``[repertoire]`` (shared with Novelty Search).
+SHARED_FIELDS: tuple[str, ...] = tuple(
+    name for name in MapElitesConfig.model_fields if name in NoveltySearchConfig.model_fields
+)
+
+
+def _given(value: Any) -> tuple[dict[str, Any], set[str]] | None:
+    """A sub-table's values and the names set explicitly in it (None: not a table or a model: pydantic says why)."""
+    if isinstance(value, MazeConfig | MapElitesConfig):
+        return dict(value), set(value.model_fields_set)
+    if isinstance(value, dict):
+        return dict(value), set(value)
+    return None
+
+
 class RepertoireStageConfig(StageConfig, NoveltySearchConfig):
-    """Settings of the ``repertoire`` stage: the Novelty Search fields and how runs are merged.
+    """Settings of the ``repertoire`` stage: the QD algorithm, the maze of its episodes, how runs are merged.
 
     Every :class:`~langqd.qd.NoveltySearchConfig` field (the SPEC section 3 defaults), plus:
 
-    * ``runs``: independent Novelty Search runs (seeds drawn from the stage seed), merged
-      with :func:`~langqd.qd.merge` (the paper merged five archives: ``paper()``; ``cpu()``: one);
+    * ``algorithm``: ``"novelty-search"`` (the paper's) or ``"map-elites"``
+      (:class:`~langqd.qd.MapElites`, with the ``map_elites`` settings);
+    * ``runs``: independent runs (seeds drawn from the stage seed), merged with
+      :func:`~langqd.qd.merge` (the paper merged five archives: ``paper()``; ``cpu()``: one);
     * ``episode_steps``: steps per episode (400 in the paper);
     * ``checkpoint_every``: generations between checkpoints (a killed run resumes from the last);
-    * ``dedupe``: how the merge drops duplicates (``"genome"``, ``"behaviour"`` or ``"none"``).
+    * ``dedupe``: how the merge drops duplicates (``"genome"``, ``"behaviour"`` or ``"none"``);
+    * ``env`` (TOML table ``[env]``): the :class:`~langqd.envs.MazeConfig` of the episodes. Its
+      ``episode_steps`` is the stage's ``episode_steps``: set it in either table (both: they
+      must agree);
+    * ``map_elites`` (TOML table ``[map-elites]``): the :class:`~langqd.qd.MapElitesConfig` of
+      ``algorithm = "map-elites"``. Its fields shared with Novelty Search (:data:`SHARED_FIELDS`:
+      ``generations``, ``layer_sizes``, ``eta``, ``k``, ...) are the ``[repertoire]`` table's: set
+      them there (a different value in ``[map-elites]`` is refused).
     """
 
     stage: ClassVar[str] = "repertoire"
     CPU_PRESET: ClassVar[dict[str, Any]] = {"runs": 1}
+    EXTRA_TABLES: ClassVar[dict[str, str]] = {"env": "env", "map-elites": "map_elites"}
 
-    runs: int = Field(5, ge=1, description="independent Novelty Search runs merged into the repertoire")
+    algorithm: Literal["novelty-search", "map-elites"] = Field(
+        "novelty-search", description="the QD algorithm of each run: 'novelty-search' (the paper's) or 'map-elites'"
+    )
+    runs: int = Field(5, ge=1, description="independent runs merged into the repertoire")
     episode_steps: int = Field(400, ge=1, description="steps per episode")
     checkpoint_every: int = Field(10, ge=1, description="generations between checkpoints")
     dedupe: Literal["genome", "behaviour", "none"] = Field("genome", description="duplicates dropped by the merge")
+    env: MazeConfig = Field(default_factory=MazeConfig, description="the maze of the episodes ([env])")
+    map_elites: MapElitesConfig = Field(
+        default_factory=MapElitesConfig, description="MAP-Elites settings ([map-elites]) of algorithm='map-elites'"
+    )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _reconcile(cls, data: Any) -> Any:
+        """Give ``env`` the stage's ``episode_steps`` and ``map_elites`` the shared ``[repertoire]`` fields."""
+        if not isinstance(data, dict):
+            return data
+        values = dict(data)
+        fields = cls.model_fields
+        env = _given(values.get("env", {}))
+        if env is not None:
+            env_values, env_set = env
+            if "episode_steps" in env_set:
+                steps = env_values["episode_steps"]
+                if "episode_steps" in values and values["episode_steps"] != steps:
+                    raise ValueError(
+                        f"episode_steps is set twice and differs: {values['episode_steps']!r} in [repertoire], "
+                        f"{steps!r} in [env]; set it once (either table)"
+                    )
+                values["episode_steps"] = steps
+            env_values["episode_steps"] = values.get("episode_steps", fields["episode_steps"].default)
+            values["env"] = env_values
+        me = _given(values.get("map_elites", {}))
+        if me is not None:
+            me_values, me_set = me
+            for name in SHARED_FIELDS:
+                mine = values.get(name, fields[name].default)
+                if name in me_set and _plain(me_values[name]) != _plain(mine):
+                    raise ValueError(
+                        f"[map-elites] {name} = {me_values[name]!r} differs from the [repertoire] table's {name} = "
+                        f"{mine!r}: MAP-Elites uses the [repertoire] value of {', '.join(SHARED_FIELDS)}; set it there"
+                    )
+                me_values[name] = mine
+            values["map_elites"] = me_values
+        return values
+
+    @field_serializer("env")
+    def _env_json(self, env: MazeConfig) -> dict[str, Any]:
+        return env.model_dump(mode="json", exclude={"episode_steps"})  # the stage's episode_steps
+
+    @field_serializer("map_elites")
+    def _map_elites_json(self, config: MapElitesConfig) -> dict[str, Any]:
+        return config.model_dump(mode="json", exclude=set(SHARED_FIELDS))  # the [repertoire] values
 
     def novelty_search(self) -> NoveltySearchConfig:
         """The :class:`~langqd.qd.NoveltySearchConfig` of each run."""
         return NoveltySearchConfig(**{name: getattr(self, name) for name in NoveltySearchConfig.model_fields})
 
     def maze(self) -> MazeConfig:
-        """The maze settings of the episodes."""
-        return MazeConfig(episode_steps=self.episode_steps)
+        """The maze settings of the episodes (``env``, with the stage's ``episode_steps``)."""
+        return self.env
+
+    def qd_algorithm(self, seed: int) -> QDAlgorithm:
+        """A fresh algorithm of one run: :class:`~langqd.qd.NoveltySearch` or :class:`~langqd.qd.MapElites`."""
+        if self.algorithm == "map-elites":
+            return MapElites(self.map_elites, seed=seed)
+        return NoveltySearch(self.novelty_search(), seed=seed)
+
+    def evaluations_per_run(self) -> int:
+        """Episodes one run simulates (the first generation plus ``generations - 1`` batches)."""
+        if self.algorithm == "map-elites":
+            return self.map_elites.initial_size + (self.generations - 1) * self.map_elites.batch_size
+        return self.pop_size + (self.generations - 1) * self.offspring
+
+
+def _plain(value: Any) -> Any:
+    """Lists and tuples compare alike (TOML gives lists, the models hold tuples)."""
+    return tuple(_plain(v) for v in value) if isinstance(value, list | tuple) else value
 
 
 def run_seeds(seed: int, runs: int) -> list[int]:
-    """The seed of each Novelty Search run, derived from the stage seed (independent streams)."""
+    """The seed of each QD run, derived from the stage seed (independent streams)."""
     return [int(s) for s in np.random.SeedSequence(seed).generate_state(runs, dtype=np.uint32)]
 
 
@@ -62,7 +165,7 @@ def run_repertoire(
     resume: bool = False,
     progress: bool = True,
 ) -> Path:
-    """Run ``config.runs`` Novelty Searches into ``out`` and merge them; return ``out``.
+    """Run ``config.runs`` Novelty Searches (or MAP-Elites runs) into ``out`` and merge them; return ``out``.
 
     Writes ``runs/run-<i>/`` (each run's checkpoint: ``run.json`` and ``algorithm/``),
     ``history.json`` (per run: seed, archive fill per generation, seconds), ``repertoire/``
@@ -75,9 +178,8 @@ def run_repertoire(
     if stage.done:
         return folder
     stage.start()
-    ns = config.novelty_search()
     evaluate = functools.partial(
-        evaluate_genomes, layer_sizes=ns.layer_sizes, round_actions=ns.round_actions, config=config.maze()
+        evaluate_genomes, layer_sizes=config.layer_sizes, round_actions=config.round_actions, config=config.maze()
     )
     history_path = folder / "history.json"
     done: dict[str, Any] = {}
@@ -88,7 +190,7 @@ def run_repertoire(
     for index, run_seed in enumerate(run_seeds(seed, config.runs)):
         started = time.perf_counter()
         result = run(
-            NoveltySearch(ns, seed=run_seed),
+            config.qd_algorithm(run_seed),
             generations=config.generations,
             evaluate=evaluate,
             checkpoint_dir=folder / "runs" / f"run-{index}",
@@ -106,8 +208,9 @@ def run_repertoire(
         atomic_write_json(history_path, {"runs": records})
     merged: Repertoire = repertoires[0] if len(repertoires) == 1 else merge(repertoires, dedupe=config.dedupe)
     merged.save(folder / "repertoire")
-    robot_steps_per_run = (config.pop_size + (config.generations - 1) * config.offspring) * config.episode_steps
+    robot_steps_per_run = config.evaluations_per_run() * config.episode_steps
     summary = {
+        "algorithm": config.algorithm,
         "elites": len(merged),
         "coverage": float(coverage(merged, paper_layout())),
         "runs": config.runs,

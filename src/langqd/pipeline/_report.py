@@ -258,7 +258,10 @@ def _markdown(config: ReportStageConfig, data: dict[str, Any]) -> str:
     if "repertoire" in pipe:
         r = pipe["repertoire"]
         rows += [
-            ("Novelty Search", f"{r['runs']} run(s) x {r['generations']} generations, {r['episode_steps']} steps"),
+            (
+                "MAP-Elites" if r.get("algorithm") == "map-elites" else "Novelty Search",
+                f"{r['runs']} run(s) x {r['generations']} generations, {r['episode_steps']} steps",
+            ),
             ("elites in the repertoire", str(r["elites"])),
             ("coverage of reachable 20x20 cells", _fmt_pct(r["coverage"])),
         ]
