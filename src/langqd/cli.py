@@ -339,7 +339,9 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="examples:\n  langqd config show train --preset cpu > train.toml\n  langqd config show env",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    show.add_argument("stage", help="a stage (repertoire, annotate, ..., report), env or map-elites")
+    show.add_argument(
+        "stage", help="a stage (repertoire, annotate, ..., report), or env / map-elites (repertoire tables)"
+    )
     show.add_argument("--preset", choices=("paper", "cpu"), default=None, help="the preset to show (default: paper)")
     show.set_defaults(func=_cmd_config_show)
     return parser
