@@ -3,17 +3,21 @@
 ``llm_server`` serves ``POST /v1/chat/completions`` (OpenAI) and ``POST /api/chat``
 (Ollama). By default it answers ``"echo: <last message content>"``; ``push(Reply(...))``
 queues scripted replies (status, JSON or raw body, headers, delay), taken one per request in
-arrival order. Every request is recorded (path, lower-cased headers, JSON body).
+arrival order. ``respond`` (a function of the request body, e.g. a :class:`FaultMix`) answers
+before the script when it returns a reply. Every request is recorded (path, lower-cased
+headers, JSON body).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import random
 import socket
 import threading
 import time
-from collections import deque
-from collections.abc import Iterator
+from collections import Counter, deque
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
@@ -36,6 +40,66 @@ class Reply:
     headers: dict[str, str] = field(default_factory=dict)
     delay: float = 0.0
     finish_reason: str | None = None  # for the normal answer: override finish_reason / done_reason
+    cut: bool = False  # send only the first half of the body (with a matching Content-Length)
+
+
+#: The faults a :class:`FaultMix` draws from.
+FAULTS = ("429", "500", "503", "slow", "cut")
+
+
+@dataclass
+class FaultMix:
+    """Faults mixed randomly but deterministically over the requests of a job (a ``respond`` hook).
+
+    The ``n``-th arrival of one request body draws from ``random.Random((seed, body, n))``:
+    with probability ``rate`` one of ``kinds`` (429 with ``Retry-After``, 500, 503, a ``slow``
+    normal answer, a ``cut`` JSON body), at most ``max_per_request`` times per body, so a job
+    with 3 attempts per request always gets through. Independently, a share ``long_rate`` of the
+    prompts (drawn from the messages alone) needs more than ``long_tokens`` tokens: asked with a
+    smaller ``max_tokens`` they answer ``finish_reason = "length"``, every time, like a real
+    model. ``drawn`` counts what was served.
+    """
+
+    rate: float = 0.4
+    seed: int = 0
+    max_per_request: int = 2
+    kinds: tuple[str, ...] = FAULTS
+    slow_s: float = 0.15
+    retry_after: str = "0.01"
+    long_rate: float = 0.15
+    long_tokens: int = 200
+    drawn: Counter[str] = field(default_factory=Counter)
+    _seen: Counter[str] = field(default_factory=Counter)
+    _lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def __call__(self, body: Any) -> Reply | None:
+        text = json.dumps(body, sort_keys=True)
+        key = hashlib.sha256(text.encode()).hexdigest()
+        prompt = hashlib.sha256(json.dumps(body.get("messages"), sort_keys=True).encode()).hexdigest()
+        with self._lock:
+            seen = self._seen[key]
+            self._seen[key] += 1
+        kind: str | None = None
+        rng = random.Random(f"{self.seed}:{key}:{seen}")
+        if seen < self.max_per_request and rng.random() < self.rate:
+            kind = rng.choice(self.kinds)
+        long = random.Random(f"{self.seed}:{prompt}").random() < self.long_rate
+        if kind is None and long and int(body.get("max_tokens", 0)) < self.long_tokens:
+            kind = "length"
+        with self._lock:
+            self.drawn[kind or "ok"] += 1
+        if kind == "429":
+            limited = {"error": {"message": "slow down"}}
+            return Reply(status=429, json=limited, headers={"Retry-After": self.retry_after})
+        if kind in ("500", "503"):
+            return Reply(status=int(kind), json={"error": {"message": f"transient {kind}"}})
+        if kind == "slow":
+            return Reply(delay=self.slow_s)
+        if kind == "cut":
+            return Reply(cut=True)
+        if kind == "length":
+            return Reply(finish_reason="length")
+        return None
 
 
 @dataclass
@@ -84,6 +148,7 @@ class LLMServer:
         self.in_flight = 0
         self.max_in_flight = 0
         self.url = ""
+        self.respond: Callable[[Any], Reply | None] | None = None
 
     @property
     def openai_url(self) -> str:
@@ -101,7 +166,12 @@ class LLMServer:
         with self.lock:
             return self.received[-1]
 
-    def _next(self) -> Reply:
+    def _next(self, body: Any) -> Reply:
+        respond = self.respond
+        if respond is not None and isinstance(body, dict):
+            reply = respond(body)
+            if reply is not None:
+                return reply
         with self.lock:
             return self.script.popleft() if self.script else Reply()
 
@@ -128,7 +198,7 @@ class _Handler(BaseHTTPRequestHandler):
             state.in_flight += 1
             state.max_in_flight = max(state.max_in_flight, state.in_flight)
         try:
-            reply = state._next()
+            reply = state._next(body)
             time.sleep(state.latency + reply.delay)
             self._send(reply, body)
         finally:
@@ -147,6 +217,8 @@ class _Handler(BaseHTTPRequestHandler):
         else:
             reply = Reply(status=404)
             payload = json.dumps({"error": {"message": f"no route {self.path}"}}).encode()
+        if reply.cut:
+            payload = payload[: len(payload) // 2]
         try:
             self.send_response(reply.status)
             self.send_header("Content-Type", "application/json")

@@ -19,6 +19,7 @@ from langqd.llm import (
     LLMBadRequest,
     LLMConnectionError,
     LLMError,
+    LLMMalformedResponse,
     LLMQuotaExceeded,
     LLMRateLimited,
     LLMResponseError,
@@ -270,20 +271,49 @@ def test_connection_refused(closed_port: int) -> None:
 @pytest.mark.parametrize(
     "reply",
     [
-        Reply(raw=b"<html>not json{"),
         Reply(json={"choices": []}),
         Reply(json={"choices": [{"message": {"content": 3}}]}),
         Reply(json={"error": {"message": "model crashed"}}),
         Reply(json={"choices": [{"message": {"content": None, "refusal": "I cannot"}, "finish_reason": "stop"}]}),
     ],
-    ids=["not-json", "no-choices", "content-not-str", "error-in-200", "refusal"],
+    ids=["no-choices", "content-not-str", "error-in-200", "refusal"],
 )
 def test_malformed_responses(llm_server: LLMServer, api_key: str, reply: Reply) -> None:
+    """JSON of the wrong shape is not transient: one attempt, not retried."""
     llm_server.push(reply)
     with _openai(llm_server) as backend, pytest.raises(LLMResponseError) as info:
         backend.complete(_request())
+    assert not isinstance(info.value, LLMMalformedResponse)
     assert info.value.attempts == 1
     assert llm_server.count() == 1
+
+
+@pytest.mark.parametrize(
+    "raw",
+    [b'{"id": "chatcmpl-1", "choices": [{"index": 0, "message": {"role": "assis', b"<html>bad gateway</html>", b""],
+    ids=["cut-json", "html", "empty"],
+)
+def test_a_200_body_that_is_not_json_is_retried_like_a_5xx(llm_server: LLMServer, api_key: str, raw: bytes) -> None:
+    """A cut or non-JSON HTTP 200 body is transient (an overloaded server or proxy): the next attempt answers."""
+    llm_server.push(Reply(raw=raw))
+    with _openai(llm_server) as backend:
+        completion = backend.complete(_request())
+    assert completion.text == "echo: describe the maze" and completion.attempts == 2
+    assert llm_server.count() == 2
+
+
+def test_a_body_that_stays_cut_gives_up_after_max_attempts(llm_server: LLMServer, api_key: str) -> None:
+    policy = RetryPolicy(max_attempts=3, base_delay_s=0.001, max_delay_s=0.001, seed=1)
+    llm_server.push(*[Reply(raw=b'{"choices": [{"mess')] * 3)
+    with _openai(llm_server, retry=policy) as backend, pytest.raises(LLMMalformedResponse) as info:
+        backend.complete(_request())
+    assert isinstance(info.value, LLMResponseError) and info.value.retryable and info.value.status == 200
+    assert info.value.attempts == 3 and "gave up after 3 attempts" in str(info.value)
+    assert llm_server.count() == 3
+
+
+def test_the_default_policy_makes_three_attempts_like_openai_python() -> None:
+    assert RetryPolicy().max_attempts == 3
 
 
 def test_finish_reason_length_raises_truncated(llm_server: LLMServer, api_key: str) -> None:

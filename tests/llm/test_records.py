@@ -57,11 +57,43 @@ def test_request_message_validation() -> None:
     with pytest.raises(InputError, match="empty"):
         CompletionRequest(())
     with pytest.raises(InputError, match="wrap it"):
-        CompletionRequest(({"role": "user", "content": "x"},))  # type: ignore[arg-type]
+        CompletionRequest(("hello",))  # type: ignore[arg-type]
     with pytest.raises(InputError, match="tuple"):
         CompletionRequest("hello")  # type: ignore[arg-type]
     with pytest.raises(InputError, match="tuple"):
         CompletionRequest(ChatMessage("user", "x"))  # type: ignore[arg-type]
+
+
+def test_openai_style_message_dicts_become_chat_messages() -> None:
+    """A request built from OpenAI-style dicts equals (and hashes like) one built from ChatMessage."""
+    from_dicts = CompletionRequest(
+        [{"role": "system", "content": "You describe mazes."}, {"role": "user", "content": "go"}], max_tokens=9
+    )
+    from_records = CompletionRequest((ChatMessage("system", "You describe mazes."), ChatMessage("user", "go")), 0.0, 9)
+    assert from_dicts.messages == from_records.messages
+    assert all(isinstance(m, ChatMessage) for m in from_dicts.messages)
+    assert from_dicts == from_records and from_dicts.hash() == from_records.hash()
+    mixed = CompletionRequest([ChatMessage("user", "a"), {"role": "assistant", "content": "b"}])
+    assert [m.role for m in mixed.messages] == ["user", "assistant"]
+    assert ChatMessage.from_json({"role": "user", "content": "x"}) == ChatMessage("user", "x")
+
+
+@pytest.mark.parametrize(
+    ("message", "match"),
+    [
+        ({"role": "tool", "content": "x"}, r"messages\[1\]: role must be one of \['assistant', 'system', 'user'\]"),
+        ({"role": "user"}, r"messages\[1\] lacks 'content'"),
+        ({"content": "x"}, r"lacks 'role'"),
+        ({}, r"lacks 'role' and 'content'"),
+        ({"role": "user", "content": "x", "name": "bob"}, r"has keys \['name'\] besides 'role' and 'content'"),
+        ({"role": "user", "content": ["a", "b"]}, r"content must be a str, got list"),
+        ({"role": 3, "content": "x"}, r"role must be one of"),
+    ],
+    ids=["unknown-role", "missing-content", "missing-role", "empty", "extra-key", "content-list", "role-int"],
+)
+def test_bad_message_dicts_are_refused_clearly(message: dict[str, object], match: str) -> None:
+    with pytest.raises(InputError, match=match):
+        CompletionRequest([{"role": "system", "content": "s"}, message])  # type: ignore[list-item]
 
 
 def test_canonical_json_is_sorted_compact_and_includes_context() -> None:

@@ -57,7 +57,7 @@ def _failing(*errors: Exception, result: str = "ok") -> tuple[list[int], Callabl
 
 def test_policy_defaults_and_validation() -> None:
     policy = RetryPolicy()
-    assert (policy.max_attempts, policy.max_elapsed_s, policy.base_delay_s, policy.max_delay_s) == (5, 120, 0.5, 30)
+    assert (policy.max_attempts, policy.max_elapsed_s, policy.base_delay_s, policy.max_delay_s) == (3, 120, 0.5, 30)
     with pytest.raises(ValidationError, match="max_delay_s"):
         RetryPolicy(base_delay_s=2, max_delay_s=1)
     with pytest.raises(ValidationError):
@@ -93,7 +93,7 @@ def test_seeded_jitter_is_deterministic_per_key() -> None:
 
 def test_retry_call_retries_transient_errors_with_recorded_delays() -> None:
     clock = _Clock()
-    policy = RetryPolicy(base_delay_s=1.0, max_delay_s=3.0, jitter=0.0)
+    policy = RetryPolicy(max_attempts=5, base_delay_s=1.0, max_delay_s=3.0, jitter=0.0)
     _, fn = _failing(LLMTimeout("t"), LLMConnectionError("c"), LLMServerError("s", status=500), LLMRateLimited("r"))
     result, attempts = retry_call(fn, policy, sleep=clock.sleep, clock=clock)
     assert (result, attempts) == ("ok", 5)
@@ -158,6 +158,15 @@ def test_max_elapsed_caps_and_reports() -> None:
     assert clock.sleeps == [2.0, 4.0, 4.0]  # a 4th wait would end at 14 s > 10 s
     assert len(calls) == 4 and info.value.attempts == 4
     assert "max_elapsed_s=10" in str(info.value)
+    assert info.value.out_of_time  # the describer does not re-send after the time cap
+
+
+def test_giving_up_on_max_attempts_is_not_out_of_time() -> None:
+    clock = _Clock()
+    calls, fn = _failing(*[LLMTimeout("slow")] * 3)
+    with pytest.raises(LLMTimeout) as info:
+        retry_call(fn, RetryPolicy(max_attempts=3, seed=0), sleep=clock.sleep, clock=clock)
+    assert len(calls) == 3 and info.value.attempts == 3 and not info.value.out_of_time
 
 
 def test_single_attempt_policy_never_retries() -> None:

@@ -24,6 +24,7 @@ from langqd.llm._cache import CachedBackend, ResponseCache
 from langqd.llm._checks import check_backend
 from langqd.llm._concurrency import complete_many
 from langqd.llm._describer import (
+    MAX_TOKENS_CAP,
     DescribeConfig,
     DescribeFailure,
     DescribeResult,
@@ -37,6 +38,7 @@ from langqd.llm._errors import (
     LLMBadRequest,
     LLMConnectionError,
     LLMError,
+    LLMMalformedResponse,
     LLMQuotaExceeded,
     LLMRateLimited,
     LLMResponseError,
@@ -66,6 +68,7 @@ from langqd.llm._validator import HallucinationReport, Mention, ValidationResult
 
 __all__ = [
     "DESCRIPTOR",
+    "MAX_TOKENS_CAP",
     "PHRASES",
     "PROMPT_VERSION",
     "SLOTS",
@@ -89,6 +92,7 @@ __all__ = [
     "LLMBadRequest",
     "LLMConnectionError",
     "LLMError",
+    "LLMMalformedResponse",
     "LLMQuotaExceeded",
     "LLMRateLimited",
     "LLMResponseError",

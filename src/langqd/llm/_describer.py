@@ -7,7 +7,15 @@ and appends one line per outcome to a JSON Lines **results log**, the job's sour
 truth. A job killed at any point (even ``kill -9``) and started again with the same
 arguments skips every trajectory already in the log, sends nothing twice that was
 logged, and ends with the same descriptions as an uninterrupted run. Failures are logged
-as failures; ``retry_failed=True`` tries them again.
+as failures; ``retry_failed=True`` tries them again (the ``describe`` stage does on every
+``--resume``).
+
+What is asked again within one call: a request failing with a transient error (429, 5xx,
+timeouts, dropped connections, a cut HTTP 200 body) gets ``DescribeConfig.max_attempts``
+attempts in all, the backend's own retries included; a completion cut at the token limit
+(:class:`~langqd.llm.LLMTruncated`) is asked again once with twice the ``max_tokens``
+(at most :data:`MAX_TOKENS_CAP`). Anything else (bad requests, auth, quota, a refusal) is
+logged as a failure at once.
 
 Log lines (``"type"``): one ``"header"`` (format, version, the job's base seed, styles,
 weights, layout), then ``"description"`` and ``"failure"`` records, each with the
@@ -36,7 +44,7 @@ from langqd.envs import MazeLayout, paper_layout
 from langqd.errors import ConfigError, FormatError, InputError
 from langqd.llm._cache import CachedBackend, Durability, JsonlLog, ResponseCache, read_jsonl
 from langqd.llm._concurrency import complete_many
-from langqd.llm._errors import LLMError
+from langqd.llm._errors import LLMError, LLMTruncated
 from langqd.llm._prompts import PROMPT_VERSION, STYLES, Style, build_request
 from langqd.llm._protocol import LLMBackend
 from langqd.llm._records import ChatMessage, Completion, CompletionRequest
@@ -44,6 +52,7 @@ from langqd.llm._validator import HallucinationReport, Validator, result_from_is
 
 __all__ = [
     "DESCRIPTIONS_FORMAT",
+    "MAX_TOKENS_CAP",
     "DescribeConfig",
     "DescribeFailure",
     "DescribeResult",
@@ -59,6 +68,9 @@ DESCRIPTIONS_VERSION = 1
 _SEED_BOUND = 2**31 - 1
 _CHUNK = 4096
 
+#: The largest ``max_tokens`` a truncated request is asked again with (twice its own, at most this).
+MAX_TOKENS_CAP = 4096
+
 
 class DescribeConfig(BaseModel):
     """Settings of a describer job.
@@ -66,8 +78,18 @@ class DescribeConfig(BaseModel):
     * ``styles`` / ``style_weights``: the styles drawn per trajectory and their weights
       (``None``: uniform).
     * ``temperature``, ``max_tokens``: sampling settings of every request.
-    * ``max_attempts``: how many times the describer sends one request when the backend
-      gives up with a retryable error (the backend retries inside each attempt too).
+    * ``max_attempts``: attempts per request **in all** (default 3, as openai-python's two
+      retries), the backend's own retries included: the describer counts the attempts each
+      :class:`~langqd.llm.LLMError` reports and sends a request again after a transient
+      error only when another call as long as the last one still fits in ``max_attempts``
+      and the backend did not give up on its elapsed-time cap (``RetryPolicy.max_elapsed_s``).
+      So a backend without retries of its own is sent a request up to ``max_attempts``
+      times; an HTTP backend whose :class:`~langqd.llm.RetryPolicy` allows as many or more
+      attempts (the ``describe`` stage builds it with exactly ``max_attempts``) spends them
+      itself, with its back-off, and is not called again: the total is never more than
+      ``max(max_attempts, RetryPolicy.max_attempts)``. A truncated completion is asked again
+      once with twice the ``max_tokens`` (at most :data:`MAX_TOKENS_CAP`), with a budget of
+      its own.
     * ``concurrency``: requests in flight at once.
     * ``drop_invalid``: leave descriptions the validator rejects out of the result (they
       stay in the log, marked invalid).
@@ -91,7 +113,7 @@ class DescribeConfig(BaseModel):
     style_weights: tuple[float, ...] | None = None
     temperature: float = Field(0.2, ge=0)
     max_tokens: int = Field(160, ge=1)
-    max_attempts: int = Field(2, ge=1)
+    max_attempts: int = Field(3, ge=1)
     concurrency: int = Field(16, ge=1)
     drop_invalid: bool = False
     reask_invalid: int = Field(0, ge=0)
@@ -245,8 +267,9 @@ class DescribeStats:
 
     ``n_from_log`` trajectories were already settled in the log; ``n_requests`` requests
     were handed to the backend in this call (``n_cache_hits`` of them answered by the
-    cache); ``n_reasked`` re-asks of invalid descriptions; ``report`` counts validator
-    issues and hallucinations over every description of the job (valid or not).
+    cache); ``n_reasked`` re-asks of invalid descriptions; ``n_widened`` truncated
+    requests asked again with a larger ``max_tokens``; ``report`` counts validator issues
+    and hallucinations over every description of the job (valid or not).
     """
 
     n_annotations: int
@@ -260,6 +283,7 @@ class DescribeStats:
     n_reasked: int
     wall_s: float
     report: HallucinationReport
+    n_widened: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -292,13 +316,17 @@ class _Plan:
 
 @dataclass(frozen=True, slots=True)
 class _Todo:
-    """A request still to send: a trajectory, its round and (for re-asks) the answer to correct."""
+    """A request still to send: a trajectory, its round and (for re-asks) the answer to correct.
+
+    ``max_tokens`` overrides the configured token limit (a truncated request asked again).
+    """
 
     plan: _Plan
     round: int
     previous: str = ""
     issues: tuple[str, ...] = ()
     attempts_before: int = 0
+    max_tokens: int | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -520,6 +548,8 @@ def _task(job: _Job, todo: _Todo) -> _Task:
     request = _base_request(job, todo.plan)
     if todo.round > 0:
         request = reask_request(request, todo.round, todo.previous, todo.issues)
+    if todo.max_tokens is not None:
+        request = replace(request, max_tokens=todo.max_tokens)
     return _Task(todo, request)
 
 
@@ -587,12 +617,12 @@ def _record_completion(job: _Job, task: _Task, backend_name: str, completion: Co
     return desc
 
 
-def _record_failure(job: _Job, task: _Task, error: LLMError, attempts: int) -> DescribeFailure:
+def _record_failure(job: _Job, task: _Task, error: LLMError, attempts: int, note: str = "") -> DescribeFailure:
     failure = DescribeFailure(
         trajectory_index=task.plan.index,
         style=task.plan.style,
         error=type(error).__name__,
-        message=error.message,
+        message=error.message + note,
         attempts=attempts,
         prompt_hash=task.request.hash(),
         seed=task.plan.seed,
@@ -635,6 +665,7 @@ def _result(job: _Job, plans: Sequence[_Plan], stats: dict[str, Any], started: f
         n_reasked=int(stats.get("reasked", 0)),
         wall_s=time.perf_counter() - started,
         report=summarise(verdicts),
+        n_widened=int(stats.get("widened", 0)),
     )
     return DescribeResult(tuple(descriptions), tuple(failures), summary, job.log.path)
 
@@ -663,9 +694,11 @@ def describe(
     existing log with its own seed (a new log then gets a fresh one). Answers are
     validated against their annotation with the names of ``layout`` (default: the paper
     maze); invalid ones are re-asked ``config.reask_invalid`` times, then kept marked
-    invalid (or left out of the result with ``config.drop_invalid``). Requests failing with
-    an :class:`~langqd.llm.LLMError` are logged as failures; they are retried on a later
-    call with ``retry_failed=True``.
+    invalid (or left out of the result with ``config.drop_invalid``). A request failing
+    with a transient :class:`~langqd.llm.LLMError` gets ``config.max_attempts`` attempts in
+    all; a truncated one is asked again once with twice the ``max_tokens`` (at most
+    :data:`MAX_TOKENS_CAP`). What still fails is logged as a failure (``result.failures``);
+    a later call with ``retry_failed=True`` asks again for them, each with a fresh budget.
 
     ``cache`` (a :class:`ResponseCache` or a path) answers requests sent before, by this
     or another job, without calling the backend. Returns the descriptions in
@@ -686,10 +719,10 @@ def describe(
     try:
         job.validator = Validator(layout)
         plans = _plans(job, annotations)
-        stats: dict[str, Any] = {"from_log": _settled(job, plans), "requests": 0, "reasked": 0}
+        stats: dict[str, Any] = {"from_log": _settled(job, plans), "requests": 0, "reasked": 0, "widened": 0}
         todos = _pending(job, plans, retry_failed=retry_failed)
         name = backend.name
-        tries: dict[tuple[int, int], int] = {}
+        used: dict[tuple[int, int, int], int] = {}  # attempts made per request (trajectory, round, max_tokens)
         while todos:
             later: list[_Todo] = []
             stats["requests"] += len(todos)
@@ -703,13 +736,24 @@ def describe(
                         task = chunk[k]
                         bar.update()
                         if isinstance(result, LLMError):
-                            key = (task.plan.index, task.round)
-                            tries[key] = tries.get(key, 0) + 1
+                            limit = task.request.max_tokens
+                            key = (task.plan.index, task.round, limit)
+                            spent = max(1, result.attempts)
+                            used[key] = used.get(key, 0) + spent
                             attempts = task.attempts_before + result.attempts
-                            if result.retryable and tries[key] < config.max_attempts:
+                            wider = min(2 * limit, MAX_TOKENS_CAP)
+                            # send again only if another call as long as this one fits in the budget
+                            fits = used[key] + spent <= config.max_attempts
+                            if result.retryable and not result.out_of_time and fits:
                                 later.append(replace(task.todo, attempts_before=attempts))
+                            elif isinstance(result, LLMTruncated) and task.todo.max_tokens is None and wider > limit:
+                                stats["widened"] += 1
+                                later.append(replace(task.todo, attempts_before=attempts, max_tokens=wider))
                             else:
-                                _record_failure(job, task, result, attempts)
+                                note = ""
+                                if task.todo.max_tokens is not None:
+                                    note = f" (asked again with max_tokens={limit} after {config.max_tokens})"
+                                _record_failure(job, task, result, attempts, note)
                             return
                         desc = _record_completion(job, task, name, result)
                         if not desc.valid and task.round < config.reask_invalid:

@@ -2,9 +2,11 @@
 
 Backends raise only these (``LLMBackend.complete`` never leaks ``httpx`` or ``OSError``).
 ``retryable`` tells the retry loop (:mod:`langqd.llm._retry`) whether trying again can help:
-transport errors, timeouts, rate limits and transient server errors are retried; bad
-requests, authentication failures, exhausted quotas, malformed responses and truncated
-completions are not. Messages never contain an API key.
+transport errors, timeouts, rate limits, transient server errors and HTTP 200 bodies that are
+not JSON (cut off mid-answer, or an error page of a proxy) are retried; bad requests,
+authentication failures, exhausted quotas, JSON responses of the wrong shape and truncated
+completions are not (the describer asks a truncated request again once with a larger
+``max_tokens``, see :func:`langqd.llm.describe`). Messages never contain an API key.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ __all__ = [
     "LLMBadRequest",
     "LLMConnectionError",
     "LLMError",
+    "LLMMalformedResponse",
     "LLMQuotaExceeded",
     "LLMRateLimited",
     "LLMResponseError",
@@ -33,6 +36,9 @@ class LLMError(LangQDError):
     ``status`` is the HTTP status when there was one, ``retry_after`` the delay in seconds the
     server asked for (``Retry-After``), if any, and ``attempts`` how many attempts were made
     before this error was raised (set by the retry loop; 1 when the error was not retried).
+    ``out_of_time`` is set by the retry loop when it gave up because the next wait would
+    pass its ``max_elapsed_s``: a caller with its own budget (the describer) then does not
+    send the request again, so the elapsed-time cap holds across both layers.
     """
 
     retryable: ClassVar[bool] = False
@@ -49,6 +55,7 @@ class LLMError(LangQDError):
         self.status = status
         self.retry_after = retry_after
         self.attempts = attempts
+        self.out_of_time = False
 
     @property
     def message(self) -> str:
@@ -93,8 +100,26 @@ class LLMQuotaExceeded(LLMError):
 
 
 class LLMResponseError(LLMError):
-    """The response is not the JSON shape the backend expects (malformed body, missing fields); not retried."""
+    """The response is JSON of the wrong shape (missing fields, a refusal, an error object); not retried.
+
+    A body that is not JSON at all raises the retryable subclass :class:`LLMMalformedResponse`.
+    """
+
+
+class LLMMalformedResponse(LLMResponseError):
+    """An HTTP 2xx body that is not a JSON object (cut off mid-answer, an HTML page); retried like a 5xx.
+
+    A body cut by an overloaded server or proxy is transient: the same request usually gets a
+    whole answer next time. A subclass of :class:`LLMResponseError`, so ``except
+    LLMResponseError`` still catches it.
+    """
+
+    retryable: ClassVar[bool] = True
 
 
 class LLMTruncated(LLMError):
-    """The completion stopped at the token limit (finish reason ``length``); raise ``max_tokens``. Not retried."""
+    """The completion stopped at the token limit (finish reason ``length``); raise ``max_tokens``.
+
+    Not retried by the backend (the same request would stop at the same limit); the describer
+    asks again once with twice the ``max_tokens`` (at most :data:`langqd.llm.MAX_TOKENS_CAP`).
+    """

@@ -2,10 +2,12 @@
 
 Both share one request path: the payload always carries ``temperature`` and ``seed``
 explicitly, transport failures and HTTP statuses become :class:`~langqd.llm.LLMError`
-subclasses, transient ones are retried by :func:`langqd.llm._retry.retry_call`, and the API
-key (read from an environment variable whose *name* is configured) goes only into the
-``Authorization`` header: it is never stored on the backend, shown in its repr, logged, or
-part of an error message (server error bodies are scrubbed of it).
+subclasses (an HTTP 200 body that is not JSON, e.g. cut off, is a retryable
+:class:`~langqd.llm.LLMMalformedResponse`), transient ones are retried by
+:func:`langqd.llm._retry.retry_call`, and the API key (read from an environment variable
+whose *name* is configured) goes only into the ``Authorization`` header: it is never stored
+on the backend, shown in its repr, logged, or part of an error message (server error bodies
+are scrubbed of it).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from langqd.llm._errors import (
     LLMBadRequest,
     LLMConnectionError,
     LLMError,
+    LLMMalformedResponse,
     LLMQuotaExceeded,
     LLMRateLimited,
     LLMResponseError,
@@ -386,9 +389,12 @@ class _HTTPBackend:
         except ValueError:
             body = None
         if not isinstance(body, Mapping):
-            raise LLMResponseError(
+            # A cut body (an overloaded server or proxy dropped the end) is transient: retried like a 5xx.
+            raise LLMMalformedResponse(
                 f"{self.name}: the server answered HTTP {status} with a body that is not a JSON object "
-                f"({_excerpt(text)!r}); check that base_url points at the API, not a web page or proxy"
+                f"({len(text)} characters: {_excerpt(text)!r}); if it persists, check that base_url points at "
+                "the API, not a web page or proxy",
+                status=status,
             )
         if body.get("error"):
             message, _code = _error_detail(body)

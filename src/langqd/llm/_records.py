@@ -12,11 +12,11 @@ import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal, get_args
+from typing import TYPE_CHECKING, Any, Literal, get_args
 
 from langqd.errors import InputError
 
-__all__ = ["ChatMessage", "Completion", "CompletionRequest", "Role"]
+__all__ = ["ChatMessage", "Completion", "CompletionRequest", "MessageDict", "Role"]
 
 Role = Literal["system", "user", "assistant"]
 _ROLES: frozenset[str] = frozenset(get_args(Role))
@@ -62,12 +62,49 @@ class ChatMessage:
         """``{"role": ..., "content": ...}``, the chat-API wire form."""
         return {"role": self.role, "content": self.content}
 
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any], *, where: str = "message") -> ChatMessage:
+        """A message from its OpenAI-style dict ``{"role": ..., "content": ...}``, checked strictly.
+
+        Exactly the two keys are accepted: a dict with another key (``name``, ``tool_calls``,
+        a typo) is refused rather than silently dropped, since the backends would not send it.
+        ``where`` names the message in the :class:`~langqd.errors.InputError` (e.g.
+        ``"CompletionRequest.messages[1]"``).
+        """
+        if not isinstance(data, Mapping):
+            raise InputError(f"{where} must be a ChatMessage or a dict, got {type(data).__name__}")
+        keys = set(data)
+        missing = [k for k in ("role", "content") if k not in keys]
+        if missing:
+            raise InputError(
+                f"{where} lacks {' and '.join(repr(k) for k in missing)}: an OpenAI-style message is "
+                f"{{'role': 'system' | 'user' | 'assistant', 'content': '...'}}, got keys {sorted(map(str, keys))}"
+            )
+        extra = sorted(map(str, keys - {"role", "content"}))
+        if extra:
+            raise InputError(
+                f"{where} has keys {extra} besides 'role' and 'content'; only text messages are supported, remove them"
+            )
+        role, content = data["role"], data["content"]
+        if not isinstance(role, str) or role not in _ROLES:
+            raise InputError(f"{where}: role must be one of {sorted(_ROLES)}, got {role!r}")
+        if not isinstance(content, str):
+            raise InputError(f"{where}: content must be a str, got {type(content).__name__}")
+        return cls(role, content)  # type: ignore[arg-type]  # role checked against Role just above
+
+
+#: An OpenAI-style chat message dict, ``{"role": "user", "content": "..."}``.
+MessageDict = Mapping[str, str]
+
 
 @dataclass(frozen=True, slots=True)
 class CompletionRequest:
     """One chat completion to ask a backend for.
 
-    * ``messages``: at least one :class:`ChatMessage` (a list is accepted and stored as a tuple).
+    * ``messages``: at least one :class:`ChatMessage` or OpenAI-style dict ``{"role": ...,
+      "content": ...}`` (converted to a :class:`ChatMessage` and checked: an unknown role, a
+      missing content or an extra key raises :class:`~langqd.errors.InputError`); a list is
+      accepted and stored as a tuple of :class:`ChatMessage`.
     * ``temperature``: finite, ``>= 0``; 0 asks for greedy, repeatable decoding.
     * ``max_tokens``: the completion's token limit (``>= 1``); a completion cut at it raises
       :class:`~langqd.llm.LLMTruncated`.
@@ -80,6 +117,18 @@ class CompletionRequest:
     The two mappings are stored as private deep copies; treat them as read-only.
     """
 
+    if TYPE_CHECKING:  # what the constructor takes (the generated __init__ normalises to a tuple of ChatMessage)
+
+        def __init__(
+            self,
+            messages: Sequence[ChatMessage | MessageDict],
+            temperature: float = 0.0,
+            max_tokens: int = 256,
+            seed: int | None = None,
+            response_schema: Mapping[str, Any] | None = None,
+            context: Mapping[str, Any] | None = None,
+        ) -> None: ...
+
     messages: tuple[ChatMessage, ...]
     temperature: float = 0.0
     max_tokens: int = 256
@@ -91,16 +140,21 @@ class CompletionRequest:
     def __post_init__(self) -> None:
         messages: Any = self.messages
         if isinstance(messages, ChatMessage) or not isinstance(messages, Sequence) or isinstance(messages, str):
-            raise InputError("CompletionRequest.messages must be a tuple (or list) of ChatMessage")
+            raise InputError("CompletionRequest.messages must be a tuple (or list) of ChatMessage or message dicts")
         messages = tuple(messages)
         if not messages:
             raise InputError("CompletionRequest.messages is empty: give at least one ChatMessage (role 'user')")
+        converted = []
         for i, message in enumerate(messages):
+            if isinstance(message, Mapping):
+                message = ChatMessage.from_json(message, where=f"CompletionRequest.messages[{i}]")
             if not isinstance(message, ChatMessage):
                 raise InputError(
                     f"CompletionRequest.messages[{i}] is a {type(message).__name__}; "
-                    "wrap it as ChatMessage(role='user', content=...)"
+                    "wrap it as ChatMessage(role='user', content=...) or {'role': 'user', 'content': ...}"
                 )
+            converted.append(message)
+        messages = tuple(converted)
         temperature = self.temperature
         if isinstance(temperature, bool) or not isinstance(temperature, (int, float)) or not math.isfinite(temperature):
             raise InputError(f"CompletionRequest.temperature must be a finite number, got {temperature!r}")

@@ -1,9 +1,10 @@
 """One bounded retry loop for every LLM backend (sync and async): jittered exponential back-off.
 
-Only errors whose class says ``retryable`` (transport errors, timeouts, HTTP 408/409/429/5xx)
-are retried; the loop stops at ``max_attempts`` attempts or when the next wait would pass
-``max_elapsed_s``, and the error it raises then says how many attempts were made and why it
-gave up. A server's ``Retry-After`` (seconds or an HTTP date) is a lower bound on the wait.
+Only errors whose class says ``retryable`` (transport errors, timeouts, HTTP 408/409/429/5xx,
+HTTP 2xx bodies that are not JSON) are retried; the loop stops at ``max_attempts`` attempts
+(default 3) or when the next wait would pass ``max_elapsed_s``, and the error it raises
+then says how many attempts were made and why it gave up. A server's ``Retry-After``
+(seconds or an HTTP date) is a lower bound on the wait.
 """
 
 from __future__ import annotations
@@ -35,12 +36,13 @@ class RetryPolicy(BaseModel):
     hash, so a seeded policy waits the same for the same request while concurrent requests
     still spread out; ``seed=None`` draws fresh entropy. At most ``max_attempts`` attempts
     (1: never retry) are made, and no wait is started that would end after ``max_elapsed_s``
-    seconds since the first attempt began.
+    seconds since the first attempt began. The default of 3 attempts (two retries) is
+    openai-python's (``max_retries=2``).
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
-    max_attempts: int = Field(5, ge=1)
+    max_attempts: int = Field(3, ge=1)
     max_elapsed_s: float = Field(120.0, gt=0)
     base_delay_s: float = Field(0.5, ge=0)
     max_delay_s: float = Field(30.0, ge=0)
@@ -132,6 +134,7 @@ class _Loop:
         if error.retry_after is not None:
             delay = max(delay, error.retry_after)
         if elapsed + delay > self.policy.max_elapsed_s:
+            error.out_of_time = True
             self._annotate(
                 error,
                 elapsed,
