@@ -168,8 +168,10 @@ def _print_summary(stage: str, out: Path) -> None:
 
     manifest = read_manifest(out)
     shown = {k: v for k, v in manifest.summary.items() if isinstance(v, (int, float, str)) and not isinstance(v, bool)}
+    shown.pop("incomplete", None)  # the reason is printed as the error line
     parts = [f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in list(shown.items())[:8]]
-    print(f"{stage}: done ({manifest.elapsed_s:.1f} s)  " + "  ".join(parts))
+    ended = "done" if manifest.complete else manifest.status
+    print(f"{stage}: {ended} ({manifest.elapsed_s:.1f} s)  " + "  ".join(parts))
     print(f"{stage} directory: {out}")
 
 
@@ -186,9 +188,22 @@ def _cmd_stage(command: StageCommand, args: argparse.Namespace) -> int:
             positional.append(paths)
         else:
             keywords[item.keyword] = paths
-    out = _runner(command.stage)(
-        config, *positional, out=Path(args.out), seed=args.seed, resume=args.resume, progress=not args.quiet, **keywords
-    )
+    from langqd.errors import IncompleteStageError
+
+    try:
+        out = _runner(command.stage)(
+            config,
+            *positional,
+            out=Path(args.out),
+            seed=args.seed,
+            resume=args.resume,
+            progress=not args.quiet,
+            **keywords,
+        )
+    except IncompleteStageError as exc:  # the stage ran to its end with items undone: say so, even with --quiet
+        if not args.quiet:
+            _print_summary(command.stage, exc.directory)
+        return _fail(str(exc), 1)
     if not args.quiet:
         _print_summary(command.stage, out)
     return 0

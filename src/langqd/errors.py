@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
-__all__ = ["ConfigError", "FormatError", "InputError", "LangQDError", "LayoutError"]
+from collections.abc import Mapping
+from pathlib import Path
+
+__all__ = ["ConfigError", "FormatError", "IncompleteStageError", "InputError", "LangQDError", "LayoutError"]
 
 
 class LangQDError(Exception):
@@ -23,3 +26,32 @@ class FormatError(LangQDError):
 
 class InputError(LangQDError, ValueError):
     """An argument passed at run time (an action, an array, a prompt) has the wrong shape or value."""
+
+
+class IncompleteStageError(LangQDError):
+    """A stage ran to its end but left items undone (e.g. trajectories the LLM never described).
+
+    Raised after the stage wrote its outputs and a manifest with status ``"incomplete"``, so
+    nothing is lost and nothing passes silently: ``directory`` is the stage directory,
+    ``missing`` of ``total`` items are undone, ``errors`` maps each error class name to how
+    many items it left undone. Running the stage again with ``--resume`` (``resume=True``)
+    asks again for exactly those items. The ``langqd`` command prints the message (one line)
+    and exits with status 1.
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        stage: str,
+        directory: Path,
+        missing: int,
+        total: int,
+        errors: Mapping[str, int],
+    ) -> None:
+        super().__init__(message)
+        self.stage = stage
+        self.directory = directory
+        self.missing = missing
+        self.total = total
+        self.errors = dict(errors)

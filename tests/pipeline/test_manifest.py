@@ -124,3 +124,40 @@ def test_find_upstream_follows_the_inputs(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="not made from a 'train' stage"):
         find_upstream(tmp_path / "moved", "train")
     assert TrainStageConfig.stage == "train"
+
+
+def test_an_incomplete_stage_is_finished_but_not_done_and_refused_downstream(tmp_path: Path) -> None:
+    run = StageRun.prepare("report", ReportStageConfig(), out=tmp_path / "out", seed=1, resume=False)
+    run.start()
+    manifest = run.incomplete({"data": "data.txt"}, {"n": 3}, "2 of 5 items are missing (LLMServerError: 2)")
+    assert manifest.status == "incomplete" and manifest.incomplete and not manifest.complete
+    assert manifest.finished is not None
+    assert manifest.summary == {"n": 3, "incomplete": "2 of 5 items are missing (LLMServerError: 2)"}
+    assert read_manifest(tmp_path / "out") == manifest
+    with pytest.raises(ConfigError, match=r"incomplete report stage \(2 of 5 items are missing.*--resume"):
+        require_stage(tmp_path / "out", "report")
+    assert require_stage(tmp_path / "out", "report", allow_incomplete=True).incomplete
+    assert find_upstream(tmp_path / "out", "report") == (tmp_path / "out").resolve()
+    # a resume is not skipped: the stage runs again for what is missing
+    again = StageRun.prepare("report", ReportStageConfig(), out=tmp_path / "out", seed=1, resume=True)
+    assert not again.done
+    again.start()
+    assert read_manifest(tmp_path / "out").status == "running"
+    assert again.complete({"data": "data.txt"}, {"n": 5}).complete
+    assert StageRun.prepare("report", ReportStageConfig(), out=tmp_path / "out", seed=1, resume=True).done
+
+
+def test_a_running_stage_is_refused_even_with_allow_incomplete(tmp_path: Path) -> None:
+    run = StageRun.prepare("report", ReportStageConfig(), out=tmp_path / "out", seed=1, resume=False)
+    run.start()
+    with pytest.raises(ConfigError, match="unfinished report stage"):
+        require_stage(tmp_path / "out", "report", allow_incomplete=True)
+
+
+def test_an_unknown_status_is_a_format_error(tmp_path: Path) -> None:
+    folder = _fake_stage(tmp_path / "up")
+    data = json.loads((folder / MANIFEST_FILE).read_text())
+    data["status"] = "partial"
+    (folder / MANIFEST_FILE).write_text(json.dumps(data))
+    with pytest.raises(FormatError, match="status 'partial'"):
+        read_manifest(folder)

@@ -8,7 +8,7 @@ from typing import Any, Literal
 import httpx
 
 from langqd.errors import ConfigError
-from langqd.llm import LLMBackend, LLMError, OllamaBackend, OpenAICompatibleBackend, TemplateBackend
+from langqd.llm import LLMBackend, LLMError, OllamaBackend, OpenAICompatibleBackend, RetryPolicy, TemplateBackend
 from langqd.pipeline._config import BackendSettings
 
 __all__ = ["make_backend", "probe_backend"]
@@ -32,13 +32,15 @@ def make_backend(
     seed: int = 0,
     wording: Literal["train", "test", "all"] = "train",
     table: str = "describe",
+    retry: RetryPolicy | None = None,
 ) -> LLMBackend:
     """The :class:`~langqd.llm.LLMBackend` that ``settings`` names (nothing is sent yet).
 
     ``offline`` gives a :class:`~langqd.llm.TemplateBackend` seeded with ``seed`` and using
     ``wording``; the servers give an :class:`~langqd.llm.OpenAICompatibleBackend` or an
-    :class:`~langqd.llm.OllamaBackend`. A missing API key raises :class:`ConfigError` naming
-    the variable.
+    :class:`~langqd.llm.OllamaBackend`, retrying transient failures per ``retry`` (None: the
+    default :class:`~langqd.llm.RetryPolicy`, 3 attempts). A missing API key raises
+    :class:`ConfigError` naming the variable.
     """
     if settings.backend == "offline":
         return TemplateBackend(seed=seed, wording=wording)
@@ -49,8 +51,10 @@ def make_backend(
     assert url is not None and model is not None  # checked by BackendSettings
     try:
         if settings.backend == "openai-compatible":
-            return OpenAICompatibleBackend(url, model, api_key_env=settings.api_key_env, timeout=settings.timeout_s)
-        return OllamaBackend(url, model, api_key_env=settings.api_key_env, timeout=settings.timeout_s)
+            return OpenAICompatibleBackend(
+                url, model, api_key_env=settings.api_key_env, timeout=settings.timeout_s, retry=retry
+            )
+        return OllamaBackend(url, model, api_key_env=settings.api_key_env, timeout=settings.timeout_s, retry=retry)
     except LLMError as exc:
         raise ConfigError(f"[{table}] backend = {settings.backend!r}: {exc}") from None
 

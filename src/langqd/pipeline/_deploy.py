@@ -145,7 +145,10 @@ def run_deploy(
     train_rows, _, test_rows = read_split(train_dir)
     if len(test_rows) == 0:
         raise ConfigError(f"{train_dir} has no test rows: train with a split whose test fraction is > 0")
-    descriptions = read_descriptions(require_stage(describe_dir, "describe").output("descriptions"))
+    # the train stage decided whether an incomplete describe input was acceptable
+    descriptions = read_descriptions(
+        require_stage(describe_dir, "describe", allow_incomplete=True).output("descriptions")
+    )
     cases = cases_from_split(rep, descriptions, test_rows)
     if config.max_cases is not None and len(cases) > config.max_cases:
         # evenly spaced over the test cases (rows are in archive order: early and late elites alike)

@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import os
+from collections import Counter
 from pathlib import Path
 from typing import Any, ClassVar, Literal, Self
 
 from pydantic import Field, ValidationError, model_validator
 
 from langqd.envs import paper_layout
-from langqd.llm import STYLES, DescribeConfig, describe
+from langqd.errors import IncompleteStageError
+from langqd.llm import STYLES, DescribeConfig, RetryPolicy, describe
 from langqd.pipeline._annotate import read_annotations
 from langqd.pipeline._backend import make_backend, probe_backend
 from langqd.pipeline._config import BackendSettings, StageConfig
@@ -28,6 +30,12 @@ class DescribeStageConfig(StageConfig, BackendSettings):
     ``max_tokens``, ``max_attempts``, ``concurrency``, ``drop_invalid``, ``reask_invalid``,
     ``idle_radius`` and ``durability``. ``wording`` picks the offline grammar's phrasing split
     (``"train"``, ``"test"`` or ``"all"``). The presets are the defaults (the offline backend).
+
+    Retries: ``max_attempts`` (3, as openai-python) is the number of attempts per request in
+    all. A server backend makes them itself, waiting ``retry_delay_s`` before the first retry
+    and twice as long before each next one (at most 30 s, at least the server's
+    ``Retry-After``), and never starts a wait that would end more than
+    ``retry_max_elapsed_s`` after the request's first attempt.
     """
 
     stage: ClassVar[str] = "describe"
@@ -36,7 +44,13 @@ class DescribeStageConfig(StageConfig, BackendSettings):
     style_weights: tuple[float, ...] | None = Field(None, description="weight of each style (None: uniform)")
     temperature: float = Field(0.2, ge=0, allow_inf_nan=False, description="sampling temperature")
     max_tokens: int = Field(160, ge=1, description="token limit of each answer")
-    max_attempts: int = Field(2, ge=1, description="attempts per request after the backend's own retries")
+    max_attempts: int = Field(3, ge=1, description="attempts per request in all (the first and the retries)")
+    retry_delay_s: float = Field(
+        0.5, ge=0, allow_inf_nan=False, description="wait before the first retry (doubles each retry, <= 30 s)"
+    )
+    retry_max_elapsed_s: float = Field(
+        120.0, gt=0, allow_inf_nan=False, description="no retry wait ends later than this after the first attempt"
+    )
     concurrency: int = Field(16, ge=1, description="requests in flight")
     drop_invalid: bool = Field(False, description="leave descriptions the validator rejects out of the result")
     reask_invalid: int = Field(0, ge=0, description="times an invalid description is sent back to the model")
@@ -56,6 +70,21 @@ class DescribeStageConfig(StageConfig, BackendSettings):
         """The :class:`~langqd.llm.DescribeConfig` of the job."""
         return DescribeConfig(**{name: getattr(self, name) for name in DescribeConfig.model_fields})
 
+    def retry_policy(self, seed: int = 0) -> RetryPolicy:
+        """The :class:`~langqd.llm.RetryPolicy` of a server backend: the whole ``max_attempts`` budget.
+
+        The backend then spends every attempt itself (with back-off), and the describer, which
+        counts attempts across both layers, never sends a request more than ``max_attempts``
+        times in all. ``seed`` makes the jittered waits repeatable.
+        """
+        return RetryPolicy(
+            max_attempts=self.max_attempts,
+            max_elapsed_s=self.retry_max_elapsed_s,
+            base_delay_s=self.retry_delay_s,
+            max_delay_s=max(30.0, self.retry_delay_s),
+            seed=seed,
+        )
+
 
 def run_describe(
     config: DescribeStageConfig,
@@ -71,7 +100,15 @@ def run_describe(
     Writes ``descriptions.jsonl`` (the describer's append-only results log, see
     :func:`langqd.llm.describe`) and ``manifest.json``. A server backend is probed first:
     an unreachable server or a missing key fails with a :class:`ConfigError` before anything is
-    written. With ``resume`` an interrupted job sends only the requests not yet in the log.
+    written. With ``resume`` an interrupted job sends only the requests not yet in the log,
+    and every trajectory without a description (failures of an earlier run included) is asked
+    again with a fresh attempt budget; a complete stage is left as it is (nothing is sent).
+
+    When the job ends with trajectories undescribed (their requests failed after every
+    retry), the manifest gets status ``"incomplete"`` (its summary has ``undescribed`` and
+    ``errors``: error class name -> count) and :class:`~langqd.errors.IncompleteStageError`
+    is raised: the ``langqd describe`` command prints it and exits with status 1, and the
+    ``train`` stage refuses the directory unless ``allow_incomplete = true``.
     """
     source = Path(annotations)
     require_stage(source, "annotate", what="the annotations input")
@@ -85,7 +122,7 @@ def run_describe(
     )
     if stage.done:
         return stage.out
-    backend = make_backend(config, seed=seed, wording=config.wording, table="describe")
+    backend = make_backend(config, seed=seed, wording=config.wording, table="describe", retry=config.retry_policy(seed))
     if config.probe:
         probe_backend(config, table="describe")
     items = read_annotations(source)
@@ -99,6 +136,7 @@ def run_describe(
             seed=seed,
             layout=paper_layout(),
             progress=progress,
+            retry_failed=True,  # a resumed stage asks again for every trajectory without a description
         )
     finally:
         close = getattr(backend, "close", None)
@@ -122,5 +160,25 @@ def run_describe(
             for d in result.descriptions[:: max(1, len(result.descriptions) // 6)][:6]
         ],
     }
-    stage.complete({"descriptions": "descriptions.jsonl"}, summary)
-    return stage.out
+    stats = result.stats
+    undescribed = stats.n_annotations - stats.n_described - stats.n_dropped
+    errors = dict(sorted(Counter(f.error for f in result.failures).items()))
+    summary["undescribed"] = undescribed
+    summary["errors"] = errors
+    outputs = {"descriptions": "descriptions.jsonl"}
+    if undescribed == 0:
+        stage.complete(outputs, summary)
+        return stage.out
+    kinds = ", ".join(f"{name}: {count}" for name, count in errors.items()) or "no error logged"
+    reason = f"{undescribed} of {stats.n_annotations} trajectories have no description ({kinds})"
+    stage.incomplete(outputs, summary, reason)
+    raise IncompleteStageError(
+        f'describe: {reason}; each failure is a "failure" line of {stage.out / "descriptions.jsonl"}; '
+        "run the same command with --resume to ask again for them (or set [train] allow_incomplete = true "
+        "to train on the described ones)",
+        stage="describe",
+        directory=stage.out,
+        missing=undescribed,
+        total=stats.n_annotations,
+        errors=errors,
+    )

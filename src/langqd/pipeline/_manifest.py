@@ -1,7 +1,9 @@
 """``manifest.json``: what a stage directory holds, how it was made, and from which inputs.
 
 Every stage writes one into its output directory, atomically: when it starts (``status:
-"running"``) and when it ends (``"complete"``, with its outputs and a summary). The next
+"running"``) and when it ends (``"complete"``, with its outputs and a summary, or
+``"incomplete"`` when it ran to its end but left items undone, e.g. trajectories the LLM
+never described: the summary says how many and why, and ``--resume`` runs it again for them). The next
 stage reads it to find the files it needs (``outputs``) and the directories further up the
 chain (``inputs``), and a resumed stage compares it with its own settings: another stage,
 configuration, seed or other input files are refused with a :class:`ConfigError`.
@@ -45,7 +47,9 @@ MANIFEST_FILE = "manifest.json"
 MANIFEST_FORMAT = "langqd.stage-manifest"
 _VERSION = 1
 
-Status = Literal["running", "complete"]
+Status = Literal["running", "complete", "incomplete"]
+#: Every status a manifest may hold.
+STATUSES: tuple[Status, ...] = ("running", "complete", "incomplete")
 
 
 def _now() -> str:
@@ -79,7 +83,8 @@ def versions() -> dict[str, str]:
 class Manifest:
     """The parsed ``manifest.json`` of a stage directory.
 
-    * ``stage``: which stage wrote it; ``status``: ``"running"`` or ``"complete"``;
+    * ``stage``: which stage wrote it; ``status``: ``"running"``, ``"complete"`` or
+      ``"incomplete"`` (ran to its end with items undone; ``summary["incomplete"]`` says what);
     * ``config``: the stage configuration (``model_dump`` as JSON); ``seed``: the stage seed;
     * ``versions``: langqd, Python, NumPy, torch (when the stage used it) and the platform;
     * ``inputs``: ``{name: {"dir": path relative to this directory, "stage": ..., "files":
@@ -107,8 +112,13 @@ class Manifest:
 
     @property
     def complete(self) -> bool:
-        """Whether the stage finished."""
+        """Whether the stage finished with everything done."""
         return self.status == "complete"
+
+    @property
+    def incomplete(self) -> bool:
+        """Whether the stage ran to its end but left items undone (``summary["incomplete"]`` says what)."""
+        return self.status == "incomplete"
 
     def output(self, key: str) -> Path:
         """The absolute path of output ``key``; a :class:`FormatError` if the manifest has none."""
@@ -156,6 +166,8 @@ def read_manifest(directory: str | os.PathLike[str]) -> Manifest:
     if not isinstance(data, dict):
         raise FormatError(f"{path} is not a langqd stage manifest (expected a JSON object)")
     check_header(data, kind=MANIFEST_FORMAT, versions=(_VERSION,), source=path)
+    if data.get("status") not in STATUSES:
+        raise FormatError(f"{path} has status {data.get('status')!r}, not one of {list(STATUSES)}; re-run the stage")
     try:
         return Manifest(
             stage=str(data["stage"]),
@@ -175,8 +187,16 @@ def read_manifest(directory: str | os.PathLike[str]) -> Manifest:
         raise FormatError(f"{path} lacks a field or has a bad value ({exc!r}); re-run the stage") from None
 
 
-def require_stage(directory: str | os.PathLike[str], stage: str, *, what: str | None = None) -> Manifest:
-    """The manifest of ``directory``, checked to be a **complete** ``stage`` directory (ConfigError otherwise)."""
+def require_stage(
+    directory: str | os.PathLike[str], stage: str, *, what: str | None = None, allow_incomplete: bool = False
+) -> Manifest:
+    """The manifest of ``directory``, checked to be a **complete** ``stage`` directory (ConfigError otherwise).
+
+    An ``"incomplete"`` stage (it ran to its end with items undone) is refused with a message
+    saying what is missing and that ``--resume`` asks again for it, unless
+    ``allow_incomplete`` (the caller then checks ``manifest.incomplete`` itself, e.g. the
+    ``train`` stage with ``allow_incomplete = true``). A ``"running"`` one is always refused.
+    """
     folder = Path(directory)
     label = what or f"the {stage} directory"
     if not folder.is_dir():
@@ -187,7 +207,13 @@ def require_stage(directory: str | os.PathLike[str], stage: str, *, what: str | 
         raise ConfigError(f"{label} {folder}: {exc}") from None
     if manifest.stage != stage:
         raise ConfigError(f"{folder} holds the output of stage {manifest.stage!r}, but {label} must be a {stage!r} one")
-    if not manifest.complete:
+    if manifest.incomplete and not allow_incomplete:
+        reason = manifest.summary.get("incomplete") or "items are missing"
+        raise ConfigError(
+            f"{folder} is an incomplete {stage} stage ({reason}); run `langqd {stage} ... --resume` with the "
+            "same settings to ask again for what is missing"
+        )
+    if not manifest.complete and not manifest.incomplete:
         raise ConfigError(
             f"{folder} is an unfinished {stage} stage (status {manifest.status!r}); finish it with "
             f"`langqd {stage} ... --resume` first"
@@ -322,7 +348,10 @@ class StageRun:
 
     @property
     def done(self) -> bool:
-        """Whether ``out`` already holds the complete output of this very run (nothing to do)."""
+        """Whether ``out`` already holds the complete output of this very run (nothing to do).
+
+        An ``"incomplete"`` stage is not done: a resume runs it again for what is missing.
+        """
         return self.previous is not None and self.previous.complete
 
     def _write(self, status: Status, outputs: Mapping[str, str], summary: Mapping[str, Any]) -> Manifest:
@@ -337,7 +366,7 @@ class StageRun:
             outputs=dict(outputs),
             summary=dict(summary),
             started=self.previous.started if self.previous is not None else _now(),
-            finished=_now() if status == "complete" else None,
+            finished=_now() if status != "running" else None,
             elapsed_s=round(before + time.perf_counter() - self._clock, 3),
             directory=self.out,
         )
@@ -355,3 +384,11 @@ class StageRun:
     def complete(self, outputs: Mapping[str, str], summary: Mapping[str, Any]) -> Manifest:
         """Write the ``complete`` manifest with the stage's outputs and summary."""
         return self._write("complete", outputs, summary)
+
+    def incomplete(self, outputs: Mapping[str, str], summary: Mapping[str, Any], reason: str) -> Manifest:
+        """Write the ``incomplete`` manifest: the stage ran to its end but ``reason`` (one line) is undone.
+
+        ``reason`` is stored as ``summary["incomplete"]``; :func:`require_stage` quotes it when
+        a later stage is refused, and a resume (not :attr:`done`) runs the stage again.
+        """
+        return self._write("incomplete", outputs, {**summary, "incomplete": reason})

@@ -98,6 +98,9 @@ class TrainStageConfig(StageConfig):
     * ``codec_mode``, ``clusters``: the k-means action codec fitted on the training actions;
     * ``max_val_rows``: validate on at most this many validation rows (None: all);
     * ``valid_only``: train only on descriptions the validator accepted;
+    * ``allow_incomplete``: accept a ``describe`` directory whose status is ``"incomplete"``
+      (some trajectories have no description) and train on the described ones; by default
+      such an input is refused, so a model never silently trains on fewer trajectories;
     * ``start_fraction``: with an attention window, the share of training crops that start at
       step 0 (``cpu()``: 0.5; see :meth:`langqd.model.DescribedDataset.build`);
     * ``model``: ``"transformer"`` (the paper's :class:`~langqd.model.LanguageBDTransformer`, the
@@ -126,6 +129,9 @@ class TrainStageConfig(StageConfig):
     clusters: tuple[int, ...] = Field((4, 4), min_length=1, description="k-means clusters (per dimension, or one K)")
     max_val_rows: int | None = Field(None, ge=1, description="validate on at most this many rows (None: all)")
     valid_only: bool = Field(False, description="train only on descriptions the validator accepted")
+    allow_incomplete: bool = Field(
+        False, description="train on an incomplete describe stage (trajectories left undescribed)"
+    )
     start_fraction: float = Field(0.0, ge=0, le=1, description="windowed training: crops that start at step 0")
     model: Literal["transformer", "steering"] = Field("transformer", description="which policy to train")
     steering: dict[str, Any] = Field(default_factory=dict, description="SteeringConfig fields ([train.steering])")
@@ -190,7 +196,9 @@ def read_split(train_dir: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarra
 
 
 def _descriptions(describe_dir: Path, valid_only: bool) -> list[Description]:
-    return read_descriptions(require_stage(describe_dir, "describe").output("descriptions"), drop_invalid=valid_only)
+    # the train stage already accepted (or refused) an incomplete describe input
+    manifest = require_stage(describe_dir, "describe", allow_incomplete=True)
+    return read_descriptions(manifest.output("descriptions"), drop_invalid=valid_only)
 
 
 def _run_summary(
@@ -227,10 +235,18 @@ def run_train(
     :class:`~langqd.model.Trainer` output: ``best/`` and ``final/`` checkpoints, resumable
     ``checkpoints/`` and ``metrics.jsonl``) and ``manifest.json``. With ``resume`` an
     interrupted training continues from its last checkpoint and ends with the weights of an
-    uninterrupted run.
+    uninterrupted run. An ``"incomplete"`` describe directory (trajectories left undescribed)
+    is refused with a :class:`ConfigError` unless ``config.allow_incomplete``.
     """
     describe_dir = Path(descriptions)
-    require_stage(describe_dir, "describe", what="the descriptions input")
+    described = require_stage(describe_dir, "describe", what="the descriptions input", allow_incomplete=True)
+    if described.incomplete and not config.allow_incomplete:
+        reason = described.summary.get("incomplete") or "some trajectories have no description"
+        raise ConfigError(
+            f"the descriptions input {describe_dir} is an incomplete describe stage ({reason}); run "
+            "`langqd describe ... --resume` with the same settings to ask again for them, or set "
+            "[train] allow_incomplete = true to train on the described ones only"
+        )
     rep_dir = Path(repertoire) if repertoire is not None else find_upstream(describe_dir, "repertoire")
     require_stage(rep_dir, "repertoire", what="the repertoire input")
     stage = StageRun.prepare(
