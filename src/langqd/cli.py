@@ -264,6 +264,29 @@ def _cmd_config_show(args: argparse.Namespace) -> int:
     return _fail(f"unknown stage {args.stage!r}; choose from {[*STAGES, *extras]}")
 
 
+def _cmd_layout(args: argparse.Namespace) -> int:
+    from langqd.envs import generate_maze, load_layout, save_layout
+
+    if args.layout_command == "generate":
+        spec = str(args.objects)
+        objects: int | list[str] = int(spec) if spec.isdigit() else [o.strip() for o in spec.split(",") if o.strip()]
+        layout = generate_maze(args.rows, args.cols, loops=args.loops, seed=args.seed, objects=objects, name=args.name)
+        out = save_layout(layout, args.out)
+        if not args.quiet:
+            print(f"{layout!r}\nlayout file: {out}")
+        return 0
+    layout = load_layout(args.file)
+    try:
+        from langqd.envs.plots import plot_layout
+    except ImportError:  # pragma: no cover - matplotlib is an optional extra
+        return _fail("langqd layout show needs matplotlib: pip install 'langqd[plot]'", 1)
+    figure = plot_layout(layout, frame="world")
+    figure.savefig(args.out, dpi=150, bbox_inches="tight")
+    if not args.quiet:
+        print(f"{layout!r}\nfigure: {args.out}")
+    return 0
+
+
 def _common(p: argparse.ArgumentParser, *, out_required: bool) -> None:
     p.add_argument(
         "--out", required=out_required, metavar="DIR", help="output directory (created; must be empty unless --resume)"
@@ -345,6 +368,34 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     gen.add_argument("--quiet", action="store_true", help="print nothing")
     gen.set_defaults(func=_cmd_generate)
+
+    lay = sub.add_parser("layout", help="write a generated maze as a layout file, or draw one")
+    lay_sub = lay.add_subparsers(dest="layout_command", required=True, metavar="ACTION")
+    lgen = lay_sub.add_parser(
+        "generate",
+        help="a seeded cell maze as a layout file (JSON, see docs/formats.md)",
+        epilog="examples:\n  langqd layout generate --seed 3 --out maze.json\n"
+        "  langqd layout generate --seed 3 --rows 4 --cols 6 --loops 2 --objects lamp,piano,aquarium --out maze.json",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    lgen.add_argument("--seed", type=int, default=0, help="random seed (default 0); same seed, same maze")
+    lgen.add_argument("--rows", type=int, default=5, help="cell rows (default 5)")
+    lgen.add_argument("--cols", type=int, default=5, help="cell columns (default 5)")
+    lgen.add_argument("--loops", type=int, default=0, help="extra walls removed to make cycles (default 0)")
+    lgen.add_argument("--objects", default="12", help="a count (household names) or comma-separated names (default 12)")
+    lgen.add_argument("--name", default=None, help="the layout's name (default: from the settings)")
+    lgen.add_argument("--out", required=True, metavar="FILE.json", help="the layout file to write")
+    lgen.add_argument("--quiet", action="store_true", help="print nothing")
+    lshow = lay_sub.add_parser(
+        "show",
+        help="draw a layout file: walls, tiles, named objects, start (world frame)",
+        epilog="example:\n  langqd layout show maze.json --out maze.png",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    lshow.add_argument("file", metavar="FILE.json", help="a layout file")
+    lshow.add_argument("--out", required=True, metavar="FILE.png", help="the figure to write")
+    lshow.add_argument("--quiet", action="store_true", help="print nothing")
+    lay.set_defaults(func=_cmd_layout)
 
     cfg = sub.add_parser("config", help="inspect configurations")
     cfg_sub = cfg.add_subparsers(dest="config_command", required=True, metavar="ACTION")

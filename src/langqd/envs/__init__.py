@@ -1,6 +1,7 @@
 """The semantic maze: a 2D differential-drive robot with lasers and bumpers (stage 1).
 
-* :class:`MazeLayout` and :func:`paper_layout`: walls, start pose, tiles and objects as data.
+* :class:`MazeLayout` and :func:`paper_layout`: walls, start pose, tiles and objects as data;
+  :func:`save_layout` / :func:`load_layout`: layout files (JSON, checked field by field).
 * :func:`generate_maze`: seeded cell mazes as layouts; :func:`reachable_mask`: where a robot can go.
 * :class:`MazeConfig`: robot, sensor and episode settings (paper defaults); :class:`Perturbation`: a push.
 * :class:`BatchSimulator`: B robots stepped in lockstep with vectorized NumPy.
@@ -17,6 +18,7 @@ from langqd.envs._config import MazeConfig, Perturbation
 from langqd.envs._generator import generate_maze, reachable_mask
 from langqd.envs._geometry import RayCaster, ray_box_distance, wrap_angle
 from langqd.envs._layout import MazeLayout, Pose, SemanticObject, TileGrid, paper_layout
+from langqd.envs._layout_file import LAYOUT_FORMAT, layout_from_json, layout_to_json, load_layout, save_layout
 from langqd.envs._maze_env import SemanticMazeEnv
 from langqd.envs._odometry import Odometry, dead_reckon, odometry_drift
 from langqd.envs._protocols import SemanticEnv, SemanticLayout
@@ -27,6 +29,7 @@ from langqd.envs._sim import BatchSimulator
 from langqd.envs._vector_env import SemanticMazeVectorEnv
 
 __all__ = [
+    "LAYOUT_FORMAT",
     "SEMANTIC_MAZE_ID",
     "BatchSimulator",
     "MazeConfig",
@@ -47,6 +50,9 @@ __all__ = [
     "check_semantic_env",
     "dead_reckon",
     "generate_maze",
+    "layout_from_json",
+    "layout_to_json",
+    "load_layout",
     "odometry_drift",
     "paper_layout",
     "ray_box_distance",
@@ -54,5 +60,6 @@ __all__ = [
     "register_envs",
     "render_layout",
     "rollout",
+    "save_layout",
     "wrap_angle",
 ]
