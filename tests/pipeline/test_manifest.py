@@ -161,3 +161,16 @@ def test_an_unknown_status_is_a_format_error(tmp_path: Path) -> None:
     (folder / MANIFEST_FILE).write_text(json.dumps(data))
     with pytest.raises(FormatError, match="status 'partial'"):
         read_manifest(folder)
+
+
+def test_a_directory_from_before_a_setting_existed_resumes_with_its_default(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    run = StageRun.prepare("report", ReportStageConfig(), out=out, seed=0, resume=False)
+    run.start()
+    run.complete({}, {})
+    data = json.loads((out / MANIFEST_FILE).read_text())
+    del data["config"]["gallery"]  # written by a langqd that had no such setting
+    (out / MANIFEST_FILE).write_text(json.dumps(data))
+    assert StageRun.prepare("report", ReportStageConfig(), out=out, seed=0, resume=True).done
+    with pytest.raises(ConfigError, match=r"config\.gallery: 6 in the directory, 2 now"):
+        StageRun.prepare("report", ReportStageConfig(gallery=2), out=out, seed=0, resume=True)

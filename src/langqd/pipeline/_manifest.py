@@ -262,6 +262,20 @@ class StageInput:
         }
 
 
+def _with_defaults(old: Any, defaults: Any) -> Any:
+    """``old`` with the settings it lacks taken from ``defaults`` (recursively).
+
+    A directory written before a setting existed ran with that setting's default, so a resume
+    with the default is the same run; another value is still a difference.
+    """
+    if not (isinstance(old, dict) and isinstance(defaults, dict)):
+        return old
+    filled = {key: _with_defaults(value, defaults.get(key)) for key, value in old.items()}
+    for key, value in defaults.items():
+        filled.setdefault(key, value)
+    return filled
+
+
 def _differences(old: Any, new: Any, prefix: str) -> list[str]:
     if isinstance(old, dict) and isinstance(new, dict):
         found: list[str] = []
@@ -332,7 +346,8 @@ class StageRun:
             problems = []
             if previous.stage != stage:
                 problems.append(f"stage: {previous.stage!r} in the directory, {stage!r} now")
-            problems += _differences(previous.config, config.to_json(), "config")
+            defaults = type(config).create().to_json()
+            problems += _differences(_with_defaults(previous.config, defaults), config.to_json(), "config")
             if previous.seed != seed:
                 problems.append(f"seed: {previous.seed} in the directory, {seed} now")
             old_inputs = {k: {"stage": v.get("stage"), "files": v.get("files")} for k, v in previous.inputs.items()}
