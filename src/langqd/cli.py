@@ -287,6 +287,49 @@ def _cmd_layout(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_export(args: argparse.Namespace) -> int:
+    """``langqd export minari``: a repertoire (stage directory or saved folder) as a local Minari dataset."""
+    import os
+
+    from langqd.envs import MazeConfig
+    from langqd.qd import Repertoire, minari_dataset_exists, to_minari
+
+    source = Path(args.repertoire)
+    if (source / "manifest.json").is_file():  # a repertoire stage: its [env] settings made the episodes
+        from langqd.pipeline import RepertoireStageConfig, require_stage
+
+        manifest = require_stage(source, "repertoire", what="the --repertoire input")
+        repertoire = Repertoire.load(manifest.output("repertoire"))
+        maze = RepertoireStageConfig.create(**manifest.config).maze()
+    elif (source / "repertoire.json").is_file():  # a folder written by Repertoire.save
+        repertoire = Repertoire.load(source)
+        maze = MazeConfig(episode_steps=repertoire.steps)
+    else:
+        raise InputError(
+            f"--repertoire {source} is neither a repertoire stage directory (manifest.json) nor a saved "
+            "Repertoire (repertoire.json); pass e.g. runs/x/repertoire"
+        )
+    root = os.environ.get("MINARI_DATASETS_PATH") or None  # made absolute: Minari breaks on a relative one
+    try:
+        exists = minari_dataset_exists(args.dataset_id, root=root)
+    except ImportError as exc:
+        return _fail(str(exc), 1)
+    if exists and not args.overwrite:
+        return _fail(
+            f"the Minari dataset {args.dataset_id!r} exists already (under $MINARI_DATASETS_PATH or "
+            "~/.minari/datasets); pass --overwrite to replace it, or choose another --dataset-id"
+        )
+    dataset = to_minari(
+        repertoire, args.dataset_id, root=root, config=maze, overwrite=args.overwrite, progress=not args.quiet
+    )
+    if not args.quiet:
+        print(
+            f"minari: wrote {dataset.total_episodes} episodes ({dataset.total_steps} steps) as {args.dataset_id!r}; "
+            "load it with minari.load_dataset(...), rebuild the env with dataset.recover_environment()"
+        )
+    return 0
+
+
 def _common(p: argparse.ArgumentParser, *, out_required: bool) -> None:
     p.add_argument(
         "--out", required=out_required, metavar="DIR", help="output directory (created; must be empty unless --resume)"
@@ -396,6 +439,27 @@ def build_parser() -> argparse.ArgumentParser:
     lshow.add_argument("--out", required=True, metavar="FILE.png", help="the figure to write")
     lshow.add_argument("--quiet", action="store_true", help="print nothing")
     lay.set_defaults(func=_cmd_layout)
+
+    export = sub.add_parser("export", help="write a repertoire in another ecosystem's format (Minari)")
+    export_sub = export.add_subparsers(dest="export_command", required=True, metavar="FORMAT")
+    minari = export_sub.add_parser(
+        "minari",
+        help="a repertoire as a local Minari offline-RL dataset (one episode per elite; extra minari)",
+        description="Write a repertoire as a local Minari dataset: one episode per elite, the actions the "
+        "simulator applied, and an env_spec that dataset.recover_environment() turns back into the maze. "
+        "Minari keeps datasets under $MINARI_DATASETS_PATH (default ~/.minari/datasets).",
+        epilog="examples:\n  langqd export minari --repertoire runs/x/repertoire --dataset-id langqd/maze-v0\n"
+        "  MINARI_DATASETS_PATH=data/minari langqd export minari --repertoire runs/x/repertoire "
+        "--dataset-id langqd/maze-v0 --overwrite",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    minari.add_argument(
+        "--repertoire", required=True, metavar="DIR", help="a repertoire stage directory, or a saved Repertoire"
+    )
+    minari.add_argument("--dataset-id", required=True, metavar="ID", help="Minari id, e.g. langqd/maze-v0")
+    minari.add_argument("--overwrite", action="store_true", help="replace an existing dataset with this id")
+    minari.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    minari.set_defaults(func=_cmd_export)
 
     cfg = sub.add_parser("config", help="inspect configurations")
     cfg_sub = cfg.add_subparsers(dest="config_command", required=True, metavar="ACTION")

@@ -2,13 +2,14 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
-from langqd.envs import MazeConfig, generate_maze
+from langqd.envs import SEMANTIC_MAZE_ID, MazeConfig, SemanticMazeEnv, generate_maze
 from langqd.errors import ConfigError, FormatError, InputError
-from langqd.qd import Repertoire, evaluate_genomes, from_minari, genome_size, merge, to_minari
+from langqd.qd import Repertoire, evaluate_genomes, from_minari, genome_size, merge, minari_dataset_exists, to_minari
 
 pytest.importorskip("minari", reason="minari is an optional extra: pip install 'langqd[minari]'")
 pytest.importorskip("h5py", reason="Minari's default storage needs h5py: pip install 'minari[hdf5]'")
@@ -17,8 +18,8 @@ CONFIG = MazeConfig(episode_steps=25)
 COLUMNS = ("genomes", "observations", "actions", "poses", "generation", "novelty", "source")
 
 
-def _run(seed: int, n: int) -> Repertoire:
-    genomes = np.random.default_rng(seed).uniform(-1.0, 1.0, (n, genome_size()))
+def _run(seed: int, n: int, scale: float = 1.0) -> Repertoire:
+    genomes = np.random.default_rng(seed).uniform(-scale, scale, (n, genome_size()))
     rollouts = evaluate_genomes(genomes, config=CONFIG)
     return Repertoire.from_rollouts(
         genomes,
@@ -34,6 +35,15 @@ def _run(seed: int, n: int) -> Repertoire:
 @pytest.fixture(scope="module")
 def repertoire() -> Repertoire:
     return merge([_run(1, 3), _run(2, 2)])
+
+
+@pytest.fixture(scope="module")
+def clipping() -> Repertoire:
+    """Two elites whose policies ask for more than the simulator's wheel speed limit, and one that does not."""
+    both = merge([_run(4, 2, scale=3.0), _run(1, 1)])  # large weights: saturated outputs
+    over = np.abs(np.asarray(both.actions)).max(axis=(1, 2)) > CONFIG.max_wheel_speed
+    assert over.tolist() == [True, True, False]
+    return both
 
 
 def test_round_trip(tmp_path: Path, repertoire: Repertoire) -> None:
@@ -86,9 +96,66 @@ def test_export_errors(tmp_path: Path, repertoire: Repertoire) -> None:
         to_minari(repertoire, "bad-v0", root=tmp_path, config=MazeConfig(episode_steps=25, max_wheel_speed=1.0))
     with pytest.raises(InputError, match="empty"):
         to_minari(repertoire.select([]), "bad-v0", root=tmp_path)
+    with pytest.raises(ConfigError, match="episode_steps = 400"):
+        to_minari(repertoire, "bad-v0", root=tmp_path, config=MazeConfig())
     to_minari(repertoire, "twice-v0", root=tmp_path, config=CONFIG)
-    with pytest.raises(ConfigError, match="already exists"):
+    with pytest.raises(ConfigError, match=r"exists already.*overwrite"):
         to_minari(repertoire, "twice-v0", root=tmp_path, config=CONFIG)
+
+
+def test_stored_actions_are_the_applied_ones(tmp_path: Path, clipping: Repertoire) -> None:
+    """Every stored action lies in the declared space; the policy's unclipped outputs come back via from_minari."""
+    dataset = to_minari(clipping, "clip-v0", root=tmp_path, config=CONFIG)
+    space = dataset.action_space
+    bound = float(SemanticMazeEnv(config=CONFIG).action_space.high[0])  # the env's, not a literal
+    raw = np.asarray(clipping.actions)
+    assert np.abs(raw).max() > bound  # the fixture's policies do ask for more than the simulator applies
+    for i, episode in enumerate(dataset.iterate_episodes()):
+        assert all(space.contains(a) for a in episode.actions)
+        np.testing.assert_array_equal(episode.actions, np.clip(raw[i], -bound, bound))
+    np.testing.assert_array_equal(from_minari(dataset).actions, raw)  # the exact repertoire still
+
+
+def test_recovered_env_replays_the_episodes(tmp_path: Path, repertoire: Repertoire, clipping: Repertoire) -> None:
+    """recover_environment(): reset, step the stored actions, get the stored observations and poses exactly."""
+    both = merge([repertoire, clipping])
+    dataset = to_minari(both, "langqd/replay-v0", root=tmp_path, config=CONFIG)
+    assert dataset.env_spec is not None and dataset.env_spec.id == SEMANTIC_MAZE_ID
+    env = dataset.recover_environment()
+    assert env.unwrapped.config == CONFIG
+    for episode in dataset.iterate_episodes():
+        obs, info = env.reset(seed=0)
+        observations, poses = [obs], [info["pose"]]
+        truncated = False
+        for action in episode.actions:
+            obs, reward, terminated, truncated, info = env.step(action)
+            observations.append(obs)
+            poses.append(info["pose"])
+            assert reward == 0.0 and not terminated
+        assert truncated  # the env ends the episode where the dataset does
+        np.testing.assert_array_equal(np.stack(observations), episode.observations)
+        np.testing.assert_array_equal(np.stack(poses), episode.infos["pose"])
+
+
+def test_overwrite_replaces_only_after_success(
+    tmp_path: Path, repertoire: Repertoire, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))  # root=None: Minari's own setting is used
+    to_minari(repertoire.select([0, 1]), "over-v0", config=CONFIG)
+    assert minari_dataset_exists("over-v0") and not minari_dataset_exists("other-v0")
+
+    class Broken(list[str | None]):
+        """Descriptions that fail once the new dataset's episodes are written (inside the replacement)."""
+
+        def __getitem__(self, index: Any) -> Any:
+            raise RuntimeError("disk full")
+
+    with pytest.raises(RuntimeError, match="disk full"):  # a failed overwrite keeps the old dataset
+        to_minari(repertoire, "over-v0", descriptions=Broken([None] * len(repertoire)), config=CONFIG, overwrite=True)
+    assert from_minari("over-v0").genomes.shape[0] == 2
+    dataset = to_minari(repertoire, "over-v0", config=CONFIG, overwrite=True)
+    assert dataset.total_episodes == len(repertoire) and len(from_minari("over-v0")) == len(repertoire)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["over-v0"]  # nothing left aside
 
 
 def test_foreign_datasets_are_rejected(tmp_path: Path, repertoire: Repertoire) -> None:

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 from gymnasium import Env, spaces
+from pydantic import ValidationError
 
 from langqd._core._types import Float32Array, Float64Array, FloatArray
 from langqd.envs._config import MazeConfig
@@ -45,6 +47,22 @@ def check_render_mode(render_mode: str | None) -> str | None:
     return render_mode
 
 
+def _maze_config(config: MazeConfig | Mapping[str, Any] | None) -> MazeConfig | None:
+    """``config`` as a :class:`MazeConfig`, a mapping of its fields validated as one.
+
+    A mapping is what JSON kwargs of ``gymnasium.make`` (and a Minari dataset's ``env_spec``)
+    can hold, so the env can be rebuilt from plain data.
+    """
+    if config is None or isinstance(config, MazeConfig):
+        return config
+    if not isinstance(config, Mapping):
+        raise ConfigError(f"config must be a MazeConfig or a mapping of its fields, got {type(config).__name__}")
+    try:
+        return MazeConfig.model_validate(dict(config))
+    except ValidationError as exc:
+        raise ConfigError(f"invalid maze config: {exc}") from None
+
+
 class SemanticMazeEnv(Env[Float32Array, Float32Array]):
     """One differential-drive robot in a semantic maze, with the Gymnasium API.
 
@@ -67,11 +85,11 @@ class SemanticMazeEnv(Env[Float32Array, Float32Array]):
     def __init__(
         self,
         layout: MazeLayout | None = None,
-        config: MazeConfig | None = None,
+        config: MazeConfig | Mapping[str, Any] | None = None,
         render_mode: str | None = None,
     ) -> None:
         self.render_mode = check_render_mode(render_mode)
-        self._sim = BatchSimulator(layout, config, n=1)
+        self._sim = BatchSimulator(layout, _maze_config(config), n=1)
         self.observation_space = maze_observation_space(self._sim.config)
         self.action_space = maze_action_space(self._sim.config)
         self._last_obs: Float32Array = self._sim.reset()

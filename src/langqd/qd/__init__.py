@@ -11,8 +11,8 @@
 * :class:`QDAlgorithm` and :func:`check_qd_algorithm`: the extension point for new algorithms.
 * :class:`MLPPolicy`, :func:`genome_size`: the paper's controller; :func:`novelty`,
   :func:`polynomial_bounded_mutation`, :func:`uniform_genomes`: the building blocks.
-* :mod:`langqd.qd.plots` (extra ``plot``) and :func:`to_minari` / :func:`from_minari` (extra
-  ``minari``) load their optional dependencies only when called.
+* :mod:`langqd.qd.plots` (extra ``plot``) and :func:`to_minari` / :func:`from_minari` /
+  :func:`minari_dataset_exists` (extra ``minari``) load their optional dependencies only when called.
 """
 
 from langqd.qd._checks import check_qd_algorithm
@@ -21,7 +21,7 @@ from langqd.qd._coverage import CoverageGrid, coverage, coverage_grid
 from langqd.qd._evaluate import evaluate_genomes
 from langqd.qd._loop import RunResult, run
 from langqd.qd._map_elites import MapElites
-from langqd.qd._minari import from_minari, to_minari
+from langqd.qd._minari import from_minari, minari_dataset_exists, to_minari
 from langqd.qd._mlp_policy import DEFAULT_LAYER_SIZES, MLPPolicy, genome_size
 from langqd.qd._novelty import novelty
 from langqd.qd._novelty_search import NoveltySearch
@@ -50,6 +50,7 @@ __all__ = [
     "from_minari",
     "genome_size",
     "merge",
+    "minari_dataset_exists",
     "novelty",
     "polynomial_bounded_mutation",
     "run",

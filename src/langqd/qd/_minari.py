@@ -2,21 +2,30 @@
 
 One Minari episode per elite, following Minari's conventions: ``observations`` has T + 1
 entries (the first T are the policy's inputs, the last is the observation after the final
-step, recomputed exactly by re-simulating that step), ``actions`` the T commands (as the
-policy produced them, before the simulator's +-max_wheel_speed clip), zero ``rewards`` (QD has
-no reward), no terminations and a truncation at the last step, and ``infos["pose"]`` the
-T + 1 world poses (start pose first). Per-episode metadata holds ``bd``, ``genome``,
-``generation``, ``novelty``, ``source`` and, when given, ``description``; the repertoire's
-provenance goes into the dataset metadata under ``langqd_repertoire``, so that
-:func:`from_minari` rebuilds the exact :class:`Repertoire`.
+step, recomputed exactly by re-simulating that step), ``actions`` the T commands the simulator
+applied (the policy's outputs clipped to the env's ``action_space``, so every stored action
+lies in the declared space), zero ``rewards`` (QD has no reward), no terminations and a
+truncation at the last step, and ``infos["pose"]`` the T + 1 world poses (start pose first).
+Per-episode metadata holds ``bd``, ``genome``, ``generation``, ``novelty``, ``source``, when
+given ``description``, and, for an elite whose policy asked for more than the simulator
+applies, ``policy_actions`` (the unclipped outputs); the repertoire's provenance goes into the
+dataset metadata under ``langqd_repertoire``, so that :func:`from_minari` rebuilds the exact
+:class:`Repertoire`.
+
+The dataset records an ``env_spec``: the registered ``langqd/SemanticMaze-v0`` with the maze
+settings as JSON kwargs (``config``), so ``dataset.recover_environment()`` builds the very env
+the episodes came from; the maze is deterministic (no observation noise, no random start), so
+``reset()`` and then stepping an episode's ``actions`` gives back its ``observations`` exactly.
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import importlib
 import json
 import os
+import shutil
 import warnings
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -24,11 +33,12 @@ from typing import Any
 
 import numpy as np
 
-from langqd.envs import BatchSimulator, MazeConfig, MazeLayout, paper_layout
+from langqd._core._progress import ProgressBar
+from langqd.envs import BatchSimulator, MazeConfig, MazeLayout, SemanticMazeEnv, paper_layout
 from langqd.errors import ConfigError, FormatError, InputError
 from langqd.qd._repertoire import FORMAT_NAME, FORMAT_VERSION, Repertoire
 
-__all__ = ["from_minari", "to_minari"]
+__all__ = ["from_minari", "minari_dataset_exists", "to_minari"]
 
 _METADATA_KEY = "langqd_repertoire"
 _INSTALL_HINT = "pip install 'langqd[minari]' (or: pip install 'minari[hdf5]')"
@@ -37,6 +47,7 @@ _EMPTY_FIELD_WARNINGS = (
     r"`(code_permalink|author|author_email|eval_env)` is set to None",
     r"env_spec is None, no environment spec",
 )
+_POLICY_ACTIONS = "policy_actions"
 
 
 def _minari() -> Any:
@@ -54,7 +65,7 @@ def _datasets_root(root: str | os.PathLike[str] | None) -> Iterator[None]:
         yield
         return
     old = os.environ.get("MINARI_DATASETS_PATH")
-    os.environ["MINARI_DATASETS_PATH"] = str(Path(root))
+    os.environ["MINARI_DATASETS_PATH"] = str(Path(root).resolve())  # Minari breaks on a relative path
     try:
         yield
     finally:
@@ -95,6 +106,70 @@ def _final_observations(repertoire: Repertoire, layout: MazeLayout, config: Maze
     return obs
 
 
+def _env_spec(layout: MazeLayout, config: MazeConfig) -> Any:
+    """The registered ``langqd/SemanticMaze-v0`` spec with ``config`` as JSON kwargs, or None for another layout.
+
+    Minari stores the spec as JSON, so only plain data can go in its kwargs: the maze settings
+    do (the env validates a mapping as a :class:`MazeConfig`); a layout object does not, so an
+    export on another layout than the paper's records no spec (with a warning).
+    """
+    from langqd.envs import register_envs
+
+    if layout.name != paper_layout().name:
+        warnings.warn(
+            f"the repertoire was made on layout {layout.name!r}, not the paper's: the Minari dataset records no "
+            "env_spec, so dataset.recover_environment() is not available (build SemanticMazeEnv(layout, config))",
+            UserWarning,
+            stacklevel=3,
+        )
+        return None
+    spec = register_envs()
+    return dataclasses.replace(spec, kwargs={"config": config.model_dump(mode="json")})
+
+
+def _dataset_path(dataset_id: str) -> Path:
+    """Where Minari keeps (or would keep) ``dataset_id`` under the current ``MINARI_DATASETS_PATH``."""
+    root_mod = importlib.import_module("minari.storage.datasets_root_dir")
+    return Path(root_mod.get_dataset_path(dataset_id))
+
+
+@contextlib.contextmanager
+def _replacing(path: Path, overwrite: bool, dataset_id: str) -> Iterator[None]:
+    """Refuse an existing dataset unless ``overwrite``; then replace it only once the new one is complete.
+
+    The old dataset is moved to a hidden sibling (Minari lists no hidden folder), the block
+    writes the new one, and the old one is deleted afterwards; if the block fails, the partial
+    new dataset is removed and the old one moved back, so a failed export never loses data.
+    """
+    if not path.exists():
+        yield
+        return
+    if not overwrite:
+        raise ConfigError(
+            f"the Minari dataset {dataset_id!r} exists already ({path}); pass overwrite=True "
+            "(langqd export minari --overwrite) to replace it, or choose another dataset id"
+        )
+    aside = path.with_name(f".{path.name}.replaced-{os.getpid()}")
+    if aside.exists():
+        shutil.rmtree(aside)
+    path.rename(aside)
+    try:
+        yield
+    except BaseException:
+        if path.exists():
+            shutil.rmtree(path)
+        aside.rename(path)
+        raise
+    shutil.rmtree(aside)
+
+
+def minari_dataset_exists(dataset_id: str, *, root: str | os.PathLike[str] | None = None) -> bool:
+    """Whether the local Minari datasets folder (``root``, else ``$MINARI_DATASETS_PATH``) holds ``dataset_id``."""
+    _minari()
+    with _datasets_root(root):
+        return _dataset_path(dataset_id).exists()
+
+
 def to_minari(
     repertoire: Repertoire,
     dataset_id: str,
@@ -106,15 +181,20 @@ def to_minari(
     author: str | None = None,
     author_email: str | None = None,
     code_permalink: str | None = None,
+    overwrite: bool = False,
+    progress: bool = False,
 ) -> Any:
     """Write ``repertoire`` as the local Minari dataset ``dataset_id`` and return the ``MinariDataset``.
 
     ``descriptions`` (one text, or None, per elite) become episode metadata. ``root`` is the
     datasets folder (default: Minari's, ``$MINARI_DATASETS_PATH`` or ``~/.minari/datasets``).
     ``layout`` and ``config`` must be those the repertoire was made with (default: the paper's
-    maze and settings); they give the spaces and the final observations. Read episode metadata
-    back with ``dataset.storage.get_episode_metadata(indices)``. Needs ``minari`` (an optional
-    extra) and a Minari storage backend (``h5py``, the default).
+    maze and settings); they give the spaces (those of :class:`~langqd.envs.SemanticMazeEnv`),
+    the clip of the stored actions, the final observations and the recorded ``env_spec``. An
+    existing ``dataset_id`` raises :class:`ConfigError` unless ``overwrite`` (the old dataset is
+    deleted only once the new one is written). ``progress`` shows a bar over the episodes.
+    Read episode metadata back with ``dataset.storage.get_episode_metadata(indices)``. Needs
+    ``minari`` (an optional extra) and a Minari storage backend (``h5py``, the default).
     """
     minari = _minari()
     buffers_mod = importlib.import_module("minari.data_collector")
@@ -134,31 +214,30 @@ def to_minari(
             f"the repertoire was made on layout {repertoire.layout_name!r} but layout is {layout.name!r}; "
             "pass the MazeLayout it was made with"
         )
-    cfg = config if config is not None else MazeConfig()
+    cfg = config if config is not None else MazeConfig(episode_steps=repertoire.steps)
     if cfg.obs_dim != repertoire.obs_dim:
         raise ConfigError(f"config has {cfg.obs_dim} observations per step but the repertoire {repertoire.obs_dim}")
+    if cfg.episode_steps != repertoire.steps:
+        raise ConfigError(
+            f"config has episode_steps = {cfg.episode_steps} but the repertoire's episodes have {repertoire.steps} "
+            "steps; pass the MazeConfig the repertoire was made with"
+        )
     final_obs = _final_observations(repertoire, layout, cfg)
+    env = SemanticMazeEnv(layout, cfg)  # its spaces are the dataset's: what the simulator really takes
+    observation_space, action_space = env.observation_space, env.action_space
+    env.close()
+    if not isinstance(action_space, spaces.Box):  # pragma: no cover - the maze's actions are a Box
+        raise ConfigError(f"the env's action space must be a Box to clip the actions into, got {action_space}")
+    policy_actions = np.asarray(repertoire.actions)
+    applied = np.clip(policy_actions, action_space.low, action_space.high).astype(action_space.dtype)
+    clipped = np.any(applied != policy_actions, axis=(1, 2))
+    env_spec = _env_spec(layout, cfg)
     start = np.array([layout.start.x, layout.start.y, layout.start.theta], dtype=np.float64)
     t = repertoire.steps
     rewards = np.zeros(t, dtype=np.float64)
     terminations = np.zeros(t, dtype=bool)
     truncations = np.zeros(t, dtype=bool)
     truncations[-1] = True
-    buffers = [
-        buffers_mod.EpisodeBuffer(
-            id=i,
-            observations=np.concatenate([repertoire.observations[i], final_obs[i : i + 1]]),
-            actions=np.array(repertoire.actions[i]),
-            rewards=rewards,
-            terminations=terminations,
-            truncations=truncations,
-            infos={"pose": np.concatenate([start[None], repertoire.poses[i]])},
-        )
-        for i in range(n)
-    ]
-    high = np.concatenate([np.full(cfg.n_lasers, cfg.laser_range), np.ones(2)]).astype(np.float32)
-    observation_space = spaces.Box(low=np.zeros_like(high), high=high, dtype=np.float32)
-    action_space = spaces.Box(low=-cfg.max_wheel_speed, high=cfg.max_wheel_speed, shape=(2,), dtype=np.float32)
     provenance = {
         "format": FORMAT_NAME,
         "version": FORMAT_VERSION,
@@ -168,37 +247,59 @@ def to_minari(
         "seed": repertoire.seed,
         "layout_name": repertoire.layout_name,
     }
+
+    def buffers(bar: ProgressBar) -> Iterator[Any]:
+        """The episodes one by one (Minari writes them as they come: no second copy of the repertoire)."""
+        for i in range(n):
+            yield buffers_mod.EpisodeBuffer(
+                id=i,
+                observations=np.concatenate([repertoire.observations[i], final_obs[i : i + 1]]),
+                actions=applied[i],
+                rewards=rewards,
+                terminations=terminations,
+                truncations=truncations,
+                infos={"pose": np.concatenate([start[None], repertoire.poses[i]])},
+            )
+            bar.update(1)
+
     with _datasets_root(root), warnings.catch_warnings():
         for pattern in _EMPTY_FIELD_WARNINGS:
             warnings.filterwarnings("ignore", message=pattern, category=UserWarning)
-        try:
-            dataset = minari.create_dataset_from_buffers(
-                dataset_id=dataset_id,
-                buffer=buffers,
-                algorithm_name=repertoire.algorithm,
-                author=author,
-                author_email=author_email,
-                code_permalink=code_permalink,
-                observation_space=observation_space,
-                action_space=action_space,
-                description=f"langqd repertoire: {n} elites of {repertoire.algorithm} on {repertoire.layout_name}",
-            )
-        except ValueError as exc:  # e.g. the id exists already; Minari's message says which
-            raise ConfigError(f"Minari refused to create {dataset_id!r}: {exc}") from exc
-    dataset.storage.update_metadata({_METADATA_KEY: json.dumps(provenance, sort_keys=True)})
-    metadatas = []
-    for i in range(n):
-        meta: dict[str, Any] = {
-            "bd": np.array(repertoire.bds[i]),
-            "genome": np.array(repertoire.genomes[i]),
-            "generation": int(repertoire.generation[i]),
-            "novelty": float(repertoire.novelty[i]),
-            "source": int(repertoire.source[i]),
-        }
-        if descriptions is not None and descriptions[i] is not None:
-            meta["description"] = str(descriptions[i])
-        metadatas.append(meta)
-    dataset.storage.update_episode_metadata(metadatas, range(n))
+        with _replacing(_dataset_path(dataset_id), overwrite, dataset_id):
+            try:
+                with ProgressBar(total=n, desc="minari", enabled=progress) as bar:
+                    dataset = minari.create_dataset_from_buffers(
+                        dataset_id=dataset_id,
+                        buffer=buffers(bar),  # Minari only iterates it: episodes are written as they come
+                        env=env_spec,
+                        algorithm_name=repertoire.algorithm,
+                        author=author,
+                        author_email=author_email,
+                        code_permalink=code_permalink,
+                        observation_space=observation_space,
+                        action_space=action_space,
+                        description=(
+                            f"langqd repertoire: {n} elites of {repertoire.algorithm} on {repertoire.layout_name}"
+                        ),
+                    )
+            except ValueError as exc:  # e.g. a malformed id; Minari's message says why
+                raise ConfigError(f"Minari refused to create {dataset_id!r}: {exc}") from exc
+            dataset.storage.update_metadata({_METADATA_KEY: json.dumps(provenance, sort_keys=True)})
+            metadatas = []
+            for i in range(n):
+                meta: dict[str, Any] = {
+                    "bd": np.array(repertoire.bds[i]),
+                    "genome": np.array(repertoire.genomes[i]),
+                    "generation": int(repertoire.generation[i]),
+                    "novelty": float(repertoire.novelty[i]),
+                    "source": int(repertoire.source[i]),
+                }
+                if descriptions is not None and descriptions[i] is not None:
+                    meta["description"] = str(descriptions[i])
+                if clipped[i]:
+                    meta[_POLICY_ACTIONS] = np.array(policy_actions[i])
+                metadatas.append(meta)
+            dataset.storage.update_episode_metadata(metadatas, range(n))
     return dataset
 
 
@@ -235,7 +336,10 @@ def from_minari(dataset: Any, *, root: str | os.PathLike[str] | None = None) -> 
     episodes = list(storage.get_episodes(indices))
     try:
         observations = np.stack([np.asarray(ep["observations"])[:-1] for ep in episodes])
-        actions = np.stack([np.asarray(ep["actions"]) for ep in episodes])
+        # the policy's own outputs where the simulator clipped them (to_minari keeps them in the metadata)
+        actions = np.stack(
+            [np.asarray(m.get(_POLICY_ACTIONS, ep["actions"])) for m, ep in zip(metas, episodes, strict=True)]
+        )
         poses = np.stack([np.asarray(ep["infos"]["pose"])[1:] for ep in episodes])
         return Repertoire(
             genomes=np.stack([np.asarray(m["genome"]) for m in metas]),

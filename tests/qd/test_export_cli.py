@@ -1,0 +1,54 @@
+"""``langqd export minari``: a repertoire stage directory as a Minari dataset, refused twice unless --overwrite."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from langqd.cli import main
+from langqd.pipeline import RepertoireStageConfig, run_repertoire
+from langqd.qd import Repertoire, from_minari
+
+minari = pytest.importorskip("minari", reason="minari is an optional extra: pip install 'langqd[minari]'")
+pytest.importorskip("h5py", reason="Minari's default storage needs h5py: pip install 'minari[hdf5]'")
+
+#: A tiny stage whose maze is not the default one, so the exported env_spec must carry it.
+CONFIG = RepertoireStageConfig.cpu(
+    pop_size=6, offspring=6, archive_add=2, generations=2, episode_steps=20, env={"laser_range": 80.0}
+)
+
+
+@pytest.fixture(scope="module")
+def stage_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return run_repertoire(CONFIG, out=tmp_path_factory.mktemp("rep") / "repertoire", progress=False)
+
+
+def test_export_minari_command(
+    stage_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MINARI_DATASETS_PATH", "minari")  # relative, as a user would type it
+    command = ["export", "minari", "--repertoire", str(stage_dir), "--dataset-id", "langqd/cli-v0"]
+    assert main(command) == 0
+    assert "wrote" in capsys.readouterr().out
+    dataset = minari.load_dataset("langqd/cli-v0")
+    assert (tmp_path / "minari" / "langqd" / "cli-v0").is_dir()  # under MINARI_DATASETS_PATH
+    rep = Repertoire.load(stage_dir / "repertoire")
+    assert dataset.total_episodes == len(rep) and dataset.total_steps == len(rep) * 20
+    np.testing.assert_array_equal(from_minari(dataset).genomes, rep.genomes)
+    env = dataset.recover_environment()
+    assert env.unwrapped.config == CONFIG.maze() and env.unwrapped.config.laser_range == 80.0
+
+    assert main([*command, "--quiet"]) == 2  # an existing id is refused, with what to do
+    err = capsys.readouterr().err
+    assert "exists already" in err and "--overwrite" in err
+    assert main([*command, "--overwrite", "--quiet"]) == 0
+    assert capsys.readouterr().out == ""
+    assert minari.load_dataset("langqd/cli-v0").total_episodes == len(rep)
+
+
+def test_export_minari_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["export", "minari", "--repertoire", str(tmp_path), "--dataset-id", "x-v0"]) == 2
+    assert "neither a repertoire stage directory" in capsys.readouterr().err
