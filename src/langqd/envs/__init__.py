@@ -9,11 +9,13 @@
   own actions and bumpers (and the map), the same way in training and deployment.
 * :func:`rollout`, :class:`Policy`, :class:`Trajectory`, :class:`Rollouts`: episodes and records.
 * :class:`SemanticMazeEnv`, :class:`SemanticMazeVectorEnv`, :func:`register_envs`: the Gymnasium API.
-* :class:`SemanticLayout`, :class:`SemanticEnv`, :func:`check_semantic_env`: extension points.
+* :class:`SemanticLayout` (with :class:`SemanticTiles`), :class:`SemanticEnv`, :func:`check_semantic_env`,
+  :func:`check_semantic_layout`: extension points (every stage after the simulator reads a layout
+  through ``SemanticLayout`` only).
 * :func:`render_layout`: pure-NumPy RGB pictures of a maze and its robots.
 """
 
-from langqd.envs._checks import check_semantic_env
+from langqd.envs._checks import check_semantic_env, check_semantic_layout
 from langqd.envs._config import MazeConfig, Perturbation
 from langqd.envs._generator import generate_maze, reachable_mask
 from langqd.envs._geometry import RayCaster, ray_box_distance, wrap_angle
@@ -21,7 +23,7 @@ from langqd.envs._layout import MazeLayout, Pose, SemanticObject, TileGrid, pape
 from langqd.envs._layout_file import LAYOUT_FORMAT, layout_from_json, layout_to_json, load_layout, save_layout
 from langqd.envs._maze_env import SemanticMazeEnv
 from langqd.envs._odometry import Odometry, dead_reckon, odometry_drift
-from langqd.envs._protocols import SemanticEnv, SemanticLayout
+from langqd.envs._protocols import SemanticEnv, SemanticLayout, SemanticTiles
 from langqd.envs._registration import SEMANTIC_MAZE_ID, register_envs
 from langqd.envs._render import render_layout
 from langqd.envs._rollout import Policy, Rollouts, Trajectory, rollout
@@ -45,9 +47,11 @@ __all__ = [
     "SemanticMazeEnv",
     "SemanticMazeVectorEnv",
     "SemanticObject",
+    "SemanticTiles",
     "TileGrid",
     "Trajectory",
     "check_semantic_env",
+    "check_semantic_layout",
     "dead_reckon",
     "generate_maze",
     "layout_from_json",

@@ -1,7 +1,10 @@
 """Extension points of ``langqd.envs``: what a semantic layout and a semantic environment must offer.
 
-Both are runtime-checkable structural protocols with read-only properties, so frozen
-dataclasses (like :class:`MazeLayout`) and Gymnasium envs conform without inheriting.
+:class:`SemanticLayout` (with its :class:`SemanticTiles`) is what every stage after the
+simulator reads; :class:`SemanticEnv` is what the QD search drives. All three are
+runtime-checkable structural protocols with read-only properties, so frozen dataclasses
+(like :class:`MazeLayout` and :class:`TileGrid`) and Gymnasium envs conform without
+inheriting.
 :func:`check_semantic_env` tests the behaviour that ``isinstance`` cannot.
 """
 
@@ -10,26 +13,87 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any, Protocol, SupportsFloat, runtime_checkable
 
+import numpy as np
 from gymnasium import spaces
 
 from langqd._core._types import FloatArray
 from langqd.envs._layout import SemanticObject
 
-__all__ = ["SemanticEnv", "SemanticLayout"]
+__all__ = ["SemanticEnv", "SemanticLayout", "SemanticTiles"]
+
+
+@runtime_checkable
+class SemanticTiles(Protocol):
+    """Coloured floor tiles over part of the annotation frame: a colour grid, its palette and bounds.
+
+    :class:`TileGrid` is the reference implementation. ``colors[r][c]`` has row 0 the
+    **northern** row; ``bounds = (x_min, y_min, x_max, y_max)`` is the annotation-frame box
+    the grid covers (points outside take the nearest tile).
+    """
+
+    @property
+    def colors(self) -> Sequence[Sequence[str]]:
+        """The colour names, row 0 the northern row, each row listed from west to east."""
+        ...
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        """``(x_min, y_min, x_max, y_max)`` of the grid in the annotation frame."""
+        ...
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(rows, columns) of the grid."""
+        ...
+
+    @property
+    def palette(self) -> tuple[str, ...]:
+        """The distinct colours, in reading order."""
+        ...
+
+    def index_at(self, points: FloatArray) -> tuple[np.ndarray, np.ndarray]:
+        """Row and column indices (each of shape ``(...)``) of the tiles under annotation-frame ``points`` (..., 2)."""
+        ...
+
+    def tile_at(self, point: Sequence[float] | FloatArray) -> str:
+        """Colour of the tile under one annotation-frame point."""
+        ...
 
 
 @runtime_checkable
 class SemanticLayout(Protocol):
-    """A maze whose places have names: objects, floor tiles and the two coordinate frames.
+    """A maze whose places have names: objects, floor tiles, sizes, bounds and the two coordinate frames.
 
-    Annotators, describers and judges only need this: where the objects are (annotation
-    frame), which tile lies under a point, the diagonal (BD errors are fractions of it) and
-    the world <-> annotation frame conversions.
+    Everything after the simulator (annotators, describers, prompts, validators, judges,
+    coverage) reads a layout through these members only, so any object that has them can
+    be annotated, described and judged; walls are the simulator's business
+    (:class:`MazeLayout` adds them). :func:`check_semantic_env` checks the behaviour that
+    ``isinstance`` cannot: sizes, frames, tiles under the objects, unique names.
     """
 
     @property
+    def name(self) -> str:
+        """A name identifying the layout (recorded with every trajectory and annotation)."""
+        ...
+
+    @property
     def objects(self) -> Sequence[SemanticObject]:
-        """The named objects, positions in the annotation frame."""
+        """The named objects, positions in the annotation frame; names are unique."""
+        ...
+
+    @property
+    def tiles(self) -> SemanticTiles:
+        """The coloured floor tiles (colour grid, palette, bounds)."""
+        ...
+
+    @property
+    def world_size(self) -> float:
+        """Side of the world-frame square (600 for the paper's maze)."""
+        ...
+
+    @property
+    def annotation_size(self) -> float:
+        """Side of the annotation-frame square (200 for the paper's maze)."""
         ...
 
     @property
@@ -37,8 +101,17 @@ class SemanticLayout(Protocol):
         """Length of the maze diagonal in world units."""
         ...
 
+    @property
+    def bd_bounds(self) -> tuple[FloatArray, FloatArray]:
+        """Lower and upper (2,) bounds of the behaviour descriptor (the final world position)."""
+        ...
+
     def tile_at(self, point: Sequence[float] | FloatArray) -> str:
         """Colour name of the floor tile under one annotation-frame point."""
+        ...
+
+    def object_named(self, name: str) -> SemanticObject:
+        """The object called ``name`` or having it as an alias; ``KeyError`` when there is none."""
         ...
 
     def to_annotation_frame(self, points: FloatArray) -> FloatArray:
