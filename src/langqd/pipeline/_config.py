@@ -136,6 +136,9 @@ class StageConfig(BaseModel):
     PAPER_PRESET: ClassVar[Mapping[str, Any]] = {}
     #: Top-level TOML tables besides ``[<stage>]`` that the stage reads: table name -> the field it fills.
     EXTRA_TABLES: ClassVar[Mapping[str, str]] = {}
+    #: Fields that say how the stage runs, never what it computes (e.g. the repertoire stage's executor):
+    #: recorded in the manifest but left out of the settings a resume must match.
+    RUNTIME_FIELDS: ClassVar[tuple[str, ...]] = ()
 
     @classmethod
     def tables(cls) -> tuple[str, ...]:

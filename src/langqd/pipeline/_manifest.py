@@ -347,7 +347,10 @@ class StageRun:
             if previous.stage != stage:
                 problems.append(f"stage: {previous.stage!r} in the directory, {stage!r} now")
             defaults = type(config).create().to_json()
-            problems += _differences(_with_defaults(previous.config, defaults), config.to_json(), "config")
+            runtime = set(config.RUNTIME_FIELDS)  # how the stage runs, not what it computes: may change on resume
+            old_config = {k: v for k, v in _with_defaults(previous.config, defaults).items() if k not in runtime}
+            new_config = {k: v for k, v in config.to_json().items() if k not in runtime}
+            problems += _differences(old_config, new_config, "config")
             if previous.seed != seed:
                 problems.append(f"seed: {previous.seed} in the directory, {seed} now")
             old_inputs = {k: {"stage": v.get("stage"), "files": v.get("files")} for k, v in previous.inputs.items()}

@@ -5,6 +5,8 @@ from __future__ import annotations
 import functools
 import os
 import time
+from collections.abc import Callable
+from concurrent.futures import Executor
 from pathlib import Path
 from typing import Any, ClassVar, Literal
 
@@ -14,6 +16,7 @@ from pydantic import Field, field_serializer, model_validator
 from langqd._core._io import atomic_write_json, read_json
 from langqd.envs import MazeConfig, paper_layout
 from langqd.pipeline._config import StageConfig
+from langqd.pipeline._executor import EXECUTOR_FIELDS, ExecutorKind, check_executor, stage_executor
 from langqd.pipeline._manifest import StageRun
 from langqd.qd import (
     MapElites,
@@ -82,6 +85,19 @@ class RepertoireStageConfig(StageConfig, NoveltySearchConfig):
     map_elites: MapElitesConfig = Field(
         default_factory=MapElitesConfig, description="MAP-Elites settings ([map-elites]) of algorithm='map-elites'"
     )
+    executor: ExecutorKind = Field(
+        "local", description="where genomes are evaluated: 'local' (this process) or 'dask' (a cluster)"
+    )
+    scheduler: str | None = Field(None, description="executor = 'dask': an existing cluster, e.g. 'tcp://host:8786'")
+    workers: int | None = Field(None, ge=1, description="executor = 'dask': a local cluster of N worker processes")
+
+    #: How the stage runs, not what it computes: a resume may change them (same repertoire either way).
+    RUNTIME_FIELDS: ClassVar[tuple[str, ...]] = EXECUTOR_FIELDS
+
+    @model_validator(mode="after")
+    def _check_executor(self) -> RepertoireStageConfig:
+        check_executor(self.executor, self.scheduler, self.workers)
+        return self
 
     @model_validator(mode="before")
     @classmethod
@@ -167,6 +183,24 @@ def run_repertoire(
 ) -> Path:
     """Run ``config.runs`` Novelty Searches (or MAP-Elites runs) into ``out`` and merge them; return ``out``.
 
+    Evaluates on ``config.executor`` (``"dask"``: the ``scheduler``'s cluster, or a local one of
+    ``workers`` processes, started only if there is work left); see :func:`_run_repertoire`.
+    """
+    with stage_executor(config.executor, config.scheduler, config.workers) as executor:
+        return _run_repertoire(config, out=out, seed=seed, resume=resume, progress=progress, executor=executor)
+
+
+def _run_repertoire(
+    config: RepertoireStageConfig,
+    *,
+    out: str | os.PathLike[str],
+    seed: int,
+    resume: bool,
+    progress: bool,
+    executor: Callable[[], Executor | None],
+) -> Path:
+    """Run ``config.runs`` Novelty Searches (or MAP-Elites runs) into ``out`` and merge them; return ``out``.
+
     Writes ``runs/run-<i>/`` (each run's checkpoint: ``run.json`` and ``algorithm/``),
     ``history.json`` (per run: seed, archive fill per generation, seconds), ``repertoire/``
     (the merged :class:`~langqd.qd.Repertoire`) and ``manifest.json``. With ``resume``, an
@@ -179,7 +213,11 @@ def run_repertoire(
         return folder
     stage.start()
     evaluate = functools.partial(
-        evaluate_genomes, layer_sizes=config.layer_sizes, round_actions=config.round_actions, config=config.maze()
+        evaluate_genomes,
+        layer_sizes=config.layer_sizes,
+        round_actions=config.round_actions,
+        config=config.maze(),
+        executor=executor(),
     )
     history_path = folder / "history.json"
     done: dict[str, Any] = {}

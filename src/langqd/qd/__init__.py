@@ -2,7 +2,8 @@
 
 * :class:`Repertoire`, :class:`Elite`, :class:`RunProvenance`: the elites of QD runs with their
   trajectories, column-wise; ``save``/``load`` (``docs/formats.md``), :func:`merge`, :func:`split`.
-* :func:`evaluate_genomes`: roll out MLP genomes in one batch, or over any executor's workers.
+* :func:`evaluate_genomes`: roll out MLP genomes in one batch, or over any executor's workers
+  (a Dask ``Client`` too: :func:`as_executor`).
 * :func:`coverage`, :func:`coverage_grid`, :class:`CoverageGrid`: how much of the reachable maze
   a set of behaviour descriptors covers.
 * :class:`NoveltySearch`, :class:`MapElites` (configs :class:`NoveltySearchConfig`,
@@ -18,7 +19,7 @@
 from langqd.qd._checks import check_qd_algorithm
 from langqd.qd._config import MapElitesConfig, NoveltySearchConfig
 from langqd.qd._coverage import CoverageGrid, coverage, coverage_grid
-from langqd.qd._evaluate import evaluate_genomes
+from langqd.qd._evaluate import as_executor, evaluate_genomes
 from langqd.qd._loop import RunResult, run
 from langqd.qd._map_elites import MapElites
 from langqd.qd._minari import from_minari, minari_dataset_exists, to_minari
@@ -43,6 +44,7 @@ __all__ = [
     "Repertoire",
     "RunProvenance",
     "RunResult",
+    "as_executor",
     "check_qd_algorithm",
     "coverage",
     "coverage_grid",

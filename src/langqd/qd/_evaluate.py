@@ -16,7 +16,7 @@ from langqd.envs import BatchSimulator, MazeConfig, MazeLayout, Rollouts, rollou
 from langqd.errors import ConfigError, InputError
 from langqd.qd._mlp_policy import DEFAULT_LAYER_SIZES, MLPPolicy, genome_size
 
-__all__ = ["evaluate_genomes"]
+__all__ = ["as_executor", "evaluate_genomes"]
 
 _Chunk = tuple[np.ndarray, np.ndarray, np.ndarray, str]
 
@@ -32,6 +32,29 @@ def _evaluate_chunk(
     policy = MLPPolicy(genomes, layer_sizes, round_actions)
     out = rollout(policy, BatchSimulator(layout, config, n=len(genomes)))
     return out.observations, out.actions, out.poses, out.layout_name
+
+
+def _is_dask_client(obj: Any) -> bool:
+    """Whether ``obj`` is a ``dask.distributed.Client``, told without importing dask (an optional extra)."""
+    return any(cls.__name__ == "Client" and cls.__module__.split(".")[0] == "distributed" for cls in type(obj).__mro__)
+
+
+def as_executor(executor: Any) -> Executor | None:
+    """``executor`` as a :class:`concurrent.futures.Executor`: a Dask ``Client`` becomes ``client.get_executor()``.
+
+    None stays None (the one-process path); any other object raises :class:`ConfigError`. Dask
+    is recognised by the client's class, so langqd never imports it unless the caller did.
+    """
+    if executor is None or isinstance(executor, Executor):
+        return executor
+    if _is_dask_client(executor):
+        converted = executor.get_executor()
+        if isinstance(converted, Executor):
+            return converted
+    raise ConfigError(
+        f"executor must be a concurrent.futures.Executor (e.g. ProcessPoolExecutor) or a "
+        f"dask.distributed.Client, got {type(executor).__name__}"
+    )
 
 
 def _executor_workers(executor: Any) -> int:
@@ -57,7 +80,7 @@ def evaluate_genomes(
     round_actions: bool = True,
     layout: MazeLayout | None = None,
     config: MazeConfig | None = None,
-    executor: Executor | None = None,
+    executor: Executor | Any | None = None,
     chunk_size: int | None = None,
     progress: bool = False,
 ) -> Rollouts:
@@ -65,8 +88,8 @@ def evaluate_genomes(
 
     Without ``executor`` all N robots run in one lockstep :class:`BatchSimulator` (the fast
     path on one machine: the whole population is a handful of NumPy operations per step).
-    With an ``executor`` (any :class:`concurrent.futures.Executor`: a ``ProcessPoolExecutor``,
-    or Dask's ``distributed.Client(...).get_executor()``) the genomes are cut into chunks of
+    With an ``executor`` (any :class:`concurrent.futures.Executor`, e.g. a ``ProcessPoolExecutor``,
+    or a ``dask.distributed.Client``, used through ``client.get_executor()``) the genomes are cut into chunks of
     ``chunk_size`` (default ``ceil(N / (2 * workers))``), each chunk is one batched rollout in
     a worker, and the results are concatenated in input order. The maze is deterministic and
     every robot evolves independently, so both paths give identical arrays.
@@ -83,14 +106,10 @@ def evaluate_genomes(
             f"genomes must be a non-empty (N, {g}) array for layer_sizes {sizes}, got shape {np.shape(genomes)}"
         )
     n = int(arr.shape[0])
+    executor = as_executor(executor)
     if executor is None:
         policy = MLPPolicy(arr, sizes, round_actions)
         return rollout(policy, BatchSimulator(layout, config, n=n), progress=progress)
-    if not isinstance(executor, Executor):
-        raise ConfigError(
-            f"executor must be a concurrent.futures.Executor (e.g. ProcessPoolExecutor, or "
-            f"distributed.Client(...).get_executor()), got {type(executor).__name__}"
-        )
     if chunk_size is None:
         size = max(1, math.ceil(n / (2 * _executor_workers(executor))))
     elif isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from concurrent.futures import Executor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -55,8 +56,8 @@ class RunResult:
         )
 
 
-def _default_evaluate(algorithm: QDAlgorithm) -> Evaluate:
-    """``evaluate_genomes`` with the algorithm's layer sizes and rounding (paper maze, 400 steps)."""
+def _default_evaluate(algorithm: QDAlgorithm, executor: Executor | None = None) -> Evaluate:
+    """``evaluate_genomes`` with the algorithm's layer sizes and rounding (paper maze, 400 steps), on ``executor``."""
     from langqd.qd._evaluate import evaluate_genomes
 
     config = getattr(algorithm, "config", None)
@@ -64,7 +65,7 @@ def _default_evaluate(algorithm: QDAlgorithm) -> Evaluate:
     round_actions = bool(getattr(config, "round_actions", True))
 
     def evaluate(genomes: FloatArray) -> Rollouts:
-        return evaluate_genomes(genomes, layer_sizes=layer_sizes, round_actions=round_actions)
+        return evaluate_genomes(genomes, layer_sizes=layer_sizes, round_actions=round_actions, executor=executor)
 
     return evaluate
 
@@ -120,6 +121,7 @@ def run(
     checkpoint_every: int = 10,
     callbacks: Sequence[Callback] = (),
     progress: bool = True,
+    executor: Executor | Any | None = None,
 ) -> RunResult:
     """Run ``algorithm`` until it has completed ``generations`` ask/tell rounds; return a :class:`RunResult`.
 
@@ -129,6 +131,13 @@ def run(
     algorithm's ``config.generations`` (1000 for the paper's Novelty Search). ``evaluate``
     defaults to :func:`langqd.qd.evaluate_genomes` with the algorithm's ``config.layer_sizes``
     and ``config.round_actions`` on the paper maze.
+
+    ``executor`` spreads each generation's evaluations over workers: a
+    :class:`concurrent.futures.Executor` (``ProcessPoolExecutor`` on one machine) or a
+    ``dask.distributed.Client`` (a cluster; its ``get_executor()`` is used). The episodes are
+    deterministic and independent, so the repertoire is the same as without one. With a custom
+    ``evaluate``, give the executor to it instead (``functools.partial(evaluate_genomes,
+    executor=...)``): passing both raises :class:`ConfigError`.
 
     With ``checkpoint_dir`` the state is saved every ``checkpoint_every`` generations and at
     the end (``run.json`` with the history, ``algorithm/`` with ``algorithm.save``). If
@@ -164,7 +173,15 @@ def run(
         if found is not None:
             algorithm, history = found
             resumed_from = algorithm.stats().generation
-    evaluate_fn = evaluate if evaluate is not None else _default_evaluate(algorithm)
+    if evaluate is not None and executor is not None:
+        raise ConfigError(
+            "pass executor= or evaluate=, not both: run uses the executor only for its default evaluation; "
+            "give it to your evaluate instead, e.g. functools.partial(evaluate_genomes, executor=...)"
+        )
+    from langqd.qd._evaluate import as_executor
+
+    pool = as_executor(executor)  # a Dask Client becomes its executor; anything else is refused here
+    evaluate_fn = evaluate if evaluate is not None else _default_evaluate(algorithm, pool)
 
     start = algorithm.stats().generation
     last_saved = start
