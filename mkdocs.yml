@@ -53,6 +53,7 @@ nav:
       - Annotation: guide/annotate.md
       - LLM descriptions: guide/llm.md
       - The transformer policy: guide/model.md
+      - Scaling out: guide/scale.md
       - Evaluation: guide/evaluate.md
   - Extending:
       - A new environment: extending/env.md
