@@ -87,7 +87,7 @@ class Annotator:
 
     def __repr__(self) -> str:
         c = self.config
-        name = getattr(self.layout, "name", type(self.layout).__name__)
+        name = self.layout.name
         return (
             f"Annotator(layout={name!r}, every={c.every}, radius={c.radius:g}, align_tol={c.align_tol:g}, "
             f"include_last={c.include_last})"
@@ -152,8 +152,8 @@ class Annotator:
 
     # -- the vectorized core --------------------------------------------------------------
     def _check_layout(self, layout_name: str) -> str:
-        name = getattr(self.layout, "name", None)
-        if isinstance(name, str) and name != layout_name:
+        name = self.layout.name
+        if name != layout_name:
             raise InputError(
                 f"the trajectories were recorded in layout {layout_name!r} but this Annotator uses {name!r}; "
                 "pass the matching layout: Annotator(layout=...)"
@@ -162,8 +162,8 @@ class Annotator:
 
     def _tile_names(self, points: FloatArray) -> list[list[str]]:
         """Tile colours of (B, K, 2) annotation-frame points, as nested lists."""
-        tiles = getattr(self.layout, "tiles", None)
-        if isinstance(tiles, TileGrid):
+        tiles = self.layout.tiles
+        if isinstance(tiles, TileGrid):  # a TileGrid's tile_at is index_at: look all points up at once
             rows, cols = tiles.index_at(points)
             n_cols = tiles.shape[1]
             table = [color for row in tiles.colors for color in row]

@@ -22,7 +22,7 @@ import numpy as np
 
 from langqd._core._io import atomic_write_text
 from langqd._core._types import FloatArray, IntArray
-from langqd.envs import MazeLayout, Trajectory, paper_layout
+from langqd.envs import SemanticLayout, Trajectory, paper_layout
 from langqd.errors import FormatError, InputError
 from langqd.qd import Repertoire
 
@@ -113,7 +113,7 @@ class _DescriptionLike(Protocol):
     def style(self) -> str: ...
 
 
-def check_cases_in_world(cases: Sequence[EvalCase], layout: MazeLayout) -> None:
+def check_cases_in_world(cases: Sequence[EvalCase], layout: SemanticLayout) -> None:
     """Raise :class:`InputError` naming the first case whose target BD lies outside ``layout``'s world."""
     low, high = (np.asarray(b, dtype=np.float64) for b in layout.bd_bounds)
     for case in cases:
@@ -238,7 +238,7 @@ def _case_from_record(record: Any, where: str) -> EvalCase:
         raise FormatError(f"{where}: {err}") from err
 
 
-def load_cases(path: str | os.PathLike[str], *, layout: MazeLayout | None = None) -> tuple[EvalCase, ...]:
+def load_cases(path: str | os.PathLike[str], *, layout: SemanticLayout | None = None) -> tuple[EvalCase, ...]:
     """Read a test set written by :func:`save_cases` (or by hand), validating every line.
 
     Blank lines are ignored; a line without ``case_id`` gets its line number as id. Raises

@@ -23,8 +23,9 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
+from langqd._core._memo import cache_key
 from langqd.annotate import Annotation, EventProgram, event_program, parse_semantic
-from langqd.envs import MazeLayout, Trajectory, paper_layout
+from langqd.envs import SemanticLayout, Trajectory, paper_layout
 from langqd.errors import ConfigError, InputError
 from langqd.evaluate._judges import Judgement, quantise_score
 from langqd.llm import DESCRIPTOR, PHRASES, unambiguous_aliases
@@ -149,7 +150,7 @@ class _Rule:
 class _Lexicon:
     """Regular expressions and vocabulary for one layout's names and the grammar's phrasings."""
 
-    def __init__(self, layout: MazeLayout) -> None:
+    def __init__(self, layout: SemanticLayout) -> None:
         aliases = unambiguous_aliases({o.name: o.aliases for o in layout.objects})
         self.surfaces: dict[str, str] = {}
         for obj in layout.objects:
@@ -167,7 +168,8 @@ class _Lexicon:
         palette = layout.tiles.palette
         self.colors: dict[str, str] = {c.lower(): c for c in palette}
         self.colors.update({k: v for k, v in _COLOR_SYNONYMS.items() if v in palette})
-        obj_re = r"(?:the\s+)?(?P<o{i}>" + _alternation(list(self.surfaces)) + r")\b"
+        # a maze without objects: the object alternatives never match (an empty alternation would match "")
+        obj_re = r"(?:the\s+)?(?P<o{i}>" + (_alternation(list(self.surfaces)) or "(?!)") + r")\b"
         dir_re = r"(?P<d{i}>" + "|".join(d.replace(" ", r"[\s-]?") for d in _DIRECTIONS) + r")"
         color_re = r"(?P<c{i}>" + _alternation(list(self.colors)) + r")"
         templates: list[tuple[str, Literal["object", "tile"], Literal["dir", "on"] | None]] = []
@@ -210,9 +212,13 @@ class _Lexicon:
         self.vocabulary = frozenset(words)
 
 
-@functools.lru_cache(maxsize=16)
-def _lexicon(layout: MazeLayout) -> _Lexicon:
-    return _Lexicon(layout)
+_cached_lexicon = functools.lru_cache(maxsize=16)(_Lexicon)
+
+
+def _lexicon(layout: SemanticLayout) -> _Lexicon:
+    """The lexicon of ``layout``, memoised when the layout is hashable."""
+    key = cache_key(layout)
+    return _Lexicon(layout) if key is None else _cached_lexicon(key)
 
 
 def _normalise(text: str) -> str:
@@ -229,7 +235,7 @@ def _ends_with(piece: str, words: Sequence[str]) -> bool:
     return any(tail == w or tail.endswith(" " + w) for w in words)
 
 
-def parse_prompt(text: str, layout: MazeLayout | None = None, *, lenient: bool = False) -> ParsedPrompt:
+def parse_prompt(text: str, layout: SemanticLayout | None = None, *, lenient: bool = False) -> ParsedPrompt:
     """Read the places a prompt asks for; see :class:`ParsedPrompt`.
 
     Understood: every phrasing of :data:`langqd.llm.PHRASES` (train and held-out), the
@@ -436,7 +442,7 @@ class EventJudge:
 
     def __init__(
         self,
-        layout: MazeLayout | None = None,
+        layout: SemanticLayout | None = None,
         *,
         recall_weight: float = 0.3,
         precision_weight: float = 0.1,
@@ -447,8 +453,8 @@ class EventJudge:
         idle_radius: float = 15.0,
     ) -> None:
         self.layout = layout if layout is not None else paper_layout()
-        if not isinstance(self.layout, MazeLayout):
-            raise ConfigError(f"layout must be a langqd.envs.MazeLayout, got {type(layout).__name__}")
+        if not isinstance(self.layout, SemanticLayout):
+            raise ConfigError(f"layout must be a langqd.envs.SemanticLayout, got {type(layout).__name__}")
         weights = {
             "recall": recall_weight,
             "precision": precision_weight,

@@ -25,7 +25,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any, Literal, get_args
 
 from langqd.annotate import Annotation, event_program
-from langqd.envs import MazeLayout, Trajectory, paper_layout
+from langqd.envs import SemanticLayout, Trajectory, paper_layout
 from langqd.errors import ConfigError, InputError
 from langqd.evaluate._judges import Judgement
 from langqd.evaluate._score_parse import parse_score, read_score_value
@@ -64,10 +64,17 @@ The objects in the maze (the robot can drive over them; they are landmarks, not 
 
 You receive the user's prompt and the path the robot followed, as a JSON list of points in time \
 order. In every point, "timestep" says when the robot was there, "pos" is its [x, y] position, \
-"semantics" lists the objects near the robot and where the robot is relative to each one \
-("north west of sofa": the robot is to the north-west of the sofa; "on sofa": it is at the sofa), \
+{semantics}, \
 and "colors" is the colour of the tile under the robot. The prompt may say <DESCRIPTOR> instead of \
 its final place: then any final place is acceptable."""
+
+#: How the system message explains "semantics": with an example object (the layout's last), or for a maze without.
+_SEMANTICS = (
+    '"semantics" lists the objects near the robot and where the robot is relative to each one '
+    '("north west of {example}": the robot is to the north-west of the {example}; "on {example}": it is at the '
+    "{example})"
+)
+_SEMANTICS_WITHOUT_OBJECTS = '"semantics" lists the objects near the robot (always empty here: the maze has no objects)'
 
 _QUESTIONS = """\
 1. What does the prompt ask for: which places, in which order, and where should the robot end?
@@ -163,7 +170,7 @@ class LLMJudge:
     def __init__(
         self,
         backend: LLMBackend,
-        layout: MazeLayout | None = None,
+        layout: SemanticLayout | None = None,
         *,
         prompt_variant: PromptVariant = "default",
         temperature: float = 0.0,
@@ -194,8 +201,8 @@ class LLMJudge:
             raise ConfigError("structured and reask must be bools")
         self.backend = backend
         self.layout = layout if layout is not None else paper_layout()
-        if not isinstance(self.layout, MazeLayout):
-            raise ConfigError(f"layout must be a langqd.envs.MazeLayout, got {type(layout).__name__}")
+        if not isinstance(self.layout, SemanticLayout):
+            raise ConfigError(f"layout must be a langqd.envs.SemanticLayout, got {type(layout).__name__}")
         self.prompt_variant: PromptVariant = prompt_variant
         self.temperature = float(temperature)
         self.seed = seed
@@ -231,6 +238,8 @@ class LLMJudge:
             cols=len(rows[0]),
             tiles=tiles,
             objects="\n".join(objects) if objects else "| (none) | | |",
+            # the example is one of this maze's own objects (the last: the paper's sofa), never another maze's
+            semantics=_SEMANTICS.format(example=layout.objects[-1].name) if objects else _SEMANTICS_WITHOUT_OBJECTS,
         )
 
     @property

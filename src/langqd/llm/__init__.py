@@ -64,11 +64,12 @@ from langqd.llm._prompts import PROMPT_VERSION, STYLES, build_request, system_pr
 from langqd.llm._protocol import AsyncLLMBackend, LLMBackend
 from langqd.llm._records import ChatMessage, Completion, CompletionRequest
 from langqd.llm._retry import RetryPolicy
-from langqd.llm._validator import HallucinationReport, Mention, ValidationResult, Validator
+from langqd.llm._validator import OTHER_OBJECTS, HallucinationReport, Mention, ValidationResult, Validator
 
 __all__ = [
     "DESCRIPTOR",
     "MAX_TOKENS_CAP",
+    "OTHER_OBJECTS",
     "PHRASES",
     "PROMPT_VERSION",
     "SLOTS",

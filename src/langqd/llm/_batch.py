@@ -27,7 +27,7 @@ import numpy as np
 
 from langqd._core._io import atomic_write_text
 from langqd.annotate import Annotation
-from langqd.envs import MazeLayout, paper_layout
+from langqd.envs import SemanticLayout, paper_layout
 from langqd.errors import ConfigError, FormatError
 from langqd.llm._cache import read_jsonl
 from langqd.llm._describer import (
@@ -105,7 +105,7 @@ def export_batch(
     model: str,
     config: DescribeConfig | None = None,
     seed: int | np.random.Generator | None = None,
-    layout: MazeLayout | None = None,
+    layout: SemanticLayout | None = None,
     retry_failed: bool = False,
     max_tokens_field: Literal["max_tokens", "max_completion_tokens"] = "max_tokens",
 ) -> BatchExport:
@@ -201,7 +201,7 @@ def import_batch(
     log_path: str | os.PathLike[str],
     config: DescribeConfig | None = None,
     seed: int | np.random.Generator | None = None,
-    layout: MazeLayout | None = None,
+    layout: SemanticLayout | None = None,
     backend: str = "openai-batch",
 ) -> DescribeResult:
     """Append the answers of a Batch API output file to the job's results log; return the job's result.

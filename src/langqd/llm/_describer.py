@@ -40,7 +40,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from langqd._core._progress import ProgressBar
 from langqd._core._rng import as_generator, derive_seed
 from langqd.annotate import Annotation, EventProgram, event_program
-from langqd.envs import MazeLayout, paper_layout
+from langqd.envs import SemanticLayout, paper_layout
 from langqd.errors import ConfigError, FormatError, InputError
 from langqd.llm._cache import CachedBackend, Durability, JsonlLog, ResponseCache, read_jsonl
 from langqd.llm._concurrency import complete_many
@@ -367,7 +367,7 @@ class _Job:
     log: JsonlLog
     base_seed: int
     config: DescribeConfig
-    layout: MazeLayout
+    layout: SemanticLayout
     states: dict[int, _State] = field(default_factory=dict)
     validator: Validator | None = None
     mutex: threading.Lock = field(default_factory=threading.Lock)
@@ -383,7 +383,7 @@ def _base_seed(seed: int | np.random.Generator | None) -> int:
     return int(seed)
 
 
-def _header(base_seed: int, config: DescribeConfig, layout: MazeLayout) -> dict[str, Any]:
+def _header(base_seed: int, config: DescribeConfig, layout: SemanticLayout) -> dict[str, Any]:
     return {
         "type": "header",
         "format": DESCRIPTIONS_FORMAT,
@@ -421,7 +421,7 @@ def _open_job(
     log_path: str | os.PathLike[str],
     config: DescribeConfig,
     seed: int | np.random.Generator | None,
-    layout: MazeLayout,
+    layout: SemanticLayout,
 ) -> _Job:
     path = Path(log_path)
     log = JsonlLog(path, fsync=config.durability)
@@ -681,7 +681,7 @@ def describe(
     log_path: str | os.PathLike[str],
     config: DescribeConfig | None = None,
     seed: int | np.random.Generator | None = None,
-    layout: MazeLayout | None = None,
+    layout: SemanticLayout | None = None,
     cache: ResponseCache | str | os.PathLike[str] | None = None,
     retry_failed: bool = False,
     progress: bool = True,

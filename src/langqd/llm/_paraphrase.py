@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from langqd.annotate import Annotation
-from langqd.envs import MazeLayout, paper_layout
+from langqd.envs import SemanticLayout, paper_layout
 from langqd.errors import ConfigError, FormatError, InputError
 from langqd.llm._cache import Durability, JsonlLog, read_jsonl
 from langqd.llm._concurrency import complete_many
@@ -175,7 +175,7 @@ def paraphrase(
     backend: LLMBackend,
     *,
     log_path: str | os.PathLike[str],
-    layout: MazeLayout | None = None,
+    layout: SemanticLayout | None = None,
     seed: int | np.random.Generator | None = 0,
     temperature: float = 0.7,
     concurrency: int = 16,

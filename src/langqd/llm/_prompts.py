@@ -16,8 +16,9 @@ from collections.abc import Mapping, Sequence
 from types import MappingProxyType
 from typing import Any, Literal, get_args
 
+from langqd._core._memo import cache_key
 from langqd.annotate import Annotation, EventProgram
-from langqd.envs import MazeLayout
+from langqd.envs import SemanticLayout
 from langqd.errors import ConfigError
 from langqd.llm._records import ChatMessage, CompletionRequest
 
@@ -83,6 +84,52 @@ STYLE_TASKS: Mapping[str, str] = MappingProxyType(
 )
 
 
+#: ``_FRAME``'s sentences about objects, and what replaces them in a maze without objects.
+_OBJECT_SENTENCES = (
+    (" The objects in the maze are: {objects}.", " There are no objects in the maze."),
+    (
+        '"semantics" lists the objects close to the robot and where the robot is relative to each one '
+        '("north west of {example}" means that the robot is to the north-west of the {example}, "on {example}" '
+        "that it is at the {example}), and",
+        '"semantics" lists the objects close to the robot (always empty here: the maze has no objects), and',
+    ),
+)
+
+#: The task paragraph of each style for a maze without objects (``{first}``, ``{second}``, ``{third}``: tile colours).
+_TILE_TASKS: Mapping[str, str] = MappingProxyType(
+    {
+        "request": (
+            "Write the description as a request that a user sends to an engineer who builds robot policies, "
+            'for example: "Can you make a policy that goes from the {first} tile to the {third} tile, crossing '
+            'the {second} tile?". You may replace the final place with the exact placeholder <DESCRIPTOR>.'
+        ),
+        "instruction": (
+            "Write the description as a concise instruction to the robot, in the imperative, for example: "
+            '"Cross the {second} tile and stop on the {third} tile." If the robot hardly moves, say so '
+            'with an instruction such as "Stay near the starting point."'
+        ),
+        "narrative": (
+            "Write the description as a concise narrative, in the third person, of what the robot does, "
+            'for example: "The robot starts on the {first} tile, crosses the {second} tile and ends up on '
+            'the {third} tile."'
+        ),
+    }
+)
+
+
+def _without_objects(frame: str) -> str:
+    """``frame`` with its object sentences replaced (each must occur exactly once)."""
+    for with_objects, without in _OBJECT_SENTENCES:
+        if frame.count(with_objects) != 1:  # pragma: no cover - guards edits of _FRAME
+            raise AssertionError(f"_FRAME no longer holds {with_objects!r}; update _OBJECT_SENTENCES")
+        frame = frame.replace(with_objects, without)
+    return frame
+
+
+#: ``_FRAME`` for a maze without objects: it names no object, not even as an example.
+_FRAME_WITHOUT_OBJECTS = _without_objects(_FRAME)
+
+
 def _check_style(style: str) -> Style:
     if style not in STYLES:
         raise ConfigError(f"style must be one of {list(STYLES)}, got {style!r}")
@@ -110,36 +157,50 @@ def unambiguous_aliases(aliases: Mapping[str, Sequence[str]]) -> dict[str, tuple
     return out
 
 
-@functools.lru_cache(maxsize=64)
-def object_aliases(layout: MazeLayout) -> Mapping[str, tuple[str, ...]]:
+def object_aliases(layout: SemanticLayout) -> Mapping[str, tuple[str, ...]]:
     """The layout's objects and their unambiguous aliases (see :func:`unambiguous_aliases`), in layout order."""
+    key = cache_key(layout)
+    return _object_aliases(layout) if key is None else _cached_aliases(key)
+
+
+def _object_aliases(layout: SemanticLayout) -> Mapping[str, tuple[str, ...]]:
     return MappingProxyType(unambiguous_aliases({obj.name: obj.aliases for obj in layout.objects}))
 
 
-def system_prompt(style: Style, layout: MazeLayout) -> str:
+_cached_aliases = functools.lru_cache(maxsize=64)(_object_aliases)
+
+
+def system_prompt(style: Style, layout: SemanticLayout) -> str:
     """The system message for ``style``: the frame, the keys, the tiles, the rules and the style's task."""
-    return _system_prompt(_check_style(style), layout)
+    style = _check_style(style)
+    key = cache_key(layout)
+    return _system_prompt(style, layout) if key is None else _cached_system_prompt(style, key)
 
 
-@functools.lru_cache(maxsize=64)
-def _system_prompt(style: Style, layout: MazeLayout) -> str:
-    rows = layout.tiles.colors
+def _system_prompt(style: Style, layout: SemanticLayout) -> str:
+    rows = [tuple(row) for row in layout.tiles.colors]
     tiles = "; ".join(", ".join(row) for row in rows)
+    shape = f"{len(rows)} x {len(rows[0])}"
+    palette = list(layout.tiles.palette)
+    if not layout.objects:
+        # no object to give as an example: the examples name tiles (never another maze's objects)
+        colors = [palette[0], palette[len(palette) // 2], palette[-1]]
+        frame = _FRAME_WITHOUT_OBJECTS.format(shape=shape, tiles=tiles)
+        task = _TILE_TASKS[style].format(first=colors[0], second=colors[1], third=colors[2])
+        return f"{frame}\n\n{task}"
     objects = []
     for obj in layout.objects:
         objects.append(f"{obj.name} (also called {' or '.join(obj.aliases)})" if obj.aliases else obj.name)
-    names = [o.name for o in layout.objects] or ["fridge", "table", "bed"]
+    names = [o.name for o in layout.objects]
     while len(names) < 3:
         names.append(names[-1])
     first, second, third = names[0], names[len(names) // 2], names[-1]
-    frame = _FRAME.format(
-        shape=f"{len(rows)} x {len(rows[0])}",
-        tiles=tiles,
-        objects=", ".join(objects) if objects else "none",
-        example=first,
-    )
-    task = STYLE_TASKS[style].format(first=first, second=second, third=third, color=layout.tiles.palette[0])
+    frame = _FRAME.format(shape=shape, tiles=tiles, objects=", ".join(objects), example=first)
+    task = STYLE_TASKS[style].format(first=first, second=second, third=third, color=palette[0])
     return f"{frame}\n\n{task}"
+
+
+_cached_system_prompt = functools.lru_cache(maxsize=64)(_system_prompt)
 
 
 class _Programs:
@@ -178,7 +239,7 @@ def build_request(
     events: EventProgram,
     style: Style,
     *,
-    layout: MazeLayout,
+    layout: SemanticLayout,
     seed: int | None,
     temperature: float = 0.2,
     max_tokens: int = 160,

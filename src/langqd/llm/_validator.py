@@ -9,7 +9,9 @@
   "the keys", "JSON", "data structure", "semantics", "annotation", ...);
 * ``"timestep"``: timesteps ("at timestep ...", "time step");
 * ``"hallucinated_object:<name>"`` / ``"hallucinated_color:<colour>"``: an object (by name
-  or alias) or a tile colour of the layout that the annotation does not contain;
+  or alias) or a tile colour of the layout that the annotation does not contain, or an
+  everyday object that is not in this layout at all ("sofa" in a maze without one: see
+  :data:`OTHER_OBJECTS`);
 * ``"empty"``: no text.
 
 :meth:`Validator.report` aggregates many descriptions into a :class:`HallucinationReport`.
@@ -22,15 +24,15 @@ from __future__ import annotations
 
 import re
 from collections import Counter
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
 from langqd.annotate import Annotation, parse_semantic
-from langqd.envs import MazeLayout
+from langqd.envs import SemanticLayout
 from langqd.errors import FormatError
 
-__all__ = ["HallucinationReport", "Mention", "ValidationResult", "Validator"]
+__all__ = ["OTHER_OBJECTS", "HallucinationReport", "Mention", "ValidationResult", "Validator"]
 
 _NUMBER_WORDS = (
     *("eleven", "twelve", "thirteen", "fourteen", "fifteen", "sixteen", "seventeen", "eighteen", "nineteen"),
@@ -69,6 +71,48 @@ _TRIGGER_WORDS = frozenset(
     + ("timestep", "timesteps", "time", "step")
 )
 _LETTERS = re.compile(r"[a-z]+")
+
+#: Everyday objects (name, aliases) a description may name although the layout lacks them: a
+#: mention of one that is not this layout's object (by name or alias) is a hallucination. The
+#: household objects of the paper's maze and of :func:`langqd.envs.generate_maze`, and a few more;
+#: words with a common other meaning ("light", "plant", "seat", "sink") are left out.
+OTHER_OBJECTS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("fridge", ("refrigerator",)),
+    ("stove", ("oven", "cooker")),
+    ("chair", ()),
+    ("table", ("desk",)),
+    ("bed", ()),
+    ("cactus", ()),
+    ("bathtub", ("tub", "bath")),
+    ("statue", ("sculpture",)),
+    ("fan", ()),
+    ("file cabinet", ("filing cabinet",)),
+    ("wood cabinet", ("cabinet", "cupboard")),
+    ("sofa", ("couch",)),
+    ("lamp", ()),
+    ("bookshelf", ("bookcase",)),
+    ("television", ("tv",)),
+    ("piano", ()),
+    ("washing machine", ("washer",)),
+    ("dishwasher", ()),
+    ("armchair", ()),
+    ("wardrobe", ("closet",)),
+    ("toilet", ()),
+    ("mirror", ()),
+    ("clock", ()),
+    ("rug", ("carpet",)),
+    ("microwave", ()),
+    ("bench", ()),
+    ("dresser", ()),
+    ("aquarium", ("fish tank",)),
+    ("fireplace", ()),
+    ("coat rack", ()),
+    ("vase", ()),
+    ("treadmill", ()),
+    ("umbrella stand", ()),
+    ("coffee machine", ()),
+    ("rocking horse", ()),
+)
 
 
 def _check_issues(lowered: str) -> list[str]:
@@ -176,9 +220,19 @@ class Validator:
     """Validates descriptions against annotations, with the names, aliases and tile colours of ``layout``.
 
     ``color_synonyms`` maps extra spellings to palette colours (default: "grey" -> "gray").
+    ``other_objects`` are (name, aliases) of objects that may be named although the layout
+    lacks them (default: :data:`OTHER_OBJECTS`); a mention of one that is not also a name or
+    alias of the layout's objects is a hallucination (``"hallucinated_object:sofa"`` for
+    "the couch" in a maze without a sofa). Pass ``()`` to flag only the layout's own names.
     """
 
-    def __init__(self, layout: MazeLayout, *, color_synonyms: Mapping[str, str] | None = None) -> None:
+    def __init__(
+        self,
+        layout: SemanticLayout,
+        *,
+        color_synonyms: Mapping[str, str] | None = None,
+        other_objects: Iterable[tuple[str, Sequence[str]]] | None = None,
+    ) -> None:
         self.layout = layout
         synonyms = {"grey": "gray"} if color_synonyms is None else dict(color_synonyms)
         palette = layout.tiles.palette
@@ -200,6 +254,15 @@ class Validator:
         self._object_re = re.compile(r"\b(" + "|".join(map(re.escape, surfaces)) + r")(?:e?s)?\b") if surfaces else None
         colors = sorted(self._colors, key=len, reverse=True)
         self._color_re = re.compile(r"\b(" + "|".join(map(re.escape, colors)) + r")\b") if colors else None
+        # everyday objects this layout lacks: surface -> name (never one of the layout's surfaces or colours)
+        self._others: dict[str, str] = {}
+        for other, other_aliases in OTHER_OBJECTS if other_objects is None else other_objects:
+            for surface in (other, *other_aliases):
+                low = surface.lower()
+                if low.strip() and low not in owners and low not in self._colors:
+                    self._others.setdefault(low, other)
+        lacking = sorted(self._others, key=len, reverse=True)
+        self._other_re = re.compile(r"\b(" + "|".join(map(re.escape, lacking)) + r")(?:e?s)?\b") if lacking else None
 
     def __repr__(self) -> str:
         colors = len(set(self._colors.values()))
@@ -211,7 +274,9 @@ class Validator:
 
         Names match whole words, case-insensitively, longest first ("file cabinet" before
         "cabinet"); an object name may take a plural ``s`` / ``es``; a colour inside an
-        object's name is not a colour mention.
+        object's name is not a colour mention. Everyday objects the layout lacks (see
+        ``other_objects``) are object mentions too, unless inside one of the layout's names
+        ("bed" in a "flower bed"); their ``candidates`` name no object of the layout.
         """
         lowered = text.lower()
         found: list[Mention] = []
@@ -220,6 +285,14 @@ class Validator:
             for m in self._object_re.finditer(lowered):
                 owner, candidates = self._objects[m.group(1)]
                 found.append(Mention("object", owner, candidates, text[m.start() : m.end()], m.start(), m.end()))
+                taken.append((m.start(), m.end()))
+        if self._other_re is not None:
+            own = list(taken)
+            for m in self._other_re.finditer(lowered):
+                if any(a < m.end() and m.start() < b for a, b in own):
+                    continue
+                name = self._others[m.group(1)]
+                found.append(Mention("object", name, (name,), text[m.start() : m.end()], m.start(), m.end()))
                 taken.append((m.start(), m.end()))
         if self._color_re is not None:
             for m in self._color_re.finditer(lowered):
