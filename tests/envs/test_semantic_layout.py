@@ -174,7 +174,7 @@ def test_check_semantic_env_checks_the_widened_layout() -> None:
         def layout(self) -> Any:
             return _Layout(super().layout, name=" ")
 
-    with pytest.raises(AssertionError, match="layout.name"):
+    with pytest.raises(AssertionError, match=r"layout\.name"):
         check_semantic_env(NamelessEnv(layout=_maze(), config=MazeConfig(episode_steps=20)), steps=10)
 
     class WrongBounds(SemanticMazeEnv):
@@ -182,7 +182,7 @@ def test_check_semantic_env_checks_the_widened_layout() -> None:
         def bd_bounds(self) -> tuple[FloatArray, FloatArray]:
             return np.zeros(2), np.full(2, 1000.0)
 
-    with pytest.raises(AssertionError, match="differ from env.layout.bd_bounds"):
+    with pytest.raises(AssertionError, match=r"differ from env\.layout\.bd_bounds"):
         check_semantic_env(WrongBounds(layout=_maze(), config=MazeConfig(episode_steps=20)), steps=10)
 
 
