@@ -19,6 +19,8 @@ import time
 from collections import Counter
 from pathlib import Path
 
+import numpy as np
+
 from langqd.annotate import Annotation, Annotator, event_program
 from langqd.envs import paper_layout
 from langqd.qd import NoveltySearch, NoveltySearchConfig, run
@@ -83,13 +85,13 @@ def main() -> None:
     fig, (ax_map, ax_bar) = plt.subplots(1, 2, figsize=(13, 6), gridspec_kw={"width_ratios": [1.1, 1]})
     plot_layout(layout, [repertoire.trajectories()[i] for i in picks], ax=ax_map, color_by="trajectory")
     for i in picks:
-        for point in annotations[i].points:
-            x, y = point.position
+        for point in annotations[i].points:  # annotation frame -> the figure's world frame
+            x, y = layout.from_annotation_frame(np.asarray(point.position))
             ax_map.plot(x, y, "o", ms=5, mfc="white", mec="black", zorder=5)
         last = annotations[i].points[-1]
         ax_map.annotate(
             f"#{i}: " + (last.semantics[0] if last.semantics else f"{last.color} tile"),
-            last.position,
+            tuple(layout.from_annotation_frame(np.asarray(last.position))),
             fontsize=7,
             xytext=(4, 4),
             textcoords="offset points",

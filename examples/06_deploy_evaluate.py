@@ -171,15 +171,15 @@ def main() -> None:
             ax.axis("off")
             continue
         case, best = cases[c], transformer.best()[c]
-        plot_layout(layout, None, ax=ax, labels=False)
+        plot_layout(layout, None, ax=ax, labels=False, legend=False)
         for path, style, label in (
             (case.reference.positions, dict(color="0.35", ls="--", lw=1.5), "reference (repertoire)"),
             (retrieval[c].trajectory.positions, dict(color="tab:orange", lw=1.2), "retrieval baseline"),
             (best.trajectory.positions, dict(color="tab:blue", lw=2), f"transformer, best of {n_rollouts}"),
         ):
-            xy = layout.to_annotation_frame(np.asarray(path))
+            xy = np.asarray(path)  # world frame, as the figure
             ax.plot(xy[:, 0], xy[:, 1], label=label, **style)
-        target = layout.to_annotation_frame(np.asarray(case.target_bd))
+        target = np.asarray(case.target_bd)
         ax.plot(*target, marker="*", ms=16, color="red", mec="black", label="target BD", zorder=6)
         ax.set_title("")  # plot_layout titles every panel with the layout name
         ax.set_title(
@@ -188,7 +188,7 @@ def main() -> None:
         ax.set_xlabel("")
         ax.set_ylabel("")
     axes.flat[0].legend(fontsize=7, loc="upper right")
-    fig.suptitle("held-out prompts: deployed trajectories vs targets (annotation frame)")
+    fig.suptitle("held-out prompts: deployed trajectories vs targets (world frame, y down)")
     fig.tight_layout()
     fig.savefig(out / "06_trajectories.png", dpi=110)
     print("figure:", out / "06_trajectories.png")

@@ -52,6 +52,7 @@ class InputFlag:
     keyword: str | None = None  # None: passed positionally (the stage's main input)
     required: bool = True
     many: bool = False
+    metavar: str = "DIR"  # "FILE" for an input that is one file
 
 
 @dataclass(frozen=True, slots=True)
@@ -114,7 +115,18 @@ COMMANDS: tuple[StageCommand, ...] = (
     StageCommand(
         "report",
         "write the Markdown + JSON report and figures of one or several evaluations",
-        (InputFlag("--evaluation", "evaluate", "an evaluate stage directory (repeat to compare)", many=True),),
+        (
+            InputFlag("--evaluation", "evaluate", "an evaluate stage directory (repeat to compare)", many=True),
+            InputFlag(
+                "--human-scores",
+                "score",
+                "the scores.jsonl of a `langqd score` directory: adds each judge's agreement with the human "
+                "scores (MSE, MAE, Kendall, Pearson, Spearman with bootstrap intervals; table and figure)",
+                keyword="human_scores",
+                required=False,
+                metavar="FILE",
+            ),
+        ),
         "langqd report --evaluation runs/x/evaluate --evaluation runs/x/evaluate-retrieval --out runs/x/report",
     ),
 )
@@ -239,6 +251,30 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         print(f"best rollout {result.best + 1}: ends at ({x:.0f}, {y:.0f}), event-judge score {result.event_score:.2f}")
         print(f"figure: {result.figure}" if result.figure else "figure skipped: pip install 'langqd[plot]'")
         print(f"summary: {result.summary}")
+    return 0
+
+
+def _cmd_score(args: argparse.Namespace) -> int:
+    """Serve the human-scoring page of a deployment until Ctrl-C; the scores go to ``--out``."""
+    from urllib.parse import quote
+
+    from langqd.pipeline import ScoreStageConfig, open_scoring
+
+    server = open_scoring(ScoreStageConfig(), Path(args.deployment), out=Path(args.out), port=args.port)
+    try:
+        url = server.url + (f"?rater={quote(args.rater)}" if args.rater else "")
+        done = server.session.progress()
+        print(f"scoring page: {url}", flush=True)
+        print(
+            f"{len(server.session)} items; scores go to {server.session.scores_path} "
+            f"({sum(done.values())} already given by {len(done)} rater(s)); Ctrl-C to stop",
+            flush=True,
+        )
+        server.wait()
+    finally:
+        server.close()
+    done = server.session.progress()
+    print(f"stopped; scores of {len(done)} rater(s): " + ", ".join(f"{r} {n}" for r, n in done.items()), flush=True)
     return 0
 
 
@@ -370,7 +406,7 @@ def build_parser() -> argparse.ArgumentParser:
             formatter_class=argparse.RawDescriptionHelpFormatter,
         )
         for item in command.inputs:
-            kwargs: dict[str, Any] = {"metavar": "DIR", "help": item.help}
+            kwargs: dict[str, Any] = {"metavar": item.metavar, "help": item.help}
             if item.many:
                 kwargs["action"] = "append"
             p.add_argument(item.flag, required=item.required, **kwargs)
@@ -411,6 +447,23 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     gen.add_argument("--quiet", action="store_true", help="print nothing")
     gen.set_defaults(func=_cmd_generate)
+
+    score = sub.add_parser(
+        "score",
+        help="serve the human-scoring page of a deployment (loopback only; resumable)",
+        description="Serve a local web page where raters score how well the best rollout of every case of a "
+        "deployment follows its prompt (0-10). Scores are saved in --out as they are given (fsynced), and a "
+        "restart on the same --out continues where each rater stopped. Only 127.0.0.1 is served: the page has "
+        "no authentication (forward the port, e.g. ssh -L, for a remote rater).",
+        epilog="examples:\n  langqd score --deployment runs/x/deploy --out runs/x/score --port 8000 --rater alice\n"
+        "  langqd report --evaluation runs/x/evaluate --human-scores runs/x/score/scores.jsonl --out runs/x/report",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    score.add_argument("--deployment", required=True, metavar="DIR", help="the deploy stage directory to score")
+    score.add_argument("--out", required=True, metavar="DIR", help="the score directory (scores.jsonl; reused)")
+    score.add_argument("--port", type=int, default=8000, help="loopback port (default 8000; 0: any free port)")
+    score.add_argument("--rater", metavar="NAME", help="open the page as this rater (else the page asks)")
+    score.set_defaults(func=_cmd_score)
 
     lay = sub.add_parser("layout", help="write a generated maze as a layout file, or draw one")
     lay_sub = lay.add_subparsers(dest="layout_command", required=True, metavar="ACTION")

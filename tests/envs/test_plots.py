@@ -132,3 +132,59 @@ def test_missing_matplotlib_gives_install_hint(monkeypatch: pytest.MonkeyPatch) 
     monkeypatch.setitem(sys.modules, "matplotlib.pyplot", None)
     with pytest.raises(ImportError, match=r"pip install 'langqd\[plot\]'"):
         plot_layout(paper_layout())
+
+
+def _legend_labels(legend: object) -> list[str]:
+    assert legend is not None
+    return [t.get_text() for t in legend.get_texts()]  # type: ignore[attr-defined]
+
+
+def test_maps_are_in_the_world_frame_with_labels_names_legend_and_time_colourbar(
+    rollouts: Rollouts, tmp_path: Path
+) -> None:
+    layout = generate_maze(seed=3, loops=2)
+    fig = plot_layout(layout, rollouts)  # the defaults: world frame, colour = time
+    ax = fig.axes[0]
+    assert ax.get_xlabel() == "x (world units)" and ax.get_ylabel() == "y (world units)"
+    assert ax.yaxis_inverted() and ax.get_ylim() == (layout.world_size, 0.0)  # y down, as --target
+    names = {t.get_text() for t in ax.texts if t.get_gid() == "object-name"}
+    assert names == {o.name for o in layout.objects} and names
+    assert _legend_labels(ax.get_legend()) == ["start", "end"]
+    assert len(fig.axes) == 2 and fig.axes[1].get_ylabel() == "time step (path colour)"
+    assert fig.axes[1].get_ylim()[1] == pytest.approx(rollouts.poses.shape[1] - 1)  # the colour bar spans the steps
+    # the start marker sits on the layout's start, in world units
+    (start,) = [line for line in ax.get_lines() if line.get_gid() == "start"]
+    assert tuple(np.ravel(start.get_data())) == (layout.start.x, layout.start.y)
+    # an end cross per trajectory, at its last world position
+    ends = np.array([np.ravel(line.get_data()) for line in ax.get_lines() if line.get_gid() == "end"])
+    np.testing.assert_allclose(ends, rollouts.poses[:, -1, :2])
+    assert non_background_fraction(fig, tmp_path / "world.png") > 0.2
+    plt.close(fig)
+    # colour by trajectory: no colour bar; the annotation frame is labelled as such
+    fig = plot_layout(layout, rollouts, color_by="trajectory", frame="annotation")
+    assert len(fig.axes) == 1 and not fig.axes[0].yaxis_inverted()
+    assert fig.axes[0].get_xlabel() == "x (annotation frame)"
+
+
+def test_map_helpers_mark_the_target_and_label_the_legend() -> None:
+    from langqd.envs.plots import add_map_legend, draw_maze, mark_target
+
+    layout = paper_layout()
+    _, ax = plt.subplots()
+    draw_maze(ax, layout, labels=False)
+    assert not ax.texts  # no names without labels
+    mark_target(ax, layout, np.array([500.0, 100.0]))
+    (target,) = [line for line in ax.get_lines() if line.get_gid() == "target"]
+    assert tuple(np.ravel(target.get_data())) == (500.0, 100.0)
+    assert _legend_labels(add_map_legend(ax, target=True, objects=True)) == ["start", "target", "end", "object"]
+
+
+def test_plot_bds_colour_bar_is_labelled(tmp_path: Path) -> None:
+    layout = paper_layout()
+    bds = np.random.default_rng(1).uniform(40.0, 560.0, size=(20, 2))
+    fig = plot_bds(layout, bds, values=np.arange(20.0), value_label="novelty")
+    ax, bar = fig.axes
+    assert bar.get_ylabel() == "novelty"
+    assert ax.get_xlabel() == "x (world units)" and ax.yaxis_inverted()
+    assert _legend_labels(ax.get_legend()) == ["start", "BD (final position)"]
+    assert any(t.get_gid() == "object-name" for t in ax.texts)

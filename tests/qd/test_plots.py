@@ -7,10 +7,11 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
-from langqd.envs import MazeConfig
+from langqd.envs import MazeConfig, paper_layout
 from langqd.errors import ConfigError, InputError
-from langqd.qd import GenerationStats, Repertoire, evaluate_genomes, genome_size, merge
-from langqd.qd.plots import plot_coverage_history, plot_repertoire
+from langqd.qd import GenerationStats, Repertoire, coverage, evaluate_genomes, genome_size, merge
+from langqd.qd._coverage import coverage_history
+from langqd.qd.plots import plot_coverage_history, plot_repertoire, plot_repertoire_coverage
 
 plt.switch_backend("Agg")
 
@@ -100,3 +101,38 @@ def test_missing_matplotlib_gives_install_hint(monkeypatch: pytest.MonkeyPatch, 
         plot_coverage_history([0.1])
     with pytest.raises(ImportError, match=r"pip install 'langqd\[plot\]'"):
         plot_repertoire(repertoire)
+
+
+def test_coverage_history_ends_at_the_coverage_of_the_repertoire(repertoire: Repertoire) -> None:
+    layout = paper_layout()
+    two = merge([repertoire, repertoire.select(np.arange(4))], dedupe="none")
+    history = coverage_history(two, layout)
+    assert history.generations.tolist() == list(range(8))
+    assert history.final == coverage(two, layout)  # the repertoire summary's number
+    assert np.all(np.diff(history.coverage) >= 0)  # elites found by g: a growing set
+    assert history.runs.shape == (2, 8)
+    assert history.runs[0, -1] == coverage(repertoire, layout)
+    assert history.runs[1, 3] == coverage(repertoire.select(np.arange(4)), layout)
+    assert history.coverage[0] == coverage(repertoire.select(np.array([0])), layout)
+
+
+def test_the_coverage_figure_shows_the_summary_quantity_with_its_label(repertoire: Repertoire) -> None:
+    layout = paper_layout()
+    two = merge([repertoire, repertoire.select(np.arange(4))], dedupe="none")
+    fig = plot_repertoire_coverage(two, layout)
+    ax = fig.axes[0]
+    assert ax.get_ylabel() == "coverage of reachable 20x20 cells (%)"  # the report's summary row, in %
+    assert ax.get_xlabel() == "generation"
+    (final,) = [t for t in ax.texts if t.get_gid() == "final-coverage"]
+    assert final.get_text() == f"{100 * coverage(two, layout):.1f} %"
+    merged = ax.get_lines()[-1]
+    assert merged.get_label() == "repertoire (all runs)"
+    assert merged.get_ydata()[-1] == pytest.approx(100 * coverage(two, layout))
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["run 0", "run 1", "repertoire (all runs)"]
+    with pytest.raises(InputError, match="Repertoire"):
+        plot_repertoire_coverage(np.zeros((3, 2)))  # type: ignore[arg-type]
+
+
+def test_coverage_history_ylabel_names_the_quantity() -> None:
+    fig = plot_coverage_history([0.1, 0.2], ylabel="archive fill (fraction of the 50x50 stats grid)")
+    assert fig.axes[0].get_ylabel() == "archive fill (fraction of the 50x50 stats grid) (%)"

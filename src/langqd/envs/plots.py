@@ -4,6 +4,17 @@ In the style of the paper's figure 2: pale coloured floor tiles, dark walls, the
 as labelled markers, and trajectories as lines from a start marker to an end marker.
 Matplotlib is the optional extra ``plot`` (``pip install 'langqd[plot]'``); it is imported
 only when a function here is called.
+
+Every figure is drawn by default in the **world frame**, the frame of ``langqd generate
+--target`` and of the BDs: x to the right, y *down*, both in world units (0-600 in the paper's
+maze), the axes labelled ``x (world units)`` and ``y (world units)``. ``frame="annotation"``
+draws the 200 x 200 frame the annotator and its prompts use (y up) instead, labelled as such.
+
+The building blocks that the figures of :mod:`langqd.qd.plots`, :mod:`langqd.evaluate.plots`
+and the pipeline's report share live here: :func:`draw_maze` (tiles, walls, object names,
+the start), :func:`draw_path` (a trajectory coloured by time), :func:`mark_target`,
+:func:`add_map_legend` (start, target, end) and :func:`add_time_colorbar` (path colour = time
+step).
 """
 
 from __future__ import annotations
@@ -22,7 +33,18 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-__all__ = ["TrajectoryLike", "plot_bds", "plot_layout"]
+__all__ = [
+    "AXIS_LABELS",
+    "TrajectoryLike",
+    "add_map_legend",
+    "add_time_colorbar",
+    "draw_maze",
+    "draw_path",
+    "mark_target",
+    "plot_bds",
+    "plot_layout",
+    "to_frame",
+]
 
 #: What :func:`plot_layout` accepts as trajectories: records, or world positions (T, 2) / (B, T, 2).
 TrajectoryLike = Trajectory | Rollouts | FloatArray | Sequence[Trajectory | Rollouts | FloatArray]
@@ -31,6 +53,34 @@ _Frame = Literal["annotation", "world"]
 
 _WALL_COLOR = "#2b2b2b"
 _TILE_ALPHA = 0.28
+_OBJECT_COLOR = "#8c510a"
+_TIME_CMAP = "viridis"
+
+# legends sit under the axes, clear of the maze
+_BELOW: dict[str, Any] = {"loc": "upper center", "bbox_to_anchor": (0.5, -0.1), "ncol": 4}
+
+#: The axis labels of each drawing frame: ``(x label, y label)``.
+AXIS_LABELS: dict[str, tuple[str, str]] = {
+    "world": ("x (world units)", "y (world units)"),
+    "annotation": ("x (annotation frame)", "y (annotation frame, north up)"),
+}
+
+# marker styles shared by the drawing and the legend
+_START_STYLE: dict[str, Any] = {
+    "marker": "o",
+    "markersize": 8,
+    "markerfacecolor": "white",
+    "markeredgecolor": "black",
+    "markeredgewidth": 1.6,
+}
+_END_STYLE: dict[str, Any] = {"marker": "X", "markersize": 8, "markeredgecolor": "black", "markeredgewidth": 0.8}
+_TARGET_STYLE: dict[str, Any] = {
+    "marker": "*",
+    "markersize": 15,
+    "markerfacecolor": "red",
+    "markeredgecolor": "black",
+    "markeredgewidth": 0.8,
+}
 
 
 def _pyplot() -> Any:
@@ -48,8 +98,9 @@ def _check_frame(frame: str) -> None:
         raise ConfigError(f"frame must be 'annotation' or 'world', got {frame!r}")
 
 
-def _to_frame(layout: MazeLayout, world_xy: FloatArray, frame: _Frame) -> FloatArray:
-    """World positions (..., 2) in the requested drawing frame."""
+def to_frame(layout: MazeLayout, world_xy: FloatArray, frame: Literal["annotation", "world"] = "world") -> FloatArray:
+    """World positions (..., 2) in the drawing ``frame`` (``"world"``: unchanged; ``"annotation"``: y up, 0-200)."""
+    _check_frame(frame)
     pts = np.asarray(world_xy, dtype=np.float64)
     return layout.to_annotation_frame(pts) if frame == "annotation" else pts
 
@@ -101,17 +152,31 @@ def _new_axes(ax: Axes | None) -> tuple[Figure, Axes]:
         root = ax.figure.figure  # the root Figure, also when ax lives in a SubFigure
         return root, ax
     plt = _pyplot()
-    fig, new_ax = plt.subplots(figsize=(6.0, 6.0))
+    fig, new_ax = plt.subplots(figsize=(6.4, 6.0))
     return fig, new_ax
 
 
-def _draw_maze(
-    ax: Axes, layout: MazeLayout, frame: _Frame, *, show_tiles: bool, show_objects: bool, labels: bool
+def draw_maze(
+    ax: Axes,
+    layout: MazeLayout,
+    *,
+    frame: Literal["annotation", "world"] = "world",
+    show_tiles: bool = True,
+    show_objects: bool = True,
+    labels: bool = True,
+    fontsize: float = 7.0,
 ) -> None:
-    """Tiles, walls, the start pose and the objects of ``layout`` on ``ax``."""
+    """Draw ``layout`` on ``ax``: floor tiles, walls, the objects and the start; set limits, aspect and axis labels.
+
+    ``labels`` writes each object's name beside it and each tile's colour in its corner.
+    The start pose is a white circle (the legend's "start", see :func:`add_map_legend`). The
+    axes get the limits of ``frame`` (world: y inverted, growing downwards) and its
+    :data:`AXIS_LABELS`; the title is the layout's name.
+    """
     from matplotlib.colors import is_color_like
     from matplotlib.patches import Rectangle
 
+    _check_frame(frame)
     size = layout.annotation_size if frame == "annotation" else layout.world_size
     if show_tiles:
         n_rows, n_cols = layout.tiles.shape
@@ -143,32 +208,145 @@ def _draw_maze(
                         textcoords="offset points",
                         ha="left",
                         va="top",
-                        fontsize=7,
+                        fontsize=fontsize,
                         color="0.45",
                         zorder=1,
                     )
     for x0w, y0w, x1w, y1w in layout.walls:
-        corners = _to_frame(layout, np.array([[x0w, y0w], [x1w, y1w]]), frame)
+        corners = to_frame(layout, np.array([[x0w, y0w], [x1w, y1w]]), frame)
         lo, hi = corners.min(axis=0), corners.max(axis=0)
         ax.add_patch(Rectangle((lo[0], lo[1]), hi[0] - lo[0], hi[1] - lo[1], facecolor=_WALL_COLOR, zorder=2))
-    start = _to_frame(layout, np.array([layout.start.x, layout.start.y]), frame)
-    ax.plot(start[0], start[1], marker="*", markersize=12, color="black", markeredgecolor="white", zorder=5)
+    start = to_frame(layout, np.array([layout.start.x, layout.start.y]), frame)
+    ax.plot(start[0], start[1], linestyle="none", zorder=6, gid="start", **_START_STYLE)
     if show_objects and layout.objects:
         pos = layout.object_positions
         if frame == "world":
             pos = layout.from_annotation_frame(pos)
-        ax.scatter(pos[:, 0], pos[:, 1], marker="s", s=30, color="#8c510a", edgecolors="white", zorder=4)
+        ax.scatter(pos[:, 0], pos[:, 1], marker="s", s=30, color=_OBJECT_COLOR, edgecolors="white", zorder=4)
         if labels:
             for obj, (px, py) in zip(layout.objects, pos, strict=True):
                 ax.annotate(
-                    obj.name, (px, py), xytext=(0, 6), textcoords="offset points", ha="center", fontsize=7, zorder=6
+                    obj.name,
+                    (px, py),
+                    xytext=(0, 5),
+                    textcoords="offset points",
+                    ha="center",
+                    va="bottom",
+                    fontsize=fontsize,
+                    color="black",
+                    zorder=7,
+                    gid="object-name",
                 )
     ax.set_xlim(0.0, size)
     ax.set_ylim((0.0, size) if frame == "annotation" else (size, 0.0))
     ax.set_aspect("equal")
     ax.set_title(layout.name)
-    ax.set_xlabel("x (annotation frame)" if frame == "annotation" else "x (world frame)")
-    ax.set_ylabel("y (north up)" if frame == "annotation" else "y (down)")
+    xlabel, ylabel = AXIS_LABELS[frame]
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+
+
+def _time_norm(n_steps: int) -> Any:
+    from matplotlib.colors import Normalize
+
+    return Normalize(vmin=0.0, vmax=float(max(1, n_steps - 1)))
+
+
+def draw_path(
+    ax: Axes,
+    layout: MazeLayout,
+    positions: FloatArray,
+    *,
+    frame: Literal["annotation", "world"] = "world",
+    color: Any = None,
+    n_steps: int | None = None,
+    linewidth: float = 1.6,
+) -> None:
+    """Draw one trajectory (world positions (T, 2)) from its start to an end cross.
+
+    ``color=None`` colours the line by time step (the :func:`add_time_colorbar` scale,
+    0..``n_steps - 1``; default ``T``), any matplotlib colour draws it in that colour. The end
+    is a cross ("end" in :func:`add_map_legend`); the first position gets a start circle only
+    when it is not the layout's start (which :func:`draw_maze` draws).
+    """
+    from matplotlib.collections import LineCollection
+
+    xy = to_frame(layout, np.asarray(positions, dtype=np.float64)[:, :2], frame)
+    steps = len(xy) if n_steps is None else int(n_steps)
+    cmap = _pyplot().get_cmap(_TIME_CMAP)
+    if color is None:
+        norm = _time_norm(steps)
+        if len(xy) > 1:
+            segments = np.stack([xy[:-1], xy[1:]], axis=1)
+            lines = LineCollection(list(segments), cmap=cmap, norm=norm, linewidths=linewidth, zorder=3)
+            lines.set_array(np.arange(len(segments), dtype=np.float64) + 0.5)
+            ax.add_collection(lines)
+        end_color = cmap(norm(len(xy) - 1))
+    else:
+        ax.plot(xy[:, 0], xy[:, 1], color=color, linewidth=linewidth, zorder=3)
+        end_color = color
+    start = to_frame(layout, np.array([layout.start.x, layout.start.y]), frame)
+    if np.hypot(*(xy[0] - start)) > 1e-6 * layout.world_size + 1e-9:
+        ax.plot(xy[0, 0], xy[0, 1], linestyle="none", zorder=5, **_START_STYLE)
+    ax.plot(xy[-1, 0], xy[-1, 1], linestyle="none", markerfacecolor=end_color, zorder=5, gid="end", **_END_STYLE)
+
+
+def mark_target(
+    ax: Axes, layout: MazeLayout, target: FloatArray, *, frame: Literal["annotation", "world"] = "world"
+) -> None:
+    """Mark a target final position (world frame, (2,)) with a red star ("target" in :func:`add_map_legend`)."""
+    point = to_frame(layout, np.asarray(target, dtype=np.float64).reshape(2), frame)
+    ax.plot(point[0], point[1], linestyle="none", zorder=6, gid="target", **_TARGET_STYLE)
+
+
+def add_map_legend(
+    where: Axes | Figure,
+    *,
+    target: bool = False,
+    end: bool = True,
+    objects: bool = False,
+    **kwargs: Any,
+) -> Any:
+    """Add the legend of the map markers to an axes or a figure: start, target (optional), end, objects (optional).
+
+    ``kwargs`` go to matplotlib's ``legend`` (default: small font, upper right for an axes).
+    Returns the Legend.
+    """
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], linestyle="none", label="start", **_START_STYLE)]
+    if target:
+        handles.append(Line2D([], [], linestyle="none", label="target", **_TARGET_STYLE))
+    if end:
+        handles.append(Line2D([], [], linestyle="none", markerfacecolor="0.75", label="end", **_END_STYLE))
+    if objects:
+        handles.append(
+            Line2D(
+                [],
+                [],
+                linestyle="none",
+                marker="s",
+                markersize=6,
+                color=_OBJECT_COLOR,
+                markeredgecolor="white",
+                label="object",
+            )
+        )
+    options: dict[str, Any] = {"fontsize": 8, "framealpha": 0.9}
+    options.update(kwargs)
+    return where.legend(handles=handles, **options)
+
+
+def add_time_colorbar(fig: Figure, ax: Axes | Sequence[Axes], n_steps: int, **kwargs: Any) -> Any:
+    """A colour bar of the path colour: the time step 0..``n_steps - 1`` of :func:`draw_path`. Returns the Colorbar."""
+    from matplotlib.cm import ScalarMappable
+
+    mappable = ScalarMappable(norm=_time_norm(n_steps), cmap=_pyplot().get_cmap(_TIME_CMAP))
+    options: dict[str, Any] = {"shrink": 0.8}
+    options.update(kwargs)
+    bar = fig.colorbar(mappable, ax=ax, **options)
+    bar.set_label("time step (path colour)")
+    return bar
 
 
 def plot_layout(
@@ -176,48 +354,43 @@ def plot_layout(
     trajectories: TrajectoryLike | None = None,
     *,
     ax: Axes | None = None,
-    frame: Literal["annotation", "world"] = "annotation",
+    frame: Literal["annotation", "world"] = "world",
     show_tiles: bool = True,
     show_objects: bool = True,
     labels: bool = True,
     color_by: str = "time",
+    legend: bool = True,
+    colorbar: bool | None = None,
 ) -> Figure:
     """Draw ``layout`` (tiles, walls, start, objects) and optional trajectories; return the Figure.
 
     ``trajectories`` is a :class:`Trajectory`, a :class:`Rollouts`, a sequence of them, or an
-    array of world positions (T, 2) / (B, T, 2). Each is drawn as a line from a circle (its
-    first position) to a cross (its last). ``color_by`` is ``"time"`` (colour along the episode),
-    ``"trajectory"`` (one colour each) or any matplotlib colour. ``frame="annotation"`` draws the
-    200 x 200 frame annotators read (y up); ``"world"`` the simulator's frame (y down). Pass
-    ``ax`` to draw into an existing figure.
+    array of world positions (T, 2) / (B, T, 2). Each is drawn as a line from the start to a
+    cross (its last position). ``color_by`` is ``"time"`` (colour along the episode, with a
+    colour bar of the time step), ``"trajectory"`` (one colour each) or any matplotlib colour.
+    ``frame="world"`` (the default) draws the simulator's frame of ``--target`` and the BDs
+    (y down, world units); ``"annotation"`` the 200 x 200 frame annotators read (y up).
+    ``legend`` adds the start / end legend, ``colorbar`` (None: when colouring by time with
+    trajectories) the time-step colour bar. Pass ``ax`` to draw into an existing figure.
     """
     _check_frame(frame)
     paths = _as_paths(trajectories)
     plt = _pyplot()
-    from matplotlib.collections import LineCollection
     from matplotlib.colors import is_color_like
 
     if color_by not in ("time", "trajectory") and not is_color_like(color_by):
         raise ConfigError(f"color_by must be 'time', 'trajectory' or a matplotlib colour, got {color_by!r}")
     fig, axes = _new_axes(ax)
-    _draw_maze(axes, layout, frame, show_tiles=show_tiles, show_objects=show_objects, labels=labels)
+    draw_maze(axes, layout, frame=frame, show_tiles=show_tiles, show_objects=show_objects, labels=labels)
     cycle = plt.get_cmap("tab10")
-    time_cmap = plt.get_cmap("viridis")
+    n_steps = max((len(p) for p in paths), default=1)
     for i, world in enumerate(paths):
-        xy = _to_frame(layout, world, frame)
-        if color_by == "time":
-            if len(xy) > 1:
-                segments = np.stack([xy[:-1], xy[1:]], axis=1)
-                lines = LineCollection(list(segments), cmap=time_cmap, linewidths=1.4, zorder=3)
-                lines.set_array(np.linspace(0.0, 1.0, len(segments)))
-                axes.add_collection(lines)
-            start_color, end_color = time_cmap(0.0), time_cmap(1.0)
-        else:
-            color = cycle(i % 10) if color_by == "trajectory" else color_by
-            axes.plot(xy[:, 0], xy[:, 1], color=color, linewidth=1.4, zorder=3)
-            start_color = end_color = color
-        axes.plot(xy[0, 0], xy[0, 1], "o", markersize=5, color=start_color, markeredgecolor="black", zorder=5)
-        axes.plot(xy[-1, 0], xy[-1, 1], "X", markersize=7, color=end_color, markeredgecolor="black", zorder=5)
+        color = None if color_by == "time" else cycle(i % 10) if color_by == "trajectory" else color_by
+        draw_path(axes, layout, world, frame=frame, color=color, n_steps=n_steps)
+    if legend:
+        add_map_legend(axes, end=bool(paths), **_BELOW)
+    if colorbar if colorbar is not None else (color_by == "time" and bool(paths)):
+        add_time_colorbar(fig, axes, n_steps)
     return fig
 
 
@@ -227,14 +400,17 @@ def plot_bds(
     *,
     ax: Axes | None = None,
     values: FloatArray | None = None,
-    frame: Literal["annotation", "world"] = "annotation",
+    value_label: str | None = None,
+    frame: Literal["annotation", "world"] = "world",
     show_objects: bool = True,
+    labels: bool = True,
 ) -> Figure:
     """Scatter behaviour descriptors (final world positions, (N, 2)) over the maze; return the Figure.
 
     Shows at a glance which parts of the maze a repertoire covers. ``bds`` may also be a
     :class:`Rollouts` (its ``.bds``). ``values`` (N,), e.g. novelty or fitness, colours the
-    points and adds a colour bar.
+    points and adds a colour bar labelled ``value_label``. ``labels`` writes the object and
+    tile names; the legend shows the start and the BD marker.
     """
     _check_frame(frame)
     points = np.asarray(bds.bds if isinstance(bds, Rollouts) else bds, dtype=np.float64)
@@ -248,15 +424,21 @@ def plot_bds(
         if colors.shape[0] != points.shape[0]:
             raise InputError(f"values must have one entry per BD ({points.shape[0]}), got {colors.shape[0]}")
     _pyplot()
+    from matplotlib.lines import Line2D
+
     fig, axes = _new_axes(ax)
-    _draw_maze(axes, layout, frame, show_tiles=True, show_objects=show_objects, labels=False)
-    xy = _to_frame(layout, points, frame)
+    draw_maze(axes, layout, frame=frame, show_tiles=True, show_objects=show_objects, labels=labels)
+    xy = to_frame(layout, points, frame)
     if colors is None:
         axes.scatter(xy[:, 0], xy[:, 1], s=10, color="#1f77b4", alpha=0.7, edgecolors="none", zorder=3)
     else:
         scatter = axes.scatter(
             xy[:, 0], xy[:, 1], s=10, c=colors, cmap="viridis", alpha=0.8, edgecolors="none", zorder=3
         )
-        fig.colorbar(scatter, ax=axes, shrink=0.8)
+        bar = fig.colorbar(scatter, ax=axes, shrink=0.8)
+        bar.set_label(value_label or "value")
+    legend = add_map_legend(axes, end=False)
+    bd = Line2D([], [], linestyle="none", marker="o", markersize=4, color="#1f77b4", label="BD (final position)")
+    axes.legend(handles=[*legend.legend_handles, bd], fontsize=8, framealpha=0.9, **_BELOW)
     axes.set_title(f"{layout.name}: {points.shape[0]} behaviour descriptors")
     return fig

@@ -5,7 +5,11 @@
 * :func:`plot_bd_errors`: the distribution of BD errors, best of n and over all rollouts
   (figure 6, right);
 * :func:`plot_calibration`: ``E[S_human | S_judge = v]`` against ``v`` (figure 5);
-* :func:`plot_gallery`: trajectories on the maze with their prompts (figures 3 and 4).
+* :func:`plot_gallery`: trajectories on the maze with their prompts (figures 3 and 4), in the
+  world frame of the targets (x right, y down, world units) with the object names, a legend
+  (start, target, end) and a colour bar of the time step;
+* :func:`plot_agreement`: each judge against the human scores: calibration curves, MSE and
+  MAE, Kendall, Pearson and Spearman correlations, with bootstrap intervals.
 
 Matplotlib is the optional extra ``plot`` (``pip install 'langqd[plot]'``); it is imported
 only when a function here is called.
@@ -36,6 +40,7 @@ if TYPE_CHECKING:
 __all__ = [
     "ScoresLike",
     "calibration_curve",
+    "plot_agreement",
     "plot_bd_errors",
     "plot_calibration",
     "plot_gallery",
@@ -302,8 +307,9 @@ def plot_gallery(
     *,
     ncols: int = 3,
     max_items: int | None = 9,
-    frame: Literal["annotation", "world"] = "annotation",
+    frame: Literal["annotation", "world"] = "world",
     wrap: int = 48,
+    labels: bool = True,
 ) -> Figure:
     """A grid of maze panels, one trajectory each, titled with its prompt (the paper's figures 3 and 4).
 
@@ -311,8 +317,13 @@ def plot_gallery(
     :class:`RolloutResult` (each drawn with its target as a red star and its BD error), or
     trajectories with one prompt each in ``prompts`` (which also overrides the results'
     prompts). At most ``max_items`` panels (None: all), ``ncols`` per row; prompts are
-    wrapped at ``wrap`` characters. Panels are drawn with :func:`langqd.envs.plots.plot_layout`.
+    wrapped at ``wrap`` characters. Every panel is drawn in ``frame`` (default the world frame
+    of the targets, y down) with its axis labels and, with ``labels``, the object names; the
+    paths are coloured by time step. One legend (start, target, end) and one colour bar (time
+    step) serve all panels. Panels are drawn with :mod:`langqd.envs.plots`.
     """
+    from langqd.envs.plots import add_map_legend, add_time_colorbar, mark_target
+
     panels = _gallery_items(items, prompts)
     if isinstance(ncols, bool) or not isinstance(ncols, int) or ncols < 1:
         raise InputError(f"ncols must be a positive int, got {ncols!r}")
@@ -324,20 +335,134 @@ def plot_gallery(
     cols = min(ncols, len(panels))
     rows = -(-len(panels) // cols)
     fig: Figure
-    fig, grid = plt.subplots(rows, cols, figsize=(4.0 * cols, 4.6 * rows), squeeze=False, layout="constrained")
+    fig, grid = plt.subplots(
+        rows, cols, figsize=(4.2 * cols + 1.0, 4.7 * rows + 0.6), squeeze=False, layout="constrained"
+    )
+    n_steps = max(len(p[0].positions) for p in panels)
+    drawn = []
     for k, ax in enumerate(grid.ravel()):
         if k >= len(panels):
             ax.set_axis_off()
             continue
         trajectory, prompt, target, error = panels[k]
-        plot_layout(layout, trajectory, ax=ax, frame=frame, labels=False)
+        plot_layout(layout, trajectory, ax=ax, frame=frame, labels=labels, legend=False, colorbar=False)
+        if labels:  # object names only: the tile colours are plain to see
+            for text in list(ax.texts):
+                if text.get_gid() != "object-name":
+                    text.remove()
         if target is not None:
-            point = layout.to_annotation_frame(np.asarray(target)) if frame == "annotation" else np.asarray(target)
-            ax.plot(point[0], point[1], marker="*", markersize=14, color="red", markeredgecolor="black", zorder=6)
+            mark_target(ax, layout, target, frame=frame)
         title = textwrap.fill(prompt, width=wrap)
         if error is not None:
             title += f"\nBD error {100.0 * error:.1f} % of the diagonal"
         ax.set_title(title, fontsize=8)
-        ax.set_xlabel("")
-        ax.set_ylabel("")
+        ax.xaxis.label.set_fontsize(8)
+        ax.yaxis.label.set_fontsize(8)
+        ax.tick_params(labelsize=7)
+        drawn.append(ax)
+    add_time_colorbar(fig, drawn, n_steps, shrink=0.6 if rows == 1 else 0.5)
+    add_map_legend(fig, target=any(p[2] is not None for p in panels), loc="outside lower center", ncol=3, fontsize=9)
+    return fig
+
+
+def plot_agreement(
+    reports: Mapping[str, Any],
+    *,
+    title: str | None = None,
+) -> Figure:
+    """Judge-versus-human agreement: calibration curves, error metrics and correlations, with bootstrap intervals.
+
+    ``reports`` maps a judge name to its :class:`~langqd.evaluate.AgreementReport` (from
+    :func:`~langqd.evaluate.agreement` of that judge's scores against the human scores). Three
+    panels: the calibration curve ``E[S_human | S_judge = v]`` of each judge against the
+    diagonal; MSE and MAE (lower is better); Kendall tau-b, Pearson r and Spearman rho (higher
+    is better). Each metric is a point with its bootstrap interval as a bar. Returns the Figure.
+    """
+    from langqd.evaluate._agreement import AgreementReport
+
+    if not isinstance(reports, Mapping) or not reports:
+        raise InputError("reports must be a non-empty mapping judge name -> AgreementReport")
+    for name, report in reports.items():
+        if not isinstance(report, AgreementReport):
+            raise InputError(f"reports[{name!r}] is a {type(report).__name__}, not an AgreementReport")
+    plt = _pyplot()
+    cycle = plt.get_cmap("tab10")
+    fig: Figure
+    fig, (cal, err, cor) = plt.subplots(
+        1, 3, figsize=(14.0, 4.6), layout="constrained", gridspec_kw={"width_ratios": [1.15, 1.0, 1.2]}
+    )
+    cal.plot([0.0, 1.0], [0.0, 1.0], color="0.6", linestyle="--", linewidth=1.0, label="perfect calibration")
+    groups = (
+        (err, ("mse", "mae"), ("MSE", "MAE"), "error (lower is better)"),
+        (
+            cor,
+            ("kendall_tau_b", "pearson", "spearman"),
+            ("Kendall tau-b", "Pearson r", "Spearman rho"),
+            "correlation (higher is better)",
+        ),
+    )
+    n = len(reports)
+    width = 0.7 / n
+    for k, (name, report) in enumerate(reports.items()):
+        color = cycle(k % 10)
+        used = [b for b in report.calibration_bins if b.mean_human is not None]
+        cal.plot(
+            [b.value for b in used],
+            [b.mean_human for b in used],
+            "o-",
+            color=color,
+            label=f"{name} ({report.n} pairs)",
+        )
+        for axes, metrics, _, _ in groups:
+            for m, metric in enumerate(metrics):
+                est = report.metric(metric)
+                if est.value is None:
+                    continue
+                x = m + (k - (n - 1) / 2.0) * width
+                yerr = None
+                if est.ci_low is not None and est.ci_high is not None:
+                    yerr = [[est.value - est.ci_low], [est.ci_high - est.value]]
+                axes.errorbar(
+                    [x],
+                    [est.value],
+                    yerr=yerr,
+                    fmt="o",
+                    color=color,
+                    capsize=4,
+                    markersize=6,
+                    label=name if m == 0 else None,
+                )
+                axes.annotate(
+                    f"{est.value:.2f}",
+                    (x, est.value),
+                    xytext=(6, 0),
+                    textcoords="offset points",
+                    fontsize=7,
+                    va="center",
+                )
+    cal.set_xlim(-0.05, 1.05)
+    cal.set_ylim(-0.05, 1.05)
+    cal.set_aspect("equal")
+    cal.set_xticks(_LEVELS[::2])
+    cal.set_xlabel("judge score S_judge")
+    cal.set_ylabel("mean human score E[S_human | S_judge]")
+    cal.set_title("Calibration")
+    cal.grid(True, alpha=0.3)
+    cal.legend(fontsize=8, loc="upper left")
+    first = next(iter(reports.values()))
+    level = f"{first.confidence:.0%}"
+    for axes, metrics, names, ylabel in groups:
+        axes.set_xticks(range(len(metrics)))
+        axes.set_xticklabels(names)
+        axes.set_xlim(-0.6, len(metrics) - 0.4)
+        axes.set_ylabel(ylabel)
+        axes.grid(True, axis="y", alpha=0.3)
+        axes.legend(fontsize=8, title=f"judge ({level} bootstrap CI)", title_fontsize=8)
+    err.set_ylim(bottom=0.0)
+    cor.axhline(0.0, color="0.5", linewidth=0.8)
+    cor.set_ylim(-1.05, 1.05)
+    err.set_title("Errors against the human scores")
+    cor.set_title("Rank and linear correlation")
+    if title:
+        fig.suptitle(title)
     return fig

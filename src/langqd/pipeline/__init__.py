@@ -24,6 +24,9 @@ class and :func:`load_config` reads one with its preset. :class:`Manifest`,
 (:class:`StageRun` and :class:`StageInput` are the bookkeeping a new stage reuses); :func:`load_deployment`,
 :func:`read_annotations`, :func:`read_split` and :func:`read_judgements` read their outputs;
 :func:`make_backend` and :func:`probe_backend` build and check the LLM backend of a stage.
+:func:`open_scoring` (:class:`ScoreStageConfig`) serves the human-scoring page of a ``deploy``
+directory into a ``score`` directory, whose ``scores.jsonl`` ``run_report(human_scores=...)``
+compares the judges with.
 The command line (``langqd <stage> ...``) and the demo are thin layers over these functions.
 """
 
@@ -48,6 +51,7 @@ from langqd.pipeline._manifest import (
 from langqd.pipeline._registry import STAGES, load_config
 from langqd.pipeline._repertoire import RepertoireStageConfig, run_repertoire
 from langqd.pipeline._report import PIPELINE_REPORT_FORMAT, ReportStageConfig, run_report
+from langqd.pipeline._score import ScoreStageConfig, open_scoring
 from langqd.pipeline._train import TrainStageConfig, read_split, run_train
 
 __all__ = [
@@ -64,6 +68,7 @@ __all__ = [
     "Manifest",
     "RepertoireStageConfig",
     "ReportStageConfig",
+    "ScoreStageConfig",
     "StageConfig",
     "StageInput",
     "StageRun",
@@ -72,6 +77,7 @@ __all__ = [
     "load_config",
     "load_deployment",
     "make_backend",
+    "open_scoring",
     "probe_backend",
     "read_annotations",
     "read_judgements",

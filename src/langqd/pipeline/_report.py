@@ -12,16 +12,17 @@ from typing import Any, ClassVar
 import numpy as np
 from pydantic import Field
 
-from langqd._core._io import atomic_write_json, atomic_write_text, read_json
+from langqd._core._io import atomic_write_json, atomic_write_text
 from langqd._core._jsonl import read_jsonl
 from langqd.envs import paper_layout
 from langqd.errors import ConfigError
-from langqd.evaluate import build_report, write_report
+from langqd.evaluate import AgreementReport, agreement, build_report, read_scores, write_report
 from langqd.pipeline._annotate import load_repertoire
 from langqd.pipeline._config import StageConfig
 from langqd.pipeline._deploy import deployment_meta, load_deployment
 from langqd.pipeline._evaluate import read_judgements
 from langqd.pipeline._manifest import Manifest, StageInput, StageRun, find_upstream, read_manifest, require_stage
+from langqd.pipeline._score import scored_deployment
 
 __all__ = ["PIPELINE_REPORT_FORMAT", "ReportStageConfig", "run_report"]
 
@@ -40,7 +41,9 @@ class ReportStageConfig(StageConfig):
     * ``figures``: draw PNG figures (needs matplotlib, the ``plot`` extra; skipped with a note
       in the report when it is missing);
     * ``gallery``: trajectories drawn in each policy's gallery figure (0: none);
-    * ``worst``: worst cases listed in each policy's report.
+    * ``worst``: worst cases listed in each policy's report;
+    * ``agreement_boot``: bootstrap resamples of the judge-versus-human agreement intervals
+      (with human scores; 0: no intervals).
     """
 
     stage: ClassVar[str] = "report"
@@ -49,6 +52,7 @@ class ReportStageConfig(StageConfig):
     figures: bool = Field(True, description="draw PNG figures (needs matplotlib)")
     gallery: int = Field(6, ge=0, description="trajectories in each gallery figure (0: none)")
     worst: int = Field(5, ge=0, description="worst cases listed per policy")
+    agreement_boot: int = Field(1000, ge=0, description="bootstrap resamples of the human agreement intervals")
 
 
 def _has_matplotlib() -> bool:
@@ -112,13 +116,23 @@ def _training_curve(metrics: Path) -> tuple[list[int], list[float], list[int], l
 
 
 def _figures(
-    config: ReportStageConfig, out: Path, evaluations: Sequence[Path], labels: Sequence[str], seed: int
+    config: ReportStageConfig,
+    out: Path,
+    evaluations: Sequence[Path],
+    labels: Sequence[str],
+    seed: int,
+    human: _HumanAgreement | None = None,
 ) -> list[str]:
+    """Draw the report's PNG figures into ``out/figures``; return their file names.
+
+    Every map is in the world frame (that of ``langqd generate --target``: x right, y down,
+    world units); the coverage curve is the quantity of the repertoire summary.
+    """
     import matplotlib.pyplot as plt
 
     from langqd.envs.plots import plot_layout
-    from langqd.evaluate.plots import plot_gallery
-    from langqd.qd.plots import plot_coverage_history, plot_repertoire
+    from langqd.evaluate.plots import plot_agreement, plot_gallery
+    from langqd.qd.plots import plot_repertoire, plot_repertoire_coverage
 
     figures = out / "figures"
     names: list[str] = []
@@ -127,12 +141,11 @@ def _figures(
     if rep_manifest is not None:
         rep = load_repertoire(rep_manifest.directory)
         names.append(_png(plot_repertoire(rep, layout), figures / "repertoire_bds.png"))
-        history = read_json(rep_manifest.output("history"), what="repertoire history")
-        curves = {f"run {r['run']} (seed {r['seed']})": r["fill"] for r in history["runs"] if r["fill"]}
-        if curves:
-            names.append(_png(plot_coverage_history(curves), figures / "archive_fill.png"))
+        if len(rep):
+            names.append(_png(plot_repertoire_coverage(rep, layout), figures / "coverage.png"))
         picks = np.random.default_rng(seed).choice(len(rep), size=min(12, len(rep)), replace=False)
         fig = plot_layout(layout, rep.select(np.sort(picks)).trajectories(), color_by="trajectory")
+        fig.axes[0].set_title(f"{len(picks)} trajectories of the repertoire (one colour each)")
         names.append(_png(fig, figures / "trajectories.png"))
     train_manifest = _upstream(evaluations[0], "train")
     if train_manifest is not None:
@@ -158,7 +171,69 @@ def _figures(
             dep = load_deployment(find_upstream(directory, "deploy"))
             fig = plot_gallery(layout, dep, max_items=config.gallery, ncols=3)
             names.append(_png(fig, figures / f"gallery-{label}.png"))
+    if human is not None and human.reports:
+        fig = plot_agreement(human.reports, title=f"{human.label}: judges against {human.n_items} human-scored cases")
+        names.append(_png(fig, figures / "agreement.png"))
     return names
+
+
+class _HumanAgreement:
+    """Every judge of the scored evaluation against the human scores (mean rating / 10 per case)."""
+
+    def __init__(self, label: str, n_items: int, n_raters: int, reports: dict[str, AgreementReport]) -> None:
+        self.label = label
+        self.n_items = n_items
+        self.n_raters = n_raters
+        self.reports = reports
+
+    def to_json(self, scores_file: str) -> dict[str, Any]:
+        """The ``agreement.json`` content: who was compared, and each judge's metrics with intervals."""
+        return {
+            "policy": self.label,
+            "human_scores": scores_file,
+            "scored_cases": self.n_items,
+            "raters": self.n_raters,
+            "judges": {name: report.to_json() for name, report in self.reports.items()},
+        }
+
+
+#: The agreement table's metrics (AgreementReport names) and their column headings.
+_AGREEMENT_COLUMNS = (
+    ("mse", "MSE"),
+    ("mae", "MAE"),
+    ("kendall_tau_b", "Kendall tau-b"),
+    ("pearson", "Pearson r"),
+    ("spearman", "Spearman rho"),
+)
+
+
+def _human_agreement(
+    config: ReportStageConfig, scores_file: Path, evaluations: Sequence[Path], labels: Sequence[str], seed: int
+) -> _HumanAgreement:
+    """Compare every judge of the evaluation of the scored deployment with the human scores."""
+    scored = scored_deployment(scores_file).resolve()
+    matches = [
+        (directory, label, find_upstream(directory, "deploy"))
+        for directory, label in zip(evaluations, labels, strict=True)
+    ]
+    matches = [m for m in matches if m[2].resolve() == scored]
+    if not matches:
+        raise ConfigError(
+            f"the human scores in {scores_file} rate the deployment {scored}, which none of the evaluations "
+            "given comes from; pass --evaluation of that deployment too"
+        )
+    directory, label, deploy_dir = matches[0]
+    human = read_scores(scores_file)
+    means = human.mean_normalised()
+    case_ids = [c.case_id for c in load_deployment(deploy_dir).cases]
+    human_scores = [means.get(case_id) for case_id in case_ids]
+    if not any(v is not None for v in human_scores):
+        raise ConfigError(f"{scores_file} holds no score of the cases of {deploy_dir}; score some first")
+    reports = {
+        judge: agreement(judgements, human_scores, n_boot=config.agreement_boot, seed=seed)
+        for judge, judgements in read_judgements(directory).items()
+    }
+    return _HumanAgreement(label, sum(v is not None for v in human_scores), len(human.raters), reports)
 
 
 def run_report(
@@ -169,6 +244,7 @@ def run_report(
     seed: int = 0,
     resume: bool = False,
     progress: bool = True,
+    human_scores: str | os.PathLike[str] | None = None,
 ) -> Path:
     """Write the report of one or several ``evaluate`` stage directories into ``out``; return ``out``.
 
@@ -178,7 +254,14 @@ def run_report(
     ``report.json`` (format :data:`PIPELINE_REPORT_FORMAT`: the pipeline's stages, one row per
     policy) and ``figures/`` (repertoire BDs, archive fill, sample trajectories, training
     curve, a gallery per policy). Without matplotlib the figures are skipped and the report
-    says so. ``seed`` picks the sample trajectories.
+    says so. ``seed`` picks the sample trajectories (and seeds the agreement bootstrap).
+
+    ``human_scores`` is the ``scores.jsonl`` of a ``langqd score`` directory (see
+    :func:`~langqd.pipeline.open_scoring`; recorded in the manifest's inputs as
+    ``human_scores``): every judge of the evaluation of the scored deployment is compared with
+    the human scores (the mean rating / 10 of each case), giving ``agreement.json``, a table of
+    MSE, MAE, Kendall tau-b, Pearson r and Spearman rho with bootstrap intervals in the report,
+    and ``figures/agreement.png``.
     """
     dirs = [Path(d) for d in evaluations]
     if not dirs:
@@ -189,6 +272,10 @@ def run_report(
         f"evaluation-{i}" if i else "evaluation": StageInput(d, ("judgements.jsonl", "report.json"))
         for i, d in enumerate(dirs)
     }
+    scores_file = None if human_scores is None else Path(human_scores)
+    if scores_file is not None:
+        scored_deployment(scores_file)  # a scores file of a `langqd score` directory, before any work
+        inputs["human_scores"] = StageInput(scores_file.parent, (scores_file.name,))
     stage = StageRun.prepare("report", config, out=out, seed=seed, resume=resume, inputs=inputs)
     if stage.done:
         return stage.out
@@ -229,7 +316,11 @@ def run_report(
         for stage_name in ("repertoire", "annotate", "describe", "train")
         if (manifest := _upstream(dirs[0], stage_name)) is not None
     }
-    figures = _figures(config, folder, dirs, labels, seed) if draw else []
+    human = None if scores_file is None else _human_agreement(config, scores_file, dirs, labels, seed)
+    scores_rel = "" if scores_file is None else os.path.relpath(scores_file.resolve(), folder.resolve())
+    if human is not None:
+        atomic_write_json(folder / "agreement.json", human.to_json(scores_rel))
+    figures = _figures(config, folder, dirs, labels, seed, human) if draw else []
     data = {
         "format": PIPELINE_REPORT_FORMAT,
         "version": _VERSION,
@@ -238,16 +329,22 @@ def run_report(
         "policies": policies,
         "figures": [f"figures/{f}" for f in figures],
         "notes": notes,
+        "human_agreement": None if human is None else human.to_json(scores_rel),
     }
     atomic_write_json(folder / "report.json", data)
     atomic_write_text(folder / "report.md", _markdown(config, data))
-    summary = {
+    summary: dict[str, Any] = {
         "policies": [p["label"] for p in policies],
         "median_best_bd_error": {p["label"]: p["bd"]["median_best"] for p in policies},
         "figures": len(figures),
         "notes": notes,
     }
-    stage.complete({"report": "report.json", "markdown": "report.md", "figures": "figures"}, summary)
+    outputs = {"report": "report.json", "markdown": "report.md", "figures": "figures"}
+    if human is not None:
+        summary["human_scored_cases"] = human.n_items
+        summary["kendall_tau_b"] = {j: r.kendall_tau_b.value for j, r in human.reports.items()}
+        outputs["agreement"] = "agreement.json"
+    stage.complete(outputs, summary)
     return folder
 
 
@@ -308,6 +405,8 @@ def _markdown(config: ReportStageConfig, data: dict[str, Any]) -> str:
             f"- *{e['style']}* (trajectory {e['trajectory_index']}): {e['text']}" for e in pipe["describe"]["examples"]
         ]
         lines.append("")
+    if data.get("human_agreement"):
+        lines += _agreement_markdown(data["human_agreement"])
     if data["figures"]:
         lines += ["## Figures", ""]
         lines += [f"![{Path(f).stem}]({f})" for f in data["figures"]]
@@ -315,3 +414,31 @@ def _markdown(config: ReportStageConfig, data: dict[str, Any]) -> str:
     for note in data["notes"]:
         lines += [f"> {note}", ""]
     return "\n".join(lines)
+
+
+def _agreement_markdown(human: dict[str, Any]) -> list[str]:
+    """The report's section on the judges against the human scores: one row per judge, value [CI] per metric."""
+    judges = human["judges"]
+    level = next((f"{j['confidence']:.0%}" for j in judges.values()), "95%")
+    lines = [
+        "## Agreement with human scores",
+        "",
+        f"Policy {human['policy']}: {human['scored_cases']} cases scored by {human['raters']} rater(s) "
+        f"(`{human['human_scores']}`; human score = mean rating / 10). Values with {level} bootstrap intervals.",
+        "",
+        "| judge | pairs | " + " | ".join(name for _, name in _AGREEMENT_COLUMNS) + " |",
+        "|---" * (2 + len(_AGREEMENT_COLUMNS)) + "|",
+    ]
+    for judge, report in judges.items():
+        cells = []
+        for key, _ in _AGREEMENT_COLUMNS:
+            est = report[key]
+            if est["value"] is None:
+                cells.append("n/a")
+            elif est["ci_low"] is None or est["ci_high"] is None:
+                cells.append(f"{est['value']:.3f}")
+            else:
+                cells.append(f"{est['value']:.3f} [{est['ci_low']:.3f}, {est['ci_high']:.3f}]")
+        lines.append(f"| {judge} | {report['n']} | " + " | ".join(cells) + " |")
+    lines.append("")
+    return lines

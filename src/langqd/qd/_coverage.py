@@ -4,6 +4,10 @@ The BD space (the layout's ``bd_bounds``, world frame) is cut into a grid of cel
 counts as *reachable* when any pixel of :func:`langqd.envs.reachable_mask` inside it is (the
 robot's centre can get there from the start), and as *covered* when at least one BD falls in
 it. Dividing by the reachable cells, not all cells, makes 1.0 attainable in any maze.
+
+:func:`coverage_history` gives the same quantity generation by generation (the elites of a
+repertoire found by each generation), so a coverage curve ends at :func:`coverage` of the
+whole repertoire: the number the repertoire stage's summary reports.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ from langqd._core._types import BoolArray, FloatArray, IntArray
 from langqd.envs import MazeLayout
 from langqd.errors import ConfigError, InputError
 
-__all__ = ["CoverageGrid", "coverage", "coverage_grid"]
+__all__ = ["CoverageGrid", "CoverageHistory", "coverage", "coverage_grid", "coverage_history"]
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -181,3 +185,67 @@ def coverage(
     return coverage_grid(
         bds_or_repertoire, layout, cells=cells, robot_radius=robot_radius, reachable=reachable
     ).coverage
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class CoverageHistory:
+    """:func:`coverage` of a repertoire's elites found by each generation, merged and per run.
+
+    ``generations`` (G,) are the generation numbers 0 .. the largest in the repertoire's
+    ``generation`` column; ``coverage[g]`` is the coverage of the elites with
+    ``generation <= generations[g]`` (its last value is :func:`coverage` of the whole
+    repertoire); ``runs[r, g]`` the same for the elites of run ``r`` (the ``source`` column of
+    a merged repertoire). ``cells`` is the grid, ``(rows, columns)``.
+    """
+
+    generations: IntArray
+    coverage: FloatArray
+    runs: FloatArray
+    cells: tuple[int, int]
+
+    @property
+    def final(self) -> float:
+        """Coverage of the whole repertoire (the last value)."""
+        return float(self.coverage[-1]) if len(self.coverage) else 0.0
+
+
+def coverage_history(
+    repertoire: Any,
+    layout: MazeLayout,
+    *,
+    cells: int | tuple[int, int] = (20, 20),
+    robot_radius: float = 10.0,
+    reachable: BoolArray | None = None,
+) -> CoverageHistory:
+    """Coverage of the reachable ``cells`` grid by the elites of ``repertoire`` found by each generation.
+
+    ``repertoire`` is a :class:`~langqd.qd.Repertoire` (anything with ``bds``, ``generation``
+    and ``source`` columns). The elites are the repertoire's, kept by the end of the search:
+    for Novelty Search, whose archive only grows, the curve is the archive's coverage over the
+    run; an elite replaced later (MAP-Elites) counts from the generation of its replacement.
+    """
+    bds = _as_bds(repertoire)
+    shape = _cells(cells)
+    generation = np.asarray(repertoire.generation, dtype=np.int64).reshape(-1)
+    source = getattr(repertoire, "source", None)
+    runs_col = np.zeros(len(bds), dtype=np.int64) if source is None else np.asarray(source, dtype=np.int64).reshape(-1)
+    if generation.shape != (len(bds),) or runs_col.shape != (len(bds),):
+        raise InputError("the repertoire's generation and source columns must have one entry per BD")
+    grid = coverage_grid(bds, layout, cells=shape, robot_radius=robot_radius, reachable=reachable)
+    mask = np.asarray(grid.reachable)
+    last = int(generation.max()) if len(bds) else 0
+    gens = np.arange(last + 1, dtype=np.int64)
+    n_runs = int(runs_col.max()) + 1 if len(bds) else 1
+
+    def curve(keep: np.ndarray) -> FloatArray:
+        out = np.zeros(len(gens), dtype=np.float64)
+        for g in gens:
+            chosen = bds[keep & (generation <= g)]
+            if len(chosen):
+                out[g] = coverage_grid(chosen, layout, cells=shape, reachable=mask).coverage
+        return out
+
+    everything = np.ones(len(bds), dtype=bool)
+    merged = curve(everything)
+    per_run = np.stack([curve(runs_col == r) for r in range(n_runs)])
+    return CoverageHistory(gens, merged, per_run, shape)
