@@ -15,6 +15,7 @@ from pydantic import Field, field_serializer, model_validator
 
 from langqd._core._io import atomic_write_json, read_json
 from langqd.envs import MazeConfig, paper_layout
+from langqd.errors import ConfigError
 from langqd.pipeline._config import StageConfig
 from langqd.pipeline._executor import EXECUTOR_FIELDS, ExecutorKind, check_executor, stage_executor
 from langqd.pipeline._manifest import StageRun
@@ -186,6 +187,8 @@ def run_repertoire(
     Evaluates on ``config.executor`` (``"dask"``: the ``scheduler``'s cluster, or a local one of
     ``workers`` processes, started only if there is work left); see :func:`_run_repertoire`.
     """
+    if not isinstance(config, RepertoireStageConfig):  # before reading its executor settings
+        raise ConfigError(f"the repertoire stage needs its own configuration class, got {type(config).__name__}")
     with stage_executor(config.executor, config.scheduler, config.workers) as executor:
         return _run_repertoire(config, out=out, seed=seed, resume=resume, progress=progress, executor=executor)
 
