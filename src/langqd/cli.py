@@ -225,7 +225,10 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from langqd.demo import DemoSettings, run_demo
 
     out = Path(args.out) if args.out else Path("runs") / time.strftime("demo-%Y%m%d-%H%M%S")
-    run_demo(DemoSettings(out=out, seed=args.seed, quick=args.quick, resume=args.resume, quiet=args.quiet))
+    layout = Path(args.layout) if args.layout else None
+    run_demo(
+        DemoSettings(out=out, seed=args.seed, quick=args.quick, resume=args.resume, quiet=args.quiet, layout=layout)
+    )
     return 0
 
 
@@ -241,6 +244,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         rollouts=args.rollouts,
         sampling=args.sampling,
         seed=args.seed,
+        layout=Path(args.layout) if args.layout else None,
     )
     if not args.quiet:
         errors = ", ".join(f"{e:.1%}" for e in result.bd_errors)
@@ -395,6 +399,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _common(demo, out_required=False)
     demo.add_argument("--quick", action="store_true", help="a reduced run that finishes in under two minutes")
+    demo.add_argument(
+        "--layout", metavar="FILE", help="a layout file (langqd layout generate) instead of the paper's maze"
+    )
     demo.set_defaults(func=_cmd_demo)
 
     for command in COMMANDS:
@@ -442,6 +449,11 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--out", required=True, help="directory for generate.png and generate.json")
     gen.add_argument("--model", default="paper-maze", help="a pretrained checkpoint name (default paper-maze)")
     gen.add_argument("--checkpoint", metavar="DIR", help="a checkpoint directory instead (e.g. a train stage's best)")
+    gen.add_argument(
+        "--layout",
+        metavar="FILE",
+        help="the layout file to deploy on (default: the checkpoint's own; another one is refused)",
+    )
     gen.add_argument("--rollouts", type=int, default=5, help="rollouts, the best by BD error is judged (default 5)")
     gen.add_argument("--sampling", choices=("sample", "argmax", "nucleus"), default="sample", help="default sample")
     gen.add_argument("--seed", type=int, default=0, help="random seed (default 0)")

@@ -3,7 +3,8 @@
 It runs every stage of :mod:`langqd.pipeline` into one run directory, each stage in its own
 folder with its ``manifest.json``, on a CPU, without network, key or GPU:
 
-1. ``repertoire/``: Novelty Search on the paper's maze (one run of 1000 generations);
+1. ``repertoire/``: Novelty Search on the paper's maze, or on the layout file of ``--layout``
+   (one run of 1000 generations);
 2. ``annotate/``: the semantic annotation of every trajectory;
 3. ``describe/``: offline descriptions in the three styles (request, instruction, narrative);
 4. ``train/``: the ``cpu`` preset: the steering policy (goal-aware, dead-reckoning, text
@@ -12,7 +13,8 @@ folder with its ``manifest.json``, on a CPU, without network, key or GPU:
    ``deploy-retrieval/``: the retrieval baseline on the same cases, for comparison;
    ``deploy-pretrained/``: the ``paper-maze`` policy shipped in the package (trained for
    issue 8 on three Novelty Search runs, seeds 0 to 2, which include this demo's seed-0
-   run: its cases are not all held out for it), on the same cases;
+   run: its cases are not all held out for it), on the same cases; skipped with a note on
+   another layout than the paper's (the shipped policy knows only the maze it was trained on);
 6. ``evaluate/``, ``evaluate-retrieval/``, ``evaluate-pretrained/``: the event and path judges;
 7. ``report/``: Markdown + JSON report and PNG figures.
 
@@ -83,6 +85,7 @@ class DemoSettings:
     quick: bool = False
     resume: bool = False
     quiet: bool = False
+    layout: Path | None = None  # a layout file (None: the paper's maze)
 
     @property
     def generations(self) -> int:
@@ -121,8 +124,9 @@ class DemoSettings:
             steering = {"hidden": 256, "text_layers": 1}
             cases, rollouts, val_rows, batch = 40, 5, 40, 50
         deploy = {"max_cases": cases, "n_rollouts": rollouts, "batch_size": batch, "num_threads": 1}
-        return {
-            "repertoire": RepertoireStageConfig.cpu(generations=self.generations),
+        env = {} if self.layout is None else {"env": {"layout": str(self.layout)}}
+        configs: dict[str, StageConfig] = {
+            "repertoire": RepertoireStageConfig.cpu(generations=self.generations, **env),
             "annotate": AnnotateStageConfig.cpu(),
             "describe": DescribeStageConfig.cpu(),
             "train": TrainStageConfig.cpu(max_val_rows=val_rows, steering=steering, steering_trainer=trainer),
@@ -134,10 +138,23 @@ class DemoSettings:
             "evaluate-pretrained": EvaluateStageConfig.cpu(),
             "report": ReportStageConfig.cpu(title="langqd demo", gallery=3 if self.quick else 6),
         }
+        if not self.pretrained_applies():
+            del configs["deploy-pretrained"], configs["evaluate-pretrained"]
+        return configs
+
+    def pretrained_applies(self) -> bool:
+        """Whether the shipped ``paper-maze`` policy can be deployed here: the layout is the one it was trained on."""
+        if self.layout is None:
+            return True
+        from langqd.envs import layout_to_json, load_layout
+        from langqd.model import checkpoint_world, pretrained_path
+
+        trained_on, _ = checkpoint_world(pretrained_path("paper-maze"))
+        return trained_on is not None and layout_to_json(trained_on) == layout_to_json(load_layout(self.layout))
 
 
 _WHAT = {
-    "repertoire": "Novelty Search on the paper maze (checkpointed)",
+    "repertoire": "Novelty Search on the maze (checkpointed)",
     "annotate": "objects and tiles near each path, every 40 steps (SPEC section 4)",
     "describe": "offline grammar backend, three styles (resumable log)",
     "train": "the cpu preset (the steering policy) on the training rows",
@@ -184,7 +201,8 @@ def _run_stage(name: str, config: StageConfig, settings: DemoSettings) -> Path:
     if isinstance(config, EvaluateStageConfig):
         return run_evaluate(config, out / name.replace("evaluate", "deploy"), **common)
     assert isinstance(config, ReportStageConfig)
-    return run_report(config, [out / "evaluate", out / "evaluate-retrieval", out / "evaluate-pretrained"], **common)
+    names = ["evaluate", "evaluate-retrieval", "evaluate-pretrained"]
+    return run_report(config, [out / n for n in names if n in settings.configs()], **common)
 
 
 def _judge_median(summary: dict[str, Any], prefix: str) -> float | None:
@@ -205,10 +223,17 @@ def run_demo(settings: DemoSettings) -> dict[str, Any]:
     """Run every stage into ``settings.out``; return the summary (also written to ``summary.json``)."""
     configs = settings.configs()
     demo_config = _DemoConfig(quick=settings.quick, stages={k: c.to_json() for k, c in configs.items()})
+    if settings.layout is not None:  # a bad layout file: one clear error before anything is written
+        from langqd.envs import load_layout
+
+        load_layout(settings.layout)
     run = StageRun.prepare("demo", demo_config, out=settings.out, seed=settings.seed, resume=settings.resume)
     if not run.done:
         run.start()
     _say(settings, f"langqd demo -> {settings.out}" + (" (quick)" if settings.quick else ""))
+    if "deploy-pretrained" not in configs:
+        note = "the shipped paper-maze policy knows only the paper maze"
+        _say(settings, f"(deploy-pretrained and evaluate-pretrained skipped on {settings.layout}: {note})")
     started = time.perf_counter()
     for k, (name, config) in enumerate(configs.items(), start=1):
         folder = settings.out / name
@@ -238,6 +263,8 @@ def _summary(settings: DemoSettings) -> dict[str, Any]:
         ("retrieval", "evaluate-retrieval"),
         ("pretrained", "evaluate-pretrained"),
     ):
+        if name not in m:  # skipped: another layout than the pretrained policy's
+            continue
         s = m[name].summary
         policies[label] = {
             "cases": s["cases"],
@@ -255,6 +282,7 @@ def _summary(settings: DemoSettings) -> dict[str, Any]:
         "generations": rep["generations"],
         "elites": rep["elites"],
         "coverage": rep["coverage"],
+        "layout": rep.get("layout", "paper-maze"),
         "descriptions": desc["descriptions"],
         "descriptions_valid": desc["valid"],
         "styles": desc["styles"],
@@ -279,7 +307,10 @@ def _report_figures(path: Path) -> list[str]:
 
 
 def _print_table(summary: dict[str, Any], seconds: float) -> None:
-    t, r, p = (summary["policies"][k] for k in ("trained", "retrieval", "pretrained"))
+    na = dict.fromkeys(("median_best_bd_error", "mean_all_bd_error", "success_one"))
+    na.update(median_event_score=None, median_path_score=None)
+    t, r = summary["policies"]["trained"], summary["policies"]["retrieval"]
+    p = summary["policies"].get("pretrained", na)  # skipped on another layout: n/a
     if summary["model"] == "steering":
         selection = f"best closed-loop val error {_fmt(summary['best_val_error'], True)}"
     else:

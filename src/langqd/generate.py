@@ -1,7 +1,9 @@
 """``langqd generate``: roll out a trained policy for one prompt and one target, save the figure.
 
 The pretrained ``paper-maze`` policy (or any checkpoint directory) is conditioned on the
-prompt and the world-frame target, rolled out ``rollouts`` times in the paper's maze, and
+prompt and the world-frame target, rolled out ``rollouts`` times in the maze the checkpoint
+was trained on (its recorded layout and robot settings; a checkpoint that records none is the
+paper's maze), and
 every rollout is drawn with the target and its BD error; the best rollout (smallest BD
 error, the paper's protocol) is scored by the deterministic event judge.
 """
@@ -16,7 +18,8 @@ from typing import Any
 import numpy as np
 
 from langqd._core._io import atomic_write_json
-from langqd.errors import InputError
+from langqd.envs import MazeLayout, layout_to_json, load_layout
+from langqd.errors import ConfigError, InputError
 
 __all__ = ["GenerateResult", "generate"]
 
@@ -33,6 +36,7 @@ class GenerateResult:
     event_score: float
     figure: Path | None
     summary: Path
+    layout: str = "paper-maze"  # the name of the layout of the rollouts
 
     def to_json_dict(self) -> dict[str, Any]:
         """The record as JSON-ready values (paths as strings)."""
@@ -44,6 +48,7 @@ class GenerateResult:
             "final_position": list(self.final_position),
             "event_score": self.event_score,
             "figure": None if self.figure is None else str(self.figure),
+            "layout": self.layout,
         }
 
 
@@ -58,17 +63,21 @@ def generate(
     sampling: str = "sample",
     seed: int = 0,
     figure: bool = True,
+    layout: MazeLayout | str | os.PathLike[str] | None = None,
 ) -> GenerateResult:
     """Roll out a policy for ``prompt`` towards ``target`` (world frame); write ``out/generate.{png,json}``.
 
     ``checkpoint``: a checkpoint directory of :func:`~langqd.model.save_checkpoint` (e.g. a
     training run's ``best``); None uses the shipped ``pretrained`` one. ``figure=False`` (or
-    no matplotlib) writes only the JSON summary.
+    no matplotlib) writes only the JSON summary. ``layout`` (a :class:`~langqd.envs.MazeLayout`
+    or a layout file's path; None: the checkpoint's) must be the layout the checkpoint was
+    trained on: another one is refused with a :class:`~langqd.errors.ConfigError` (a
+    checkpoint that records no layout is the paper's maze; one that records only a layout's
+    name takes a ``layout`` of that name).
     """
     from langqd.annotate import Annotator
-    from langqd.envs import paper_layout
     from langqd.evaluate import EvalCase, EventJudge, deploy
-    from langqd.model import load_policy, pretrained_path
+    from langqd.model import checkpoint_world, load_policy, pretrained_path
 
     if not isinstance(prompt, str) or not prompt.strip():
         raise InputError(f"the prompt must be a non-empty string, got {prompt!r}")
@@ -78,12 +87,13 @@ def generate(
     if isinstance(rollouts, bool) or not isinstance(rollouts, int) or rollouts < 1:
         raise InputError(f"rollouts must be a positive int, got {rollouts!r}")
     directory = checkpoint if checkpoint is not None else pretrained_path(pretrained)
-    policy = load_policy(directory, sampling=sampling, seed=seed, overflow="truncate")
-    layout = paper_layout()
+    recorded, maze = checkpoint_world(directory)
+    maze_layout = _deploy_layout(directory, recorded, layout)
+    policy = load_policy(directory, sampling=sampling, seed=seed, overflow="truncate", layout=maze_layout)
     case = EvalCase(prompt, xy, case_id="prompt")
-    deployment = deploy(policy, [case], n_rollouts=rollouts, seed=seed, layout=layout, progress=False)
+    deployment = deploy(policy, [case], n_rollouts=rollouts, seed=seed, layout=maze_layout, config=maze, progress=False)
     best = deployment.best()[0]
-    judgement = EventJudge(layout).judge(prompt, Annotator(layout=layout).annotate(best.trajectory))
+    judgement = EventJudge(maze_layout).judge(prompt, Annotator(layout=maze_layout).annotate(best.trajectory))
     directory = Path(out)
     directory.mkdir(parents=True, exist_ok=True)
     png: Path | None = None
@@ -96,7 +106,7 @@ def generate(
         except ImportError:
             png = None
         else:
-            fig = plot_gallery(layout, list(deployment.rollouts[0]), ncols=min(rollouts, 5), max_items=None)
+            fig = plot_gallery(maze_layout, list(deployment.rollouts[0]), ncols=min(rollouts, 5), max_items=None)
             fig.suptitle(f"best rollout {int(deployment.best_index[0]) + 1}: event-judge score {judgement.score:.2f}")
             png = save_png(fig, directory / "generate.png", dpi=110, tight=False)
     final = best.trajectory.positions[-1]
@@ -109,6 +119,29 @@ def generate(
         event_score=float(judgement.score),
         figure=png,
         summary=directory / "generate.json",
+        layout=maze_layout.name,
     )
     atomic_write_json(result.summary, result.to_json_dict())
     return result
+
+
+def _deploy_layout(
+    checkpoint: str | os.PathLike[str], recorded: MazeLayout | None, given: MazeLayout | str | os.PathLike[str] | None
+) -> MazeLayout:
+    """The layout to deploy ``checkpoint`` on: its recorded one, or ``given`` when it is the same (else refused)."""
+    wanted = given if isinstance(given, MazeLayout) or given is None else load_layout(given)
+    where = "" if given is None or isinstance(given, MazeLayout) else f" (--layout {given})"
+    if recorded is None:  # a checkpoint that records only the name of its layout
+        if wanted is None:
+            raise ConfigError(
+                f"the checkpoint {checkpoint} records only the name of its layout; pass that layout file with --layout"
+            )
+        return wanted
+    if wanted is not None and layout_to_json(wanted) != layout_to_json(recorded):
+        raise ConfigError(
+            f"the checkpoint {checkpoint} was trained on layout {recorded.name!r} ({len(recorded.objects)} objects), "
+            f"but the layout given{where} is {wanted.name!r} ({len(wanted.objects)} objects) and differs from it: a "
+            "policy only knows the maze it was trained on; leave --layout out to deploy it on its own layout, or "
+            "train one on this layout"
+        )
+    return recorded

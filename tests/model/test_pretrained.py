@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from langqd.envs import BatchSimulator, paper_layout, rollout
+from langqd.envs import BatchSimulator, layout_to_json, paper_layout, rollout
 from langqd.errors import ConfigError
 from langqd.evaluate import EvalCase, deploy
 from langqd.model import (
@@ -32,7 +32,7 @@ def test_paper_maze_is_the_steering_policy_of_the_paper_maze() -> None:
     assert isinstance(loaded, LoadedSteering)
     model, tokenizer, meta = loaded
     assert not model.training and model.config.vocab_size == tokenizer.vocab_size_
-    assert meta.layout == paper_layout().name
+    assert meta.layout_name == paper_layout().name and layout_to_json(meta.layout) == layout_to_json(paper_layout())
     assert "steps" in meta.extra.get("training", {}), "the checkpoint should say how it was trained"
     assert isinstance(pretrained_policy("paper-maze"), SteeringPolicy)
 

@@ -11,7 +11,17 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from langqd.envs import BatchSimulator, MazeConfig, Perturbation, dead_reckon, generate_maze, rollout
+from langqd.envs import (
+    BatchSimulator,
+    MazeConfig,
+    MazeLayout,
+    Perturbation,
+    dead_reckon,
+    generate_maze,
+    layout_to_json,
+    paper_layout,
+    rollout,
+)
 from langqd.errors import ConfigError, FormatError, InputError
 from langqd.model import (
     ActionGrid,
@@ -307,7 +317,7 @@ def test_checkpoint_round_trip_and_dispatch(tokenizer: TextTokenizer, tmp_path: 
     assert checkpoint_kind(tmp_path / "ck") == "steering"
     loaded_model, loaded_tok, meta = load_steering_checkpoint(tmp_path / "ck")
     assert loaded_tok.encode(PROMPTS[2]).tolist() == tokenizer.encode(PROMPTS[2]).tolist()
-    assert meta.layout == "paper-maze" and meta.model_config == model.config
+    assert meta.layout_name == "paper-maze" and meta.layout == paper_layout() and meta.model_config == model.config
     for a, b in zip(model.state_dict().values(), loaded_model.state_dict().values(), strict=True):
         assert torch.equal(a, b)
     policy = load_policy(tmp_path / "ck", seed=2)
@@ -347,6 +357,17 @@ def test_a_checkpoint_refuses_another_layout(tokenizer: TextTokenizer, tmp_path:
     with pytest.raises(ConfigError, match="pass that layout"):
         load_policy(tmp_path / "ck2")
     assert load_policy(tmp_path / "ck2", layout=other).layout is other
+
+
+def test_a_checkpoint_compares_whole_layouts(tokenizer: TextTokenizer, tmp_path: Path) -> None:
+    """A layout of the same name with other walls is refused; without layout= the recorded one is used."""
+    model = SteeringModel(small_config(tokenizer))
+    other = generate_maze(seed=1)
+    save_steering_checkpoint(tmp_path / "ck", model, tokenizer, layout=other, maze=MazeConfig().model_dump())
+    assert layout_to_json(load_policy(tmp_path / "ck").layout) == layout_to_json(other)
+    twin = MazeLayout(other.name, generate_maze(seed=2).walls, other.start, other.tiles, other.objects)
+    with pytest.raises(ConfigError, match="differs from it \\(walls"):
+        load_policy(tmp_path / "ck", layout=twin)
 
 
 def test_a_corrupted_steering_checkpoint_is_refused(tokenizer: TextTokenizer, tmp_path: Path) -> None:

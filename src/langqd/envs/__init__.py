@@ -19,7 +19,7 @@ from langqd.envs._checks import check_semantic_env, check_semantic_layout
 from langqd.envs._config import MazeConfig, Perturbation
 from langqd.envs._generator import generate_maze, reachable_mask
 from langqd.envs._geometry import RayCaster, ray_box_distance, wrap_angle
-from langqd.envs._layout import MazeLayout, Pose, SemanticObject, TileGrid, paper_layout
+from langqd.envs._layout import MazeLayout, Pose, SemanticObject, TileGrid, layout_or_paper, paper_layout
 from langqd.envs._layout_file import LAYOUT_FORMAT, layout_from_json, layout_to_json, load_layout, save_layout
 from langqd.envs._maze_env import SemanticMazeEnv
 from langqd.envs._odometry import Odometry, dead_reckon, odometry_drift
@@ -55,6 +55,7 @@ __all__ = [
     "dead_reckon",
     "generate_maze",
     "layout_from_json",
+    "layout_or_paper",
     "layout_to_json",
     "load_layout",
     "odometry_drift",

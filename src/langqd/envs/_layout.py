@@ -15,6 +15,7 @@ import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 
@@ -29,6 +30,7 @@ __all__ = [
     "Pose",
     "SemanticObject",
     "TileGrid",
+    "layout_or_paper",
     "paper_layout",
 ]
 
@@ -321,6 +323,9 @@ PAPER_OBJECTS: tuple[SemanticObject, ...] = (
 )
 
 
+_L = TypeVar("_L")
+
+
 @functools.cache
 def paper_layout() -> MazeLayout:
     """The paper's semantic maze: maze_19_2 as rectangles, 3 x 3 tiles and twelve objects.
@@ -335,3 +340,15 @@ def paper_layout() -> MazeLayout:
         tiles=TileGrid(PAPER_TILE_COLORS, bounds=(10.0, 10.0, 190.0, 190.0)),
         objects=PAPER_OBJECTS,
     )
+
+
+def layout_or_paper(layout: _L | None) -> _L | MazeLayout:
+    """``layout``, or the paper's maze (:func:`paper_layout`) when it is None.
+
+    The one place where a library default of ``layout=None`` becomes the paper's maze: classes
+    and functions outside :mod:`langqd.envs` that accept ``layout=None`` call this, never
+    :func:`paper_layout` itself (``tests/test_architecture.py`` checks it), so a search for this
+    name lists every such default. The pipeline's stages never rely on it: they read the layout
+    their repertoire stage recorded.
+    """
+    return layout if layout is not None else paper_layout()

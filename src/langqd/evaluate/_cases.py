@@ -22,7 +22,7 @@ import numpy as np
 
 from langqd._core._io import atomic_write_text
 from langqd._core._types import FloatArray, IntArray
-from langqd.envs import SemanticLayout, Trajectory, paper_layout
+from langqd.envs import SemanticLayout, Trajectory, layout_or_paper
 from langqd.errors import FormatError, InputError
 from langqd.qd import Repertoire
 
@@ -254,7 +254,7 @@ def load_cases(path: str | os.PathLike[str], *, layout: SemanticLayout | None = 
         lines = source.read_text(encoding="utf-8").splitlines()
     except UnicodeDecodeError as err:
         raise FormatError(f"{source} is not UTF-8 text: {err}") from err
-    maze = layout if layout is not None else paper_layout()
+    maze = layout_or_paper(layout)
     cases: list[EvalCase] = []
     seen: dict[str, int] = {}
     for number, line in enumerate(lines, start=1):

@@ -24,7 +24,7 @@ from scipy.spatial import cKDTree
 from langqd._core._progress import ProgressBar
 from langqd._core._rng import as_generator
 from langqd._core._types import Float64Array, FloatArray, IntArray
-from langqd.envs import BatchSimulator, MazeConfig, MazeLayout, Policy, Rollouts, Trajectory, paper_layout, rollout
+from langqd.envs import BatchSimulator, MazeConfig, MazeLayout, Policy, Rollouts, Trajectory, layout_or_paper, rollout
 from langqd.errors import ConfigError, InputError
 from langqd.evaluate._bd_error import bd_error
 from langqd.evaluate._cases import EvalCase, check_cases_in_world, check_unique_ids
@@ -331,7 +331,7 @@ def deploy(
         raise InputError("cases must be a non-empty sequence of EvalCase (see load_cases / cases_from_split)")
     check_unique_ids(items)
     reps = _check_count(n_rollouts, "n_rollouts")
-    maze = layout if layout is not None else paper_layout()
+    maze = layout_or_paper(layout)
     settings = config if config is not None else MazeConfig()
     check_cases_in_world(items, maze)
     total = len(items) * reps

@@ -32,7 +32,8 @@ from safetensors.torch import save as st_save
 
 from langqd import __version__
 from langqd._core._io import atomic_write_bytes, atomic_write_json, check_header, read_json
-from langqd.errors import ConfigError, FormatError
+from langqd.envs import MazeConfig, MazeLayout, layout_from_json, layout_or_paper, layout_to_json
+from langqd.errors import ConfigError, FormatError, LangQDError
 from langqd.model._action_codec import KMeansActionCodec
 from langqd.model._dataset import Normalisation
 from langqd.model._steering import SteeringConfig, SteeringModel
@@ -47,6 +48,7 @@ __all__ = [
     "LoadedSteering",
     "SteeringMeta",
     "checkpoint_kind",
+    "checkpoint_world",
     "load_checkpoint",
     "load_steering_checkpoint",
     "load_tensors",
@@ -73,6 +75,8 @@ class CheckpointMeta:
 
     ``normalisation`` is the input scaling the model was trained with (pass it to
     :class:`~langqd.model.TransformerPolicy`); None when the checkpoint was saved without one.
+    ``layout`` is the maze it was trained on (a checkpoint saved without one: the paper's) and
+    ``maze`` its :class:`~langqd.envs.MazeConfig` as JSON (empty when not recorded).
     """
 
     path: Path
@@ -81,9 +85,12 @@ class CheckpointMeta:
     model_config: TransformerConfig
     normalisation: Normalisation | None = None
     extra: Mapping[str, Any] = field(default_factory=dict)
+    layout: MazeLayout = field(default_factory=lambda: layout_or_paper(None))
+    maze: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "extra", MappingProxyType(dict(self.extra)))
+        object.__setattr__(self, "maze", MappingProxyType(dict(self.maze)))
 
 
 class LoadedCheckpoint(NamedTuple):
@@ -143,12 +150,16 @@ def save_checkpoint(
     *,
     extra: Mapping[str, Any] | None = None,
     normalisation: Normalisation | None = None,
+    layout: MazeLayout | None = None,
+    maze: MazeConfig | None = None,
 ) -> Path:
     """Write a loadable checkpoint of ``model`` with its tokenizer and codec into ``directory``.
 
     ``extra`` is any JSON-serialisable mapping (stored verbatim in ``checkpoint.json``);
     ``normalisation`` the input scaling of the training data (``dataset.normalisation``), which
-    the policy must repeat.
+    the policy must repeat; ``layout`` and ``maze`` the maze of the training data, recorded
+    whole (:func:`~langqd.envs.layout_to_json`; None: not recorded, read back as the paper's
+    maze) so that ``langqd generate`` deploys the model where it was trained.
     Returns the directory. Existing files of an earlier checkpoint in the same directory are
     replaced file by file; ``checkpoint.json`` is replaced last.
     """
@@ -169,6 +180,8 @@ def save_checkpoint(
         "model_class": type(model).__name__,
         "model_config": model.config.model_dump(mode="json"),
         "normalisation": None if normalisation is None else normalisation.to_json(),
+        "layout": None if layout is None else layout_to_json(layout),
+        "maze": None if maze is None else maze.model_dump(mode="json"),
         "files": {
             "weights": {"name": WEIGHTS, "sha256": weights_sha},
             "tokenizer": {"name": TOKENIZER, "sha256": _sha256((out / TOKENIZER).read_bytes())},
@@ -304,16 +317,52 @@ def load_checkpoint(directory: str | os.PathLike[str], *, config: TransformerCon
         model_config=stored,
         normalisation=norm,
         extra=extra if isinstance(extra, dict) else {},
+        layout=layout_or_paper(_recorded_layout(manifest, source)),
+        maze=manifest["maze"] if isinstance(manifest.get("maze"), dict) else {},
     )
     return LoadedCheckpoint(model, tokenizer, codec, meta)
+
+
+def _recorded_layout(manifest: Mapping[str, Any], source: Path) -> MazeLayout | None:
+    """The layout ``checkpoint.json`` records: the whole layout, or the paper's for none or the paper's name.
+
+    None when only another layout's name is recorded (a steering checkpoint saved with
+    ``layout="name"``): the caller must then be given that layout.
+    """
+    raw = manifest.get("layout")
+    if raw is None or raw == layout_or_paper(None).name:
+        return layout_or_paper(None)
+    if isinstance(raw, str):
+        return None
+    try:
+        return layout_from_json(raw, source=f"{source / MANIFEST} layout")
+    except LangQDError as exc:
+        raise FormatError(f"{source / MANIFEST} records a layout this langqd cannot read: {exc}") from None
+
+
+def checkpoint_world(directory: str | os.PathLike[str]) -> tuple[MazeLayout | None, MazeConfig | None]:
+    """``(layout, maze)`` a checkpoint was trained on, without loading its weights.
+
+    ``layout``: the recorded layout (the paper's for a checkpoint that records none or the
+    paper's name; None when it records only another layout's name); ``maze``: the recorded
+    :class:`~langqd.envs.MazeConfig` (None when not recorded).
+    """
+    source = Path(directory)
+    manifest = read_manifest(source)
+    raw = manifest.get("maze")
+    try:
+        maze = MazeConfig.model_validate(raw) if isinstance(raw, dict) and raw else None
+    except ValueError as exc:
+        raise FormatError(f"{source / MANIFEST} records maze settings this langqd cannot read: {exc}") from None
+    return _recorded_layout(manifest, source), maze
 
 
 # -- the steering model's checkpoints ---------------------------------------------------------------
 class LoadedSteering(NamedTuple):
     """The result of :func:`load_steering_checkpoint`; unpacks as ``model, tokenizer, meta``.
 
-    ``meta.extra["maze"]`` holds the :class:`~langqd.envs.MazeConfig` and ``meta.extra["layout"]``
-    the layout name the model was trained on (see :func:`save_steering_checkpoint`).
+    ``meta.maze`` holds the :class:`~langqd.envs.MazeConfig` (as JSON) and ``meta.layout`` the
+    layout the model was trained on (see :func:`save_steering_checkpoint`).
     """
 
     model: SteeringModel
@@ -323,13 +372,19 @@ class LoadedSteering(NamedTuple):
 
 @dataclass(frozen=True, slots=True)
 class SteeringMeta:
-    """What a steering checkpoint's ``checkpoint.json`` says besides its files."""
+    """What a steering checkpoint's ``checkpoint.json`` says besides its files.
+
+    ``layout`` is the maze the model was trained on (the paper's for a checkpoint that records
+    none); None when the checkpoint records only the name ``layout_name`` of another layout
+    (saved with ``layout="name"``: deploying it needs that layout).
+    """
 
     path: Path
     version: int
     langqd_version: str
     model_config: SteeringConfig
-    layout: str
+    layout_name: str
+    layout: MazeLayout | None
     maze: Mapping[str, Any]
     extra: Mapping[str, Any] = field(default_factory=dict)
 
@@ -343,14 +398,15 @@ def save_steering_checkpoint(
     model: SteeringModel,
     tokenizer: TextTokenizer,
     *,
-    layout: str,
+    layout: MazeLayout | str,
     maze: Mapping[str, Any],
     extra: Mapping[str, Any] | None = None,
     weights_dtype: str = "float32",
 ) -> Path:
     """Write a loadable checkpoint of a :class:`~langqd.model.SteeringModel` and its tokenizer.
 
-    ``layout`` is the name of the layout it was trained on and ``maze`` the
+    ``layout`` is the layout it was trained on, recorded whole (a name alone is accepted for
+    the paper's maze, ``"paper-maze"``, or for a layout the deployer will pass), ``maze`` the
     :class:`~langqd.envs.MazeConfig` as JSON (``config.model_dump(mode="json")``): the policy's
     odometry needs both, and a deployment on another maze is refused. Same file layout and
     atomicity as :func:`save_checkpoint`, without the codec. ``weights_dtype="bfloat16"`` stores
@@ -379,7 +435,7 @@ def save_steering_checkpoint(
         "model_class": STEERING_CLASS,
         "weights_dtype": weights_dtype,
         "model_config": model.config.model_dump(mode="json"),
-        "layout": str(layout),
+        "layout": layout_to_json(layout) if isinstance(layout, MazeLayout) else str(layout),
         "maze": dict(maze),
         "files": {
             "weights": {"name": WEIGHTS, "sha256": weights_sha},
@@ -425,8 +481,16 @@ def load_steering_checkpoint(directory: str | os.PathLike[str]) -> LoadedSteerin
         version=int(manifest["version"]),
         langqd_version=str(manifest.get("langqd_version", "unknown")),
         model_config=config,
-        layout=str(manifest.get("layout", "paper-maze")),
+        layout_name=_layout_name(manifest.get("layout")),
+        layout=_recorded_layout(manifest, source),
         maze=maze if isinstance(maze, dict) else {},
         extra=extra if isinstance(extra, dict) else {},
     )
     return LoadedSteering(model, TextTokenizer.load(tokenizer_path), meta)
+
+
+def _layout_name(raw: Any) -> str:
+    """The layout name a ``checkpoint.json`` records (whole layout or name; none: the paper's)."""
+    if isinstance(raw, Mapping) and isinstance(raw.get("name"), str):
+        return str(raw["name"])
+    return str(raw) if isinstance(raw, str) else layout_or_paper(None).name

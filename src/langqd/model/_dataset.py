@@ -29,7 +29,7 @@ import torch
 from torch.utils.data import Dataset
 
 from langqd._core._rng import as_generator
-from langqd.envs import MazeConfig, MazeLayout, paper_layout
+from langqd.envs import MazeConfig, MazeLayout, layout_or_paper
 from langqd.errors import ConfigError, InputError
 from langqd.llm import Description
 from langqd.model._action_codec import KMeansActionCodec
@@ -89,7 +89,7 @@ class Normalisation:
     def from_env(cls, layout: MazeLayout | None = None, config: MazeConfig | None = None) -> Normalisation:
         """The normalisation of a maze: lasers / ``config.laser_range``, bumpers / 1, BDs / ``layout.bd_bounds``."""
         config = config if config is not None else MazeConfig()
-        layout = layout if layout is not None else paper_layout()
+        layout = layout_or_paper(layout)
         low, high = layout.bd_bounds
         scale = (float(config.laser_range),) * config.n_lasers + (1.0, 1.0)
         return cls(scale, (float(low[0]), float(low[1])), (float(high[0]), float(high[1])))

@@ -19,7 +19,7 @@ import numpy.typing as npt
 import torch
 
 from langqd._core._types import FloatArray
-from langqd.envs import MazeConfig, MazeLayout, Odometry, paper_layout
+from langqd.envs import MazeConfig, MazeLayout, Odometry, layout_or_paper, layout_to_json
 from langqd.errors import ConfigError, InputError
 from langqd.model._policy import Overflow, encode_prompts
 from langqd.model._steering import PromptMemory, SteeringModel, goal_features
@@ -29,6 +29,12 @@ if TYPE_CHECKING:
     from langqd.model._checkpoint import LoadedSteering
 
 __all__ = ["SteeringConditioned", "SteeringPolicy"]
+
+
+def _layout_difference(a: MazeLayout, b: MazeLayout) -> str:
+    """Which parts of two layouts differ (``"name, objects"``), for messages."""
+    ja, jb = layout_to_json(a), layout_to_json(b)
+    return ", ".join(k for k in ja if ja[k] != jb.get(k)) or "nothing"
 
 
 class SteeringPolicy:
@@ -79,7 +85,7 @@ class SteeringPolicy:
             raise ConfigError(f"overflow must be 'error' or 'truncate', got {overflow!r}")
         if not tokenizer.fitted or tokenizer.vocab_size_ > cfg.vocab_size:
             raise ConfigError("pass the fitted tokenizer the model was trained with (its vocabulary is too large)")
-        self.layout = layout if layout is not None else paper_layout()
+        self.layout = layout_or_paper(layout)
         self.maze = maze if maze is not None else MazeConfig(episode_steps=cfg.horizon)
         if self.maze.obs_dim != cfg.obs_dim:
             raise ConfigError(
@@ -123,22 +129,27 @@ class SteeringPolicy:
     def from_checkpoint(cls, checkpoint: LoadedSteering, **options: Any) -> SteeringPolicy:
         """The policy of :func:`~langqd.model.load_steering_checkpoint`'s result, on the maze it was trained for.
 
-        ``options`` go to the constructor. ``layout`` defaults to the checkpoint's when that is
-        the paper's maze (other layouts must be passed); a layout of another name is refused,
-        since the odometry would predict the wrong walls. ``maze`` defaults to the checkpoint's.
+        ``options`` go to the constructor. ``layout`` defaults to the checkpoint's (the whole
+        layout it records; the paper's for a checkpoint that records none); a ``layout`` that
+        differs from it in anything (walls, start, tiles, objects, name) is refused, since the
+        odometry would predict the wrong walls. A checkpoint that records only another layout's
+        name needs ``layout=`` of that name. ``maze`` defaults to the checkpoint's.
         """
         model, tokenizer, meta = checkpoint
         layout = options.get("layout")
-        if layout is None:
-            paper = paper_layout()
-            if meta.layout != paper.name:
+        if meta.layout is None:  # only a name is recorded
+            if layout is None or layout.name != meta.layout_name:
+                given = "no layout" if layout is None else f"layout {layout.name!r}"
                 raise ConfigError(
-                    f"the checkpoint {meta.path} was trained on layout {meta.layout!r}; pass that layout as layout="
+                    f"the checkpoint {meta.path} records only the name of the layout it was trained on "
+                    f"({meta.layout_name!r}), and {given} was given; pass that layout as layout="
                 )
-            options["layout"] = paper
-        elif layout.name != meta.layout:
+        elif layout is None:
+            options["layout"] = meta.layout
+        elif layout_to_json(layout) != layout_to_json(meta.layout):
             raise ConfigError(
-                f"the checkpoint {meta.path} was trained on layout {meta.layout!r}, not {layout.name!r}: its odometry "
+                f"the checkpoint {meta.path} was trained on layout {meta.layout.name!r}, and the layout "
+                f"{layout.name!r} given differs from it ({_layout_difference(meta.layout, layout)}): its odometry "
                 "would predict the wrong walls; deploy it on its own layout or train one for this layout"
             )
         if options.get("maze") is None and meta.maze:

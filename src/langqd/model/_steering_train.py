@@ -33,7 +33,7 @@ from torch import nn
 
 from langqd._core._io import atomic_write_json, read_json
 from langqd._core._progress import ProgressBar
-from langqd.envs import BatchSimulator, MazeConfig, MazeLayout, paper_layout, rollout
+from langqd.envs import BatchSimulator, MazeConfig, MazeLayout, layout_or_paper, rollout
 from langqd.errors import ConfigError, FormatError
 from langqd.model._checkpoint import (
     load_state_into,
@@ -160,7 +160,7 @@ class SteeringTrainer:
         resumed (``resume=False`` refuses to); the model and training settings must match.
         """
         cfg = self.config
-        layout = layout if layout is not None else paper_layout()
+        layout = layout_or_paper(layout)
         maze = maze if maze is not None else MazeConfig(episode_steps=train.steps)
         if not tokenizer.fitted or tokenizer.vocab_size_ > model.config.vocab_size:
             raise ConfigError(
@@ -319,7 +319,7 @@ class _Saver:
             directory,
             self.net,
             self.tokenizer,
-            layout=self.layout.name,
+            layout=self.layout,
             maze=self.maze.model_dump(mode="json"),
             extra=extra,
         )

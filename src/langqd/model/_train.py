@@ -45,6 +45,7 @@ from torch.utils.data import DataLoader, Dataset, DistributedSampler
 
 from langqd._core._io import atomic_write_json, read_json
 from langqd._core._progress import ProgressBar
+from langqd.envs import MazeConfig, MazeLayout
 from langqd.errors import ConfigError, FormatError
 from langqd.model._action_codec import KMeansActionCodec
 from langqd.model._checkpoint import (
@@ -620,6 +621,8 @@ class _Assets:
     tokenizer: TextTokenizer
     codec: KMeansActionCodec
     normalisation: Normalisation | None
+    layout: MazeLayout | None = None
+    maze: MazeConfig | None = None
 
 
 # -- the trainer --------------------------------------------------------------------------------------------
@@ -656,6 +659,8 @@ class Trainer:
         codec: KMeansActionCodec,
         progress: bool = True,
         resume: bool = True,
+        layout: MazeLayout | None = None,
+        maze: MazeConfig | None = None,
     ) -> TrainResult:
         """Train ``model`` in place for ``config.max_steps`` optimiser steps; write everything under ``out_dir``.
 
@@ -663,7 +668,8 @@ class Trainer:
         (``resume=False`` refuses to, to protect a finished run). The model's configuration
         and the numeric training settings must match the checkpoint's (:class:`ConfigError`
         otherwise). Under an initialised ``torch.distributed`` process group, training is
-        data-parallel (see :mod:`langqd.model._ddp`).
+        data-parallel (see :mod:`langqd.model._ddp`). ``layout`` and ``maze``: the maze of the
+        data, recorded in every checkpoint (:func:`~langqd.model.save_checkpoint`).
         """
         ctx = dist_context()
         out = Path(out_dir)
@@ -673,7 +679,8 @@ class Trainer:
         previous_threads = torch.get_num_threads()
         torch.set_num_threads(self._threads(ctx))
         try:
-            return self._fit(model, train_dataset, val_dataset, out, tokenizer, codec, progress, resume, ctx)
+            assets = _Assets(tokenizer, codec, getattr(train_dataset, "normalisation", None), layout, maze)
+            return self._fit(model, train_dataset, val_dataset, out, assets, progress, resume, ctx)
         finally:
             torch.set_num_threads(previous_threads)
 
@@ -683,13 +690,13 @@ class Trainer:
         train_dataset: Dataset[Any],
         val_dataset: Dataset[Any] | None,
         out: Path,
-        tokenizer: TextTokenizer,
-        codec: KMeansActionCodec,
+        assets: _Assets,
         progress: bool,
         resume: bool,
         ctx: DistContext,
     ) -> TrainResult:
         cfg = self.config
+        tokenizer, codec = assets.tokenizer, assets.codec
         if not codec.fitted or codec.n_bins != model.config.head_bins:
             raise ConfigError(
                 f"the codec has bins {codec.n_bins if codec.fitted else '(unfitted)'} but the model's heads are "
@@ -700,7 +707,6 @@ class Trainer:
                 "the tokenizer is unfitted or has more tokens than the model embeds "
                 f"(vocab_size={model.config.vocab_size}); build the model with vocab_size=tokenizer.vocab_size_"
             )
-        assets = _Assets(tokenizer, codec, getattr(train_dataset, "normalisation", None))
         batches = _Batches(train_dataset, cfg, ctx)
         centres = torch.from_numpy(codec.centre_table())
         groups = weight_decay_groups(model, cfg.weight_decay)
@@ -831,7 +837,14 @@ class Trainer:
         _replace_dir(
             directory,
             lambda tmp: save_checkpoint(
-                tmp, model, assets.tokenizer, assets.codec, extra=extra, normalisation=assets.normalisation
+                tmp,
+                model,
+                assets.tokenizer,
+                assets.codec,
+                extra=extra,
+                normalisation=assets.normalisation,
+                layout=assets.layout,
+                maze=assets.maze,
             ),
         )
 
@@ -855,6 +868,8 @@ class Trainer:
                     assets.codec,
                     extra={"kind": "resumable", "step": state.step},
                     normalisation=assets.normalisation,
+                    layout=assets.layout,
+                    maze=assets.maze,
                 )
                 tensors, optim_meta = _optimizer_to_files(optimizer)
                 tensors.update({f"rng.rank{r}": t for r, t in enumerate(rng)})

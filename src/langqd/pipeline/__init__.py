@@ -20,7 +20,8 @@ Configurations are frozen pydantic models whose defaults are the paper's, with t
 ``paper()`` and ``cpu()``, read from TOML tables (:meth:`StageConfig.from_toml`) and written
 back (:meth:`StageConfig.to_toml`). :data:`STAGES` maps each stage name to its configuration
 class and :func:`load_config` reads one with its preset. :class:`Manifest`,
-:func:`read_manifest`, :func:`require_stage` and :func:`find_upstream` read the directories
+:func:`read_manifest`, :func:`require_stage` and :func:`find_upstream` read the directories,
+:func:`run_world` the maze (layout and ``[env]`` settings, :class:`EnvSettings`) a run was made in
 (:class:`StageRun` and :class:`StageInput` are the bookkeeping a new stage reuses); :func:`load_deployment`,
 :func:`read_annotations`, :func:`read_split` and :func:`read_judgements` read their outputs;
 :func:`make_backend` and :func:`probe_backend` build and check the LLM backend of a stage.
@@ -38,6 +39,7 @@ from langqd.pipeline._config import PRESETS, BackendSettings, StageConfig
 from langqd.pipeline._deploy import DeployStageConfig, load_deployment, run_deploy
 from langqd.pipeline._describe import DescribeStageConfig, run_describe
 from langqd.pipeline._evaluate import EvaluateStageConfig, read_judgements, run_evaluate
+from langqd.pipeline._layout import LAYOUT_FILE, EnvSettings, GeneratorSettings, RunWorld, run_world, same_world
 from langqd.pipeline._manifest import (
     MANIFEST_FILE,
     MANIFEST_FORMAT,
@@ -55,6 +57,7 @@ from langqd.pipeline._score import ScoreStageConfig, open_scoring
 from langqd.pipeline._train import TrainStageConfig, read_split, run_train
 
 __all__ = [
+    "LAYOUT_FILE",
     "MANIFEST_FILE",
     "MANIFEST_FORMAT",
     "PIPELINE_REPORT_FORMAT",
@@ -64,10 +67,13 @@ __all__ = [
     "BackendSettings",
     "DeployStageConfig",
     "DescribeStageConfig",
+    "EnvSettings",
     "EvaluateStageConfig",
+    "GeneratorSettings",
     "Manifest",
     "RepertoireStageConfig",
     "ReportStageConfig",
+    "RunWorld",
     "ScoreStageConfig",
     "StageConfig",
     "StageInput",
@@ -91,4 +97,6 @@ __all__ = [
     "run_repertoire",
     "run_report",
     "run_train",
+    "run_world",
+    "same_world",
 ]

@@ -10,15 +10,13 @@ from typing import ClassVar
 from langqd._core._io import atomic_write_text
 from langqd._core._jsonl import read_jsonl
 from langqd.annotate import Annotation, Annotator, AnnotatorConfig, event_program
-from langqd.envs import paper_layout
 from langqd.errors import FormatError
 from langqd.pipeline._config import StageConfig
+from langqd.pipeline._layout import repertoire_files, run_world
 from langqd.pipeline._manifest import StageInput, StageRun, require_stage
 from langqd.qd import Repertoire
 
 __all__ = ["AnnotateStageConfig", "read_annotations", "run_annotate"]
-
-_REPERTOIRE_FILES = ("repertoire/repertoire.json", "repertoire/repertoire.npz")
 
 
 class AnnotateStageConfig(StageConfig, AnnotatorConfig):
@@ -63,8 +61,9 @@ def run_annotate(
 
     Writes ``annotations.jsonl`` (one :meth:`~langqd.annotate.Annotation.to_dict` envelope per
     line, in repertoire row order) and ``manifest.json``. The stage has no randomness; ``seed``
-    is only recorded. ``progress`` is accepted for uniformity (the stage takes about a second
-    for 16 000 trajectories).
+    is only recorded. The objects and tiles are those of the layout the repertoire stage
+    recorded (:func:`~langqd.pipeline.run_world`). ``progress`` is accepted for uniformity (the
+    stage takes about a second for 16 000 trajectories).
     """
     source = Path(repertoire)
     require_stage(source, "repertoire", what="the repertoire input")
@@ -74,13 +73,14 @@ def run_annotate(
         out=out,
         seed=seed,
         resume=resume,
-        inputs={"repertoire": StageInput(source, _REPERTOIRE_FILES)},
+        inputs={"repertoire": StageInput(source, repertoire_files(source))},
     )
     if stage.done:
         return stage.out
     stage.start()
     rep = load_repertoire(source)
-    annotations = Annotator(config.annotator(), layout=paper_layout()).annotate_many(rep)
+    layout = run_world(source).layout  # the layout the repertoire recorded
+    annotations = Annotator(config.annotator(), layout=layout).annotate_many(rep)
     text = "".join(json.dumps(a.to_dict(), sort_keys=True, separators=(",", ":")) + "\n" for a in annotations)
     atomic_write_text(stage.out / "annotations.jsonl", text)
     programs = [event_program(a) for a in annotations]
@@ -91,6 +91,7 @@ def run_annotate(
         "points_per_annotation": len(annotations[0]) if annotations else 0,
         "idle": idle,
         "objects_visited": objects,
+        "layout": layout.name,
     }
     stage.complete({"annotations": "annotations.jsonl"}, summary)
     return stage.out

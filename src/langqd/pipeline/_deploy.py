@@ -10,7 +10,6 @@ import numpy as np
 from pydantic import Field
 
 from langqd._core._io import atomic_write_json, atomic_write_npz, check_header, read_json, read_npz
-from langqd.envs import MazeConfig, paper_layout
 from langqd.errors import ConfigError, FormatError
 from langqd.evaluate import (
     Deployment,
@@ -25,6 +24,7 @@ from langqd.evaluate import (
 from langqd.llm import read_descriptions
 from langqd.pipeline._annotate import load_repertoire
 from langqd.pipeline._config import StageConfig
+from langqd.pipeline._layout import RunWorld, repertoire_files, run_world
 from langqd.pipeline._manifest import StageInput, StageRun, find_upstream, require_stage
 from langqd.pipeline._train import read_split
 
@@ -32,7 +32,6 @@ __all__ = ["DeployStageConfig", "load_deployment", "run_deploy"]
 
 _FORMAT = "langqd.pipeline-deployment"
 _VERSION = 1
-_REPERTOIRE_FILES = ("repertoire/repertoire.json", "repertoire/repertoire.npz")
 
 
 class DeployStageConfig(StageConfig):
@@ -76,7 +75,7 @@ def _case_row(case_id: str) -> int:
 
 
 def _policy(
-    config: DeployStageConfig, train_dir: Path, train_rows: np.ndarray, seed: int, rep: Any
+    config: DeployStageConfig, train_dir: Path, train_rows: np.ndarray, seed: int, rep: Any, world: RunWorld
 ) -> GenerativePolicy:
     if config.policy == "retrieval":
         return RetrievalPolicy(rep.select(train_rows))
@@ -97,6 +96,7 @@ def _policy(
         device=config.device,
         seed=seed,
         overflow="truncate",
+        layout=world.layout,  # a steering checkpoint of another layout is refused
     )
 
 
@@ -114,7 +114,8 @@ def run_deploy(
     The test cases are the held-out rows' descriptions and final positions
     (:func:`~langqd.evaluate.cases_from_split`), at most ``max_cases`` of them. The
     repertoire and the descriptions are the ones the train stage used (found through the
-    manifests). Writes ``cases.jsonl`` (:func:`~langqd.evaluate.save_cases`), ``rollouts.npz``
+    manifests), and so is the maze: the layout and ``[env]`` settings the repertoire stage
+    recorded. Writes ``cases.jsonl`` (:func:`~langqd.evaluate.save_cases`), ``rollouts.npz``
     (``observations`` (C, R, T, 5), ``actions`` (C, R, T, 2), ``poses`` (C, R, T, 3)),
     ``deployment.json`` (policy, rollouts, seed, the repertoire row of each case) and
     ``manifest.json``. Read it back with :func:`load_deployment`.
@@ -135,13 +136,15 @@ def run_deploy(
         resume=resume,
         inputs={
             "train": StageInput(train_dir, train_files),
-            "repertoire": StageInput(rep_dir, _REPERTOIRE_FILES),
+            "repertoire": StageInput(rep_dir, repertoire_files(rep_dir)),
             "descriptions": StageInput(describe_dir, ("descriptions.jsonl",)),
         },
     )
     if stage.done:
         return stage.out
     rep = load_repertoire(rep_dir)
+    world = run_world(train_dir)  # the maze the repertoire recorded: layout, robot and sensors
+    maze = world.maze.model_copy(update={"episode_steps": rep.steps})
     train_rows, _, test_rows = read_split(train_dir)
     if len(test_rows) == 0:
         raise ConfigError(f"{train_dir} has no test rows: train with a split whose test fraction is > 0")
@@ -154,7 +157,7 @@ def run_deploy(
         # evenly spaced over the test cases (rows are in archive order: early and late elites alike)
         picks = np.unique(np.linspace(0, len(cases) - 1, config.max_cases).round().astype(np.int64))
         cases = tuple(cases[int(i)] for i in picks)
-    policy = _policy(config, train_dir, train_rows, seed, rep)
+    policy = _policy(config, train_dir, train_rows, seed, rep, world)
     stage.start()
     previous_threads: int | None = None
     if config.policy in ("transformer", "pretrained") and config.num_threads is not None:
@@ -168,8 +171,8 @@ def run_deploy(
             cases,
             n_rollouts=config.n_rollouts,
             seed=seed,
-            layout=paper_layout(),
-            config=MazeConfig(episode_steps=rep.steps),
+            layout=world.layout,
+            config=maze,
             batch_size=config.batch_size,
             progress=progress,
         )

@@ -9,12 +9,12 @@ from typing import Any, ClassVar, Literal, Self
 
 from pydantic import Field, ValidationError, model_validator
 
-from langqd.envs import paper_layout
 from langqd.errors import IncompleteStageError
 from langqd.llm import STYLES, DescribeConfig, RetryPolicy, describe
 from langqd.pipeline._annotate import read_annotations
 from langqd.pipeline._backend import make_backend, probe_backend
 from langqd.pipeline._config import BackendSettings, StageConfig
+from langqd.pipeline._layout import run_world
 from langqd.pipeline._manifest import StageInput, StageRun, require_stage
 
 __all__ = ["DescribeStageConfig", "run_describe"]
@@ -126,6 +126,7 @@ def run_describe(
     if config.probe:
         probe_backend(config, table="describe")
     items = read_annotations(source)
+    layout = run_world(source).layout  # the layout the repertoire recorded: its objects and tiles
     stage.start()
     try:
         result = describe(
@@ -134,7 +135,7 @@ def run_describe(
             log_path=stage.out / "descriptions.jsonl",
             config=config.job(),
             seed=seed,
-            layout=paper_layout(),
+            layout=layout,
             progress=progress,
             retry_failed=True,  # a resumed stage asks again for every trajectory without a description
         )
@@ -148,6 +149,7 @@ def run_describe(
     report = result.stats.report
     summary: dict[str, Any] = {
         "backend": backend.name,
+        "layout": layout.name,
         "descriptions": len(result.descriptions),
         "valid": result.stats.n_valid,
         "failed": result.stats.n_failed,

@@ -13,7 +13,7 @@ from pydantic import Field, model_validator
 from langqd._core._io import atomic_write_text
 from langqd._core._jsonl import read_jsonl
 from langqd.annotate import Annotation, Annotator
-from langqd.envs import Trajectory, paper_layout
+from langqd.envs import MazeLayout, Trajectory
 from langqd.errors import FormatError
 from langqd.evaluate import (
     PROMPT_VARIANTS,
@@ -29,12 +29,12 @@ from langqd.pipeline._annotate import load_repertoire
 from langqd.pipeline._backend import make_backend, probe_backend
 from langqd.pipeline._config import BackendSettings, StageConfig
 from langqd.pipeline._deploy import deployment_meta, load_deployment
+from langqd.pipeline._layout import repertoire_files, run_world
 from langqd.pipeline._manifest import StageInput, StageRun, find_upstream, require_stage
 
 __all__ = ["EvaluateStageConfig", "read_judgements", "run_evaluate"]
 
 JudgeName = Literal["event", "path", "llm"]
-_REPERTOIRE_FILES = ("repertoire/repertoire.json", "repertoire/repertoire.npz")
 
 
 class EvaluateStageConfig(StageConfig, BackendSettings):
@@ -109,15 +109,16 @@ def _judge(
     annotations: Sequence[Annotation],
     llm: LLMJudge | None,
     progress: bool,
+    layout: MazeLayout,
 ) -> dict[str, Sequence[Judgement]]:
     """``{judge name: one judgement per case}`` of the configured judges."""
     judgements: dict[str, Sequence[Judgement]] = {}
     for name in config.judges:
         if name == "event":
-            event = EventJudge(paper_layout())
+            event = EventJudge(layout)
             judgements[event.name] = [event.judge(p, a) for p, a in zip(prompts, annotations, strict=True)]
         elif name == "path":
-            path = PathJudge(config.path_d_th, layout=paper_layout())
+            path = PathJudge(config.path_d_th, layout=layout)
             refs = references(deploy_dir, dep)
             judgements[path.name] = [
                 path.judge(p, a, reference=ref) for p, a, ref in zip(prompts, annotations, refs, strict=True)
@@ -148,16 +149,19 @@ def run_evaluate(
     Writes ``annotations.jsonl`` (the annotation of each best rollout), ``judgements.jsonl``
     (one line per case and judge: ``case_id``, ``judge``, ``judgement``), ``report.json`` and
     ``report.md`` (:func:`~langqd.evaluate.write_report`, no figures: the report stage draws
-    them) and ``manifest.json``. With an LLM judge, the server is probed first.
+    them) and ``manifest.json``. The judges and the annotation use the layout the repertoire
+    stage recorded. With an LLM judge, the server is probed first.
     """
     deploy_dir = Path(deployment)
     require_stage(deploy_dir, "deploy", what="the deployment input")
     inputs = {"deployment": StageInput(deploy_dir, ("cases.jsonl", "rollouts.npz", "deployment.json"))}
     if "path" in config.judges:
-        inputs["repertoire"] = StageInput(find_upstream(deploy_dir, "repertoire"), _REPERTOIRE_FILES)
+        rep_dir = find_upstream(deploy_dir, "repertoire")
+        inputs["repertoire"] = StageInput(rep_dir, repertoire_files(rep_dir))
     stage = StageRun.prepare("evaluate", config, out=out, seed=seed, resume=resume, inputs=inputs)
     if stage.done:
         return stage.out
+    layout = run_world(deploy_dir).layout  # the layout the repertoire recorded
     llm: LLMJudge | None = None
     if "llm" in config.judges:
         backend = make_backend(config, seed=seed, table="evaluate")
@@ -165,7 +169,7 @@ def run_evaluate(
             probe_backend(config, table="evaluate")
         llm = LLMJudge(
             backend,
-            paper_layout(),
+            layout,
             prompt_variant=config.llm_prompt_variant,  # type: ignore[arg-type]
             temperature=config.llm_temperature,
             seed=seed,
@@ -174,9 +178,9 @@ def run_evaluate(
     stage.start()
     best = dep.best()
     prompts = [r.case.prompt for r in best]
-    annotations = Annotator(layout=paper_layout()).annotate_many([r.trajectory for r in best])
+    annotations = Annotator(layout=layout).annotate_many([r.trajectory for r in best])
     try:
-        judgements = _judge(config, deploy_dir, dep, prompts, annotations, llm, progress)
+        judgements = _judge(config, deploy_dir, dep, prompts, annotations, llm, progress, layout)
     finally:
         close = getattr(llm.backend if llm is not None else None, "close", None)
         if callable(close):
@@ -196,6 +200,7 @@ def run_evaluate(
     write_report(report, folder, figures=False)
     summary: dict[str, Any] = {
         "policy": deployment_meta(deploy_dir).get("policy"),
+        "layout": layout.name,
         "cases": dep.n_cases,
         "rollouts": dep.n_rollouts,
         "median_best_bd_error": report.bd.median_best,

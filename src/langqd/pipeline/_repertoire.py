@@ -14,11 +14,12 @@ import numpy as np
 from pydantic import Field, field_serializer, model_validator
 
 from langqd._core._io import atomic_write_json, read_json
-from langqd.envs import MazeConfig, paper_layout
+from langqd.envs import MazeConfig, MazeLayout, layout_to_json, load_layout, save_layout
 from langqd.errors import ConfigError
 from langqd.pipeline._config import StageConfig
 from langqd.pipeline._executor import EXECUTOR_FIELDS, ExecutorKind, check_executor, stage_executor
-from langqd.pipeline._manifest import StageRun
+from langqd.pipeline._layout import LAYOUT_FILE, EnvSettings
+from langqd.pipeline._manifest import StageRun, sha256_file
 from langqd.qd import (
     MapElites,
     MapElitesConfig,
@@ -43,8 +44,8 @@ SHARED_FIELDS: tuple[str, ...] = tuple(
 
 def _given(value: Any) -> tuple[dict[str, Any], set[str]] | None:
     """A sub-table's values and the names set explicitly in it (None: not a table or a model: pydantic says why)."""
-    if isinstance(value, MazeConfig | MapElitesConfig):
-        return dict(value), set(value.model_fields_set)
+    if isinstance(value, MazeConfig | MapElitesConfig):  # the fields set explicitly (the rest: defaults)
+        return {name: getattr(value, name) for name in value.model_fields_set}, set(value.model_fields_set)
     if isinstance(value, dict):
         return dict(value), set(value)
     return None
@@ -62,9 +63,11 @@ class RepertoireStageConfig(StageConfig, NoveltySearchConfig):
     * ``episode_steps``: steps per episode (400 in the paper);
     * ``checkpoint_every``: generations between checkpoints (a killed run resumes from the last);
     * ``dedupe``: how the merge drops duplicates (``"genome"``, ``"behaviour"`` or ``"none"``);
-    * ``env`` (TOML table ``[env]``): the :class:`~langqd.envs.MazeConfig` of the episodes. Its
-      ``episode_steps`` is the stage's ``episode_steps``: set it in either table (both: they
-      must agree);
+    * ``env`` (TOML table ``[env]``): :class:`~langqd.pipeline.EnvSettings`, the
+      :class:`~langqd.envs.MazeConfig` of the episodes (robot, sensors) and their layout
+      (``layout = "paper"``, a layout file's path, or ``"generated"`` with ``[env.generator]``).
+      Its ``episode_steps`` is the stage's ``episode_steps``: set it in either table (both: they
+      must agree). The stage records the layout whole (``layout.json``) for every later stage;
     * ``map_elites`` (TOML table ``[map-elites]``): the :class:`~langqd.qd.MapElitesConfig` of
       ``algorithm = "map-elites"``. Its fields shared with Novelty Search (:data:`SHARED_FIELDS`:
       ``generations``, ``layer_sizes``, ``eta``, ``k``, ...) are the ``[repertoire]`` table's: set
@@ -82,7 +85,7 @@ class RepertoireStageConfig(StageConfig, NoveltySearchConfig):
     episode_steps: int = Field(400, ge=1, description="steps per episode")
     checkpoint_every: int = Field(10, ge=1, description="generations between checkpoints")
     dedupe: Literal["genome", "behaviour", "none"] = Field("genome", description="duplicates dropped by the merge")
-    env: MazeConfig = Field(default_factory=MazeConfig, description="the maze of the episodes ([env])")
+    env: EnvSettings = Field(default_factory=EnvSettings, description="the maze of the episodes ([env])")
     map_elites: MapElitesConfig = Field(
         default_factory=MapElitesConfig, description="MAP-Elites settings ([map-elites]) of algorithm='map-elites'"
     )
@@ -136,8 +139,9 @@ class RepertoireStageConfig(StageConfig, NoveltySearchConfig):
         return values
 
     @field_serializer("env")
-    def _env_json(self, env: MazeConfig) -> dict[str, Any]:
-        return env.model_dump(mode="json", exclude={"episode_steps"})  # the stage's episode_steps
+    def _env_json(self, env: EnvSettings) -> dict[str, Any]:
+        unset = {"generator"} if env.layout != "generated" else set()  # read only with layout = "generated"
+        return env.model_dump(mode="json", exclude={"episode_steps", *unset})  # the stage's episode_steps
 
     @field_serializer("map_elites")
     def _map_elites_json(self, config: MapElitesConfig) -> dict[str, Any]:
@@ -148,8 +152,12 @@ class RepertoireStageConfig(StageConfig, NoveltySearchConfig):
         return NoveltySearchConfig(**{name: getattr(self, name) for name in NoveltySearchConfig.model_fields})
 
     def maze(self) -> MazeConfig:
-        """The maze settings of the episodes (``env``, with the stage's ``episode_steps``)."""
-        return self.env
+        """The robot, sensor and episode settings of the episodes (``env``, with the stage's ``episode_steps``)."""
+        return self.env.maze()
+
+    def layout(self) -> MazeLayout:
+        """The layout of the episodes (``env.layout``: the paper's, a layout file's or a generated one)."""
+        return self.env.build_layout()
 
     def qd_algorithm(self, seed: int) -> QDAlgorithm:
         """A fresh algorithm of one run: :class:`~langqd.qd.NoveltySearch` or :class:`~langqd.qd.MapElites`."""
@@ -204,7 +212,8 @@ def _run_repertoire(
 ) -> Path:
     """Run ``config.runs`` Novelty Searches (or MAP-Elites runs) into ``out`` and merge them; return ``out``.
 
-    Writes ``runs/run-<i>/`` (each run's checkpoint: ``run.json`` and ``algorithm/``),
+    Writes ``layout.json`` (the layout of the episodes, :func:`~langqd.envs.save_layout`: every
+    later stage reads it), ``runs/run-<i>/`` (each run's checkpoint: ``run.json`` and ``algorithm/``),
     ``history.json`` (per run: seed, archive fill per generation, seconds), ``repertoire/``
     (the merged :class:`~langqd.qd.Repertoire`) and ``manifest.json``. With ``resume``, an
     interrupted stage continues from the last checkpoint of each run and gives exactly the
@@ -214,11 +223,21 @@ def _run_repertoire(
     folder = stage.out
     if stage.done:
         return folder
+    layout = config.layout()
+    layout_path = folder / LAYOUT_FILE
+    if layout_path.is_file() and layout_to_json(load_layout(layout_path)) != layout_to_json(layout):
+        raise ConfigError(
+            f"cannot resume {folder}: its episodes were made on the layout in {layout_path} "
+            f"({load_layout(layout_path).name!r}), but [env] layout = {config.env.layout!r} now gives another "
+            f"({layout.name!r}); resume with the same layout or use a new output directory"
+        )
     stage.start()
+    save_layout(layout, layout_path)
     evaluate = functools.partial(
         evaluate_genomes,
         layer_sizes=config.layer_sizes,
         round_actions=config.round_actions,
+        layout=layout,
         config=config.maze(),
         executor=executor(),
     )
@@ -253,7 +272,10 @@ def _run_repertoire(
     summary = {
         "algorithm": config.algorithm,
         "elites": len(merged),
-        "coverage": float(coverage(merged, paper_layout())),
+        "coverage": float(coverage(merged, layout)),
+        "layout": layout.name,
+        "layout_sha256": sha256_file(layout_path),
+        "objects": [o.name for o in layout.objects],
         "runs": config.runs,
         "run_seeds": [r["seed"] for r in records],
         "run_elites": [len(r) for r in repertoires],
@@ -262,5 +284,6 @@ def _run_repertoire(
         "robot_steps": config.runs * robot_steps_per_run,
         "search_seconds": round(sum(float(r["seconds"]) for r in records), 3),
     }
-    stage.complete({"repertoire": "repertoire", "history": "history.json", "runs": "runs"}, summary)
+    outputs = {"repertoire": "repertoire", "history": "history.json", "runs": "runs", "layout": LAYOUT_FILE}
+    stage.complete(outputs, summary)
     return folder

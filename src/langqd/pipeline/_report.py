@@ -14,13 +14,13 @@ from pydantic import Field
 
 from langqd._core._io import atomic_write_json, atomic_write_text
 from langqd._core._jsonl import read_jsonl
-from langqd.envs import paper_layout
 from langqd.errors import ConfigError
 from langqd.evaluate import AgreementReport, agreement, build_report, read_scores, write_report
 from langqd.pipeline._annotate import load_repertoire
 from langqd.pipeline._config import StageConfig
 from langqd.pipeline._deploy import deployment_meta, load_deployment
 from langqd.pipeline._evaluate import read_judgements
+from langqd.pipeline._layout import same_world
 from langqd.pipeline._manifest import Manifest, StageInput, StageRun, find_upstream, read_manifest, require_stage
 from langqd.pipeline._score import scored_deployment
 
@@ -136,7 +136,7 @@ def _figures(
 
     figures = out / "figures"
     names: list[str] = []
-    layout = paper_layout()
+    layout = same_world(evaluations, what="the evaluations").layout  # the one layout of every input
     rep_manifest = _upstream(evaluations[0], "repertoire")
     if rep_manifest is not None:
         rep = load_repertoire(rep_manifest.directory)
@@ -268,6 +268,7 @@ def run_report(
         raise ConfigError("the report needs at least one evaluate stage directory")
     for d in dirs:
         require_stage(d, "evaluate", what="the evaluation input")
+    world = same_world(dirs, what="the evaluations")  # one maze, or a clear refusal before anything is written
     inputs = {
         f"evaluation-{i}" if i else "evaluation": StageInput(d, ("judgements.jsonl", "report.json"))
         for i, d in enumerate(dirs)
@@ -325,6 +326,7 @@ def run_report(
         "format": PIPELINE_REPORT_FORMAT,
         "version": _VERSION,
         "title": config.title,
+        "layout": {"name": world.layout.name, "objects": [o.name for o in world.layout.objects]},
         "pipeline": pipeline,
         "policies": policies,
         "figures": [f"figures/{f}" for f in figures],

@@ -16,16 +16,16 @@ from langqd.errors import ConfigError, FormatError
 from langqd.llm import Description, read_descriptions
 from langqd.pipeline._annotate import load_repertoire
 from langqd.pipeline._config import PRESETS, Preset, StageConfig
+from langqd.pipeline._layout import RunWorld, repertoire_files, same_world
 from langqd.pipeline._manifest import StageInput, StageRun, find_upstream, require_stage
 from langqd.qd import split_rows
 
 __all__ = ["TrainStageConfig", "read_split", "run_train"]
 
 #: TransformerConfig fields that come from the fitted tokenizer and codec, never from the configuration.
-_FROM_DATA = ("vocab_size", "head_bins")
+_FROM_DATA = ("vocab_size", "head_bins", "obs_dim")
 #: SteeringConfig fields that come from the tokenizer and the maze of the data.
 _STEERING_FROM_DATA = ("vocab_size", "obs_scale", "world_size", "horizon", "max_speed")
-_REPERTOIRE_FILES = ("repertoire/repertoire.json", "repertoire/repertoire.npz")
 
 
 def _transformer_defaults(preset: Preset) -> dict[str, Any]:
@@ -235,8 +235,11 @@ def run_train(
     :class:`~langqd.model.Trainer` output: ``best/`` and ``final/`` checkpoints, resumable
     ``checkpoints/`` and ``metrics.jsonl``) and ``manifest.json``. With ``resume`` an
     interrupted training continues from its last checkpoint and ends with the weights of an
-    uninterrupted run. An ``"incomplete"`` describe directory (trajectories left undescribed)
-    is refused with a :class:`ConfigError` unless ``config.allow_incomplete``.
+    uninterrupted run. The model is trained for the maze the repertoire stage recorded (layout,
+    sensors: the observation size comes from the data) and its checkpoints record it; a
+    ``repertoire`` of another maze than the descriptions' is refused. An ``"incomplete"``
+    describe directory (trajectories left undescribed) is refused with a :class:`ConfigError`
+    unless ``config.allow_incomplete``.
     """
     describe_dir = Path(descriptions)
     described = require_stage(describe_dir, "describe", what="the descriptions input", allow_incomplete=True)
@@ -249,6 +252,7 @@ def run_train(
         )
     rep_dir = Path(repertoire) if repertoire is not None else find_upstream(describe_dir, "repertoire")
     require_stage(rep_dir, "repertoire", what="the repertoire input")
+    world = same_world([describe_dir, rep_dir], what="the descriptions and the repertoire")
     stage = StageRun.prepare(
         "train",
         config,
@@ -256,13 +260,19 @@ def run_train(
         seed=seed,
         resume=resume,
         inputs={
-            "repertoire": StageInput(rep_dir, _REPERTOIRE_FILES),
+            "repertoire": StageInput(rep_dir, repertoire_files(rep_dir)),
             "descriptions": StageInput(describe_dir, ("descriptions.jsonl",)),
         },
     )
     if stage.done:
         return stage.out
     rep = load_repertoire(rep_dir)
+    maze = world.maze.model_copy(update={"episode_steps": rep.steps})
+    if maze.obs_dim != rep.obs_dim:
+        raise ConfigError(
+            f"the repertoire {rep_dir} has {rep.obs_dim} observation channels, its recorded [env] settings "
+            f"{maze.obs_dim} ({maze.n_lasers} lasers + 2 bumpers); re-run the repertoire stage"
+        )
     max_steps = int(config.transformer["max_steps"]) if config.model == "transformer" else rep.steps
     if rep.steps > max_steps:
         raise ConfigError(
@@ -272,7 +282,6 @@ def run_train(
     texts = _descriptions(describe_dir, config.valid_only)
     stage.start()
 
-    from langqd.envs import MazeConfig
     from langqd.model import (
         DescribedDataset,
         KMeansActionCodec,
@@ -312,7 +321,7 @@ def run_train(
         tokenizer.save(tok_path)
     if config.model == "steering":
         outputs, summary = _train_steering(
-            config, rep, texts, tokenizer, (train_rows, val_rows, test_rows), seed, progress, folder
+            config, rep, texts, tokenizer, (train_rows, val_rows, test_rows), seed, progress, folder, world
         )
         stage.complete(outputs, summary)
         return folder
@@ -324,14 +333,16 @@ def run_train(
             rep.actions[train_rows].reshape(-1, rep.actions.shape[2])
         )
         codec.save(codec_path)
-    model_config = TransformerConfig(vocab_size=tokenizer.vocab_size_, head_bins=codec.n_bins, **config.transformer)
-    maze = MazeConfig(episode_steps=rep.steps)
+    model_config = TransformerConfig(
+        vocab_size=tokenizer.vocab_size_, head_bins=codec.n_bins, obs_dim=rep.obs_dim, **config.transformer
+    )
     train_data = DescribedDataset.build(
         rep,
         texts,
         tokenizer,
         codec,
         rows=train_rows,
+        layout=world.layout,
         config=maze,
         window=model_config.window,
         seed=seed,
@@ -341,14 +352,24 @@ def run_train(
         raise ConfigError("no training row has a description: describe the repertoire first")
     val_part = val_rows if config.max_val_rows is None else val_rows[: config.max_val_rows]
     val_data = (
-        DescribedDataset.build(rep, texts, tokenizer, codec, rows=val_part, config=maze) if len(val_part) else None
+        DescribedDataset.build(rep, texts, tokenizer, codec, rows=val_part, layout=world.layout, config=maze)
+        if len(val_part)
+        else None
     )
     if val_data is not None and len(val_data) == 0:
         val_data = None
     model = LanguageBDTransformer(model_config, seed=seed)
     trainer_config = TrainConfig(seed=seed, **config.trainer)
     result = Trainer(trainer_config).fit(
-        model, train_data, val_data, folder / "run", tokenizer=tokenizer, codec=codec, progress=progress
+        model,
+        train_data,
+        val_data,
+        folder / "run",
+        tokenizer=tokenizer,
+        codec=codec,
+        progress=progress,
+        layout=world.layout,
+        maze=maze,
     )
     last = result.history[-1] if result.history else None
     summary = {
@@ -382,14 +403,14 @@ def _train_steering(
     seed: int,
     progress: bool,
     folder: Path,
+    world: RunWorld,
 ) -> tuple[dict[str, str], dict[str, Any]]:
     """The steering policy on the training rows; returns the stage's outputs and summary."""
-    from langqd.envs import MazeConfig, paper_layout
     from langqd.model import GoalDataset, SteeringConfig, SteeringModel, SteeringTrainConfig, SteeringTrainer
 
     train_rows, val_rows, test_rows = rows
-    layout = paper_layout()
-    maze = MazeConfig(episode_steps=rep.steps)
+    layout = world.layout
+    maze = world.maze.model_copy(update={"episode_steps": rep.steps})
     if maze.obs_dim != rep.obs_dim:
         raise ConfigError(f"the repertoire has {rep.obs_dim} observation channels, the maze settings {maze.obs_dim}")
     scale = (float(maze.laser_range),) * maze.n_lasers + (1.0, 1.0)

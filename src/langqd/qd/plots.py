@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-from langqd.envs import MazeLayout, paper_layout
+from langqd.envs import MazeLayout, layout_or_paper
 from langqd.errors import ConfigError, InputError
 from langqd.qd._repertoire import Repertoire
 
@@ -60,7 +60,7 @@ def plot_repertoire(
 
     if not isinstance(repertoire, Repertoire):
         raise InputError(f"plot_repertoire takes a Repertoire, got {type(repertoire).__name__}")
-    maze = layout if layout is not None else paper_layout()
+    maze = layout_or_paper(layout)
     if maze.name != repertoire.layout_name:
         raise ConfigError(
             f"the repertoire was made on layout {repertoire.layout_name!r}, not {maze.name!r}; pass its MazeLayout"
@@ -161,7 +161,7 @@ def plot_repertoire_coverage(
     plt = _pyplot()
     if not isinstance(repertoire, Repertoire):
         raise InputError(f"plot_repertoire_coverage takes a Repertoire, got {type(repertoire).__name__}")
-    maze = layout if layout is not None else paper_layout()
+    maze = layout_or_paper(layout)
     if maze.name != repertoire.layout_name:
         raise ConfigError(
             f"the repertoire was made on layout {repertoire.layout_name!r}, not {maze.name!r}; pass its MazeLayout"
