@@ -1,8 +1,9 @@
 """Annotation of trajectories (stage 3, the function eta of SPEC section 4).
 
 An annotator samples each trajectory at regular timesteps and records, for every sampled
-point, its position in the annotation frame (200 x 200, origin bottom-left, y north), the
-objects within a radius with their compass relation, and the floor tile under it. The
+point, its position in the annotation frame (the layout's ``annotation_size`` square, 200 x
+200 for the paper's maze; origin bottom-left, y north), the objects within a radius with
+their compass relation, and the floor tile under it. The
 records feed the describers (``langqd.llm``) and the judges (``langqd.evaluate``).
 
 * :class:`Annotator`, :class:`AnnotatorConfig`, :func:`sample_timesteps`: trajectories,

@@ -4,9 +4,10 @@ The JSON form is the shape of SPEC section 4, one dictionary per sampled point::
 
     {"timestep": 120, "pos": [15.6, 150.1], "semantics": ["south west of wood cabinet"], "colors": "red"}
 
-Positions are in the annotation frame (200 x 200, origin bottom-left, y north) and are
-written with one decimal. :meth:`Annotation.to_json_str` is the canonical text (sorted keys,
-no spaces) that prompts and cache keys are built from.
+Positions are in the annotation frame (the layout's ``annotation_size`` square, 200 x 200
+for the paper's maze; origin bottom-left, y north) and are written with one decimal.
+:meth:`Annotation.to_json_str` is the canonical text (sorted keys, no spaces) that prompts
+and cache keys are built from.
 """
 
 from __future__ import annotations
