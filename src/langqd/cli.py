@@ -396,6 +396,17 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="examples:\n  langqd demo --out runs/demo\n  langqd demo --quick --out runs/q\n"
         "  langqd demo --out runs/demo --resume",
         formatter_class=argparse.RawDescriptionHelpFormatter,
+    from importlib.metadata import PackageNotFoundError, version
+
+    from langqd import __version__
+
+    try:
+        installed = version("langqd")
+    except PackageNotFoundError:  # run from a source tree that was never installed
+        installed = __version__
+    parser.add_argument(
+        "--version", action="version", version=f"langqd {installed}", help="print the installed version and exit"
+    )
     )
     _common(demo, out_required=False)
     demo.add_argument("--quick", action="store_true", help="a reduced run that finishes in under two minutes")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import socket
 import struct
@@ -507,8 +508,30 @@ def test_page_script_drives_the_api_in_node(tmp_path: Path) -> None:
 CHROMIUM = Path("/usr/bin/chromium")
 
 
-@pytest.mark.skipif(not CHROMIUM.exists(), reason="Debian's chromium (/usr/bin/chromium) is not installed")
+def require_chromium(chromium: Path = CHROMIUM, *, ci: bool | None = None) -> None:
+    """Skip without Debian's chromium; under CI (``CI`` set, as ``.ci/run`` installs it) fail instead."""
+    if chromium.exists():
+        return
+    ci = bool(os.environ.get("CI")) if ci is None else ci
+    message = f"Debian's chromium ({chromium}) is not installed"
+    if ci:
+        pytest.fail(f"{message}, and CI is set: .ci/install-chromium (run by .ci/run) should have installed it")
+    pytest.skip(message)
+
+
+def test_require_chromium_fails_under_ci_and_skips_elsewhere(tmp_path: Path) -> None:
+    missing = tmp_path / "no-chromium"
+    with pytest.raises(pytest.fail.Exception, match="CI is set"):
+        require_chromium(missing, ci=True)
+    with pytest.raises(pytest.skip.Exception, match="not installed"):
+        require_chromium(missing, ci=False)
+    present = tmp_path / "chromium"
+    present.touch()
+    require_chromium(present, ci=True)  # returns: the test then drives the browser
+
+
 def test_page_in_headless_chromium(session: ScoringSession, tmp_path: Path) -> None:
+    require_chromium()
     with serve_scoring(session) as server:
         proc = subprocess.run(
             [

@@ -14,7 +14,6 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from scipy import ndimage
 
 from langqd._core._rng import as_generator
 from langqd._core._types import BoolArray, Float64Array
@@ -332,6 +331,8 @@ def reachable_mask(layout: MazeLayout, robot_radius: float = 10.0, resolution: f
             f"the start ({layout.start.x:g}, {layout.start.y:g}) of layout {layout.name!r} is within "
             f"robot_radius={robot_radius:g} of a wall; move the start into a corridor or lower robot_radius"
         )
+    from scipy import ndimage  # here, not at import: loading it costs about 0.15 s
+
     labels, _ = ndimage.label(free)
     mask: BoolArray = np.asarray(labels == labels[rows_idx[best], cols_idx[best]])
     return mask

@@ -31,7 +31,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import scipy.stats
 
 from langqd.errors import ConfigError, InputError
 from langqd.evaluate._judges import SCORES
@@ -228,6 +227,8 @@ def _pearson_rows(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 def _spearman_rows(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Spearman rho of each row (Pearson r of average ranks); NaN where a row is constant."""
+    import scipy.stats  # here, not at import: scipy.stats takes about 0.5 s to load
+
     return _pearson_rows(scipy.stats.rankdata(x, axis=1), scipy.stats.rankdata(y, axis=1))
 
 
@@ -241,6 +242,8 @@ def _kendall_rows(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     kx, ky = int(xc.max()) + 1, int(yc.max()) + 1
     out = np.full(rows, np.nan)
     if kx * ky > 40_000:  # many distinct values on both sides: scipy's O(n log n) per row is faster
+        import scipy.stats
+
         for k in range(rows):
             if np.ptp(x[k]) > 0 and np.ptp(y[k]) > 0:
                 out[k] = scipy.stats.kendalltau(x[k], y[k], variant="b").statistic
@@ -291,6 +294,8 @@ def _correlation(name: str, judge: np.ndarray, human: np.ndarray) -> tuple[float
         return None, "the judge scores are constant"
     if np.ptp(human) == 0:
         return None, "the human scores are constant"
+    import scipy.stats
+
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         if name == "kendall_tau_b":

@@ -23,7 +23,6 @@ from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
-from sklearn.cluster import KMeans
 
 from langqd import __version__
 from langqd._core._io import atomic_write_json, check_header, read_json
@@ -116,6 +115,8 @@ class KMeansActionCodec:
             raise InputError(f"fit takes an (N, D) array of actions with N >= 1, got shape {arr.shape}")
         if not np.all(np.isfinite(arr)):
             raise InputError("fit: actions contain NaN or infinite values; clean them first")
+        from sklearn.cluster import KMeans  # here, not at import: scikit-learn takes about 1 s to load
+
         dim = arr.shape[1]
         bins = self._bins_for(dim)
         rng = as_generator(self.seed)
