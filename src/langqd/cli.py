@@ -387,15 +387,6 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-
-    demo = sub.add_parser(
-        "demo",
-        help="run the whole pipeline on embedded defaults (no network, no key, no GPU)",
-        description="Run every stage on embedded defaults into one run directory and print a summary.",
-        epilog="examples:\n  langqd demo --out runs/demo\n  langqd demo --quick --out runs/q\n"
-        "  langqd demo --out runs/demo --resume",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     from importlib.metadata import PackageNotFoundError, version
 
     from langqd import __version__
@@ -407,6 +398,15 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--version", action="version", version=f"langqd {installed}", help="print the installed version and exit"
     )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    demo = sub.add_parser(
+        "demo",
+        help="run the whole pipeline on embedded defaults (no network, no key, no GPU)",
+        description="Run every stage on embedded defaults into one run directory and print a summary.",
+        epilog="examples:\n  langqd demo --out runs/demo\n  langqd demo --quick --out runs/q\n"
+        "  langqd demo --out runs/demo --resume",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     _common(demo, out_required=False)
     demo.add_argument("--quick", action="store_true", help="a reduced run that finishes in under two minutes")
