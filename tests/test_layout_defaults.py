@@ -17,21 +17,9 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "langqd"
 #: Modules (relative to ``src/langqd``) that may call ``paper_layout()``, with the reason.
 ALLOWED: dict[str, str] = {
     "pipeline/_layout.py": "the configuration default [env] layout = 'paper', and old repertoires without a layout",
+    "evaluate/_checks.py": "the judges' self-check is a hand-made trajectory through the paper maze's objects "
+    "(fridge, bathtub, fan, sofa waypoints): it is the paper's maze by construction",
     "qd/_minari.py": "the Minari export names the paper maze's dataset id (under rework by the Minari worker)",
-}
-#: Modules other work in progress converts (issue 14 item 3: the consumers typed against SemanticLayout).
-PENDING: dict[str, str] = {
-    "annotate/_annotator.py": "Annotator(layout=None): the paper maze (to go through layout_or_paper)",
-    "annotate/_synthetic.py": "synthetic annotations default to the paper maze (to go through layout_or_paper)",
-    "llm/_batch.py": "batch requests default to the paper maze (to go through layout_or_paper)",
-    "llm/_describer.py": "describe(layout=None): the paper maze (to go through layout_or_paper)",
-    "llm/_paraphrase.py": "paraphrases default to the paper maze (to go through layout_or_paper)",
-    "evaluate/_checks.py": "the judges' self-check runs on the paper maze",
-    "evaluate/_event_judge.py": "EventJudge(layout=None): the paper maze (to go through layout_or_paper)",
-    "evaluate/_human.py": "the human-study tooling defaults to the paper maze (to go through layout_or_paper)",
-    "evaluate/_llm_judge.py": "LLMJudge(layout=None): the paper maze (to go through layout_or_paper)",
-    "evaluate/_path_metrics.py": "PathJudge(layout=None): the paper maze (to go through layout_or_paper)",
-    "pipeline/_score.py": "the human scoring page (report worker, in progress): to take run_world(deploy_dir).layout",
 }
 
 
@@ -55,7 +43,7 @@ def _modules() -> list[str]:
 @pytest.mark.parametrize("module", _modules())
 def test_no_module_outside_envs_calls_paper_layout(module: str) -> None:
     lines = _calls_paper_layout(SRC / module)
-    if module in ALLOWED or module in PENDING:
+    if module in ALLOWED:
         return
     assert not lines, (
         f"src/langqd/{module} calls paper_layout() at line(s) {lines}: take the layout from the run "
@@ -65,9 +53,9 @@ def test_no_module_outside_envs_calls_paper_layout(module: str) -> None:
 
 
 def test_the_allowed_modules_exist_and_the_checker_sees_calls(tmp_path: Path) -> None:
-    for module in (*ALLOWED, *PENDING):
+    for module in ALLOWED:
         assert (SRC / module).is_file(), f"{module} no longer exists: drop it from the list"
-    assert _calls_paper_layout(SRC / "pipeline/_layout.py"), "the configuration default should be found"
+        assert _calls_paper_layout(SRC / module), f"{module} no longer calls paper_layout(): drop it from the list"
     probe = tmp_path / "probe.py"
     probe.write_text("import langqd.envs as e\nx = e.paper_layout()\ny = layout or paper_layout()\n", encoding="utf-8")
     assert _calls_paper_layout(probe) == [2, 3]

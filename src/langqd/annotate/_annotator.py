@@ -20,7 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from langqd._core._types import FloatArray
 from langqd.annotate._directions import RELATIONS, relation_codes
 from langqd.annotate._records import AnnotatedPoint, Annotation, _round1
-from langqd.envs import Rollouts, SemanticLayout, TileGrid, Trajectory, paper_layout
+from langqd.envs import Rollouts, SemanticLayout, TileGrid, Trajectory, layout_or_paper
 from langqd.errors import InputError
 
 __all__ = ["Annotator", "AnnotatorConfig", "HasTrajectories", "sample_timesteps"]
@@ -83,7 +83,7 @@ class Annotator:
 
     def __init__(self, config: AnnotatorConfig | None = None, layout: SemanticLayout | None = None) -> None:
         self.config = config if config is not None else AnnotatorConfig()
-        self.layout: SemanticLayout = layout if layout is not None else paper_layout()
+        self.layout: SemanticLayout = layout_or_paper(layout)
 
     def __repr__(self) -> str:
         c = self.config

@@ -14,7 +14,7 @@ import numpy as np
 from langqd._core._rng import as_generator
 from langqd.annotate._directions import relation
 from langqd.annotate._records import AnnotatedPoint, Annotation
-from langqd.envs import MazeLayout, paper_layout
+from langqd.envs import MazeLayout, layout_or_paper
 
 __all__ = ["synthetic_annotations"]
 
@@ -33,7 +33,7 @@ def synthetic_annotations(
     square); ``idle_fraction`` of them barely move, like idle trajectories. Same seed, same
     annotations.
     """
-    layout = layout if layout is not None else paper_layout()
+    layout = layout_or_paper(layout)
     rng = as_generator(seed)
     names = [o.name for o in layout.objects]
     positions = layout.object_positions

@@ -25,7 +25,7 @@ from typing import Any, Literal
 
 from langqd._core._memo import cache_key
 from langqd.annotate import Annotation, EventProgram, event_program, parse_semantic
-from langqd.envs import SemanticLayout, Trajectory, paper_layout
+from langqd.envs import SemanticLayout, Trajectory, layout_or_paper
 from langqd.errors import ConfigError, InputError
 from langqd.evaluate._judges import Judgement, quantise_score
 from langqd.llm import DESCRIPTOR, PHRASES, unambiguous_aliases
@@ -255,7 +255,7 @@ def parse_prompt(text: str, layout: SemanticLayout | None = None, *, lenient: bo
     """
     if not isinstance(text, str):
         raise InputError(f"a prompt must be a str, got {type(text).__name__}")
-    lex = _lexicon(layout if layout is not None else paper_layout())
+    lex = _lexicon(layout_or_paper(layout))
     low = _normalise(text)
     if not low:
         return _unparsed("empty prompt")
@@ -452,7 +452,7 @@ class EventJudge:
         lenient: bool = False,
         idle_radius: float = 15.0,
     ) -> None:
-        self.layout = layout if layout is not None else paper_layout()
+        self.layout = layout_or_paper(layout)
         if not isinstance(self.layout, SemanticLayout):
             raise ConfigError(f"layout must be a langqd.envs.SemanticLayout, got {type(layout).__name__}")
         weights = {

@@ -47,7 +47,7 @@ import numpy.typing as npt
 
 from langqd._core._jsonl import JsonlLog, read_jsonl
 from langqd._core._types import FloatArray
-from langqd.envs import MazeLayout, Trajectory, paper_layout, render_layout
+from langqd.envs import MazeLayout, Trajectory, layout_or_paper, render_layout
 from langqd.errors import ConfigError, FormatError, InputError
 from langqd.evaluate._png import encode_png
 
@@ -413,7 +413,7 @@ class ScoringSession:
             isinstance(shuffle_seed, bool) or not isinstance(shuffle_seed, int) or shuffle_seed < 0
         ):
             raise ConfigError(f"shuffle_seed must be a non-negative int or None, got {shuffle_seed!r}")
-        self.layout = layout if layout is not None else paper_layout()
+        self.layout = layout_or_paper(layout)
         for item in self._items:
             if isinstance(item.trajectory, Trajectory) and item.trajectory.layout_name != self.layout.name:
                 raise ConfigError(

@@ -25,7 +25,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any, Literal, get_args
 
 from langqd.annotate import Annotation, event_program
-from langqd.envs import SemanticLayout, Trajectory, paper_layout
+from langqd.envs import SemanticLayout, Trajectory, layout_or_paper
 from langqd.errors import ConfigError, InputError
 from langqd.evaluate._judges import Judgement
 from langqd.evaluate._score_parse import parse_score, read_score_value
@@ -200,7 +200,7 @@ class LLMJudge:
         if not isinstance(structured, bool) or not isinstance(reask, bool):
             raise ConfigError("structured and reask must be bools")
         self.backend = backend
-        self.layout = layout if layout is not None else paper_layout()
+        self.layout = layout_or_paper(layout)
         if not isinstance(self.layout, SemanticLayout):
             raise ConfigError(f"layout must be a langqd.envs.SemanticLayout, got {type(layout).__name__}")
         self.prompt_variant: PromptVariant = prompt_variant

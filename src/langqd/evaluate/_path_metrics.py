@@ -30,7 +30,7 @@ import numpy as np
 
 from langqd._core._types import FloatArray
 from langqd.annotate import Annotation
-from langqd.envs import SemanticLayout, Trajectory, paper_layout
+from langqd.envs import SemanticLayout, Trajectory, layout_or_paper
 from langqd.errors import ConfigError, InputError
 from langqd.evaluate._judges import Judgement, quantise_score
 
@@ -185,7 +185,7 @@ class PathJudge:
 
     def __init__(self, d_th: float = 15.0, *, layout: SemanticLayout | None = None) -> None:
         self.d_th = _check_threshold(d_th)
-        self.layout = layout if layout is not None else paper_layout()
+        self.layout = layout_or_paper(layout)
         if not isinstance(self.layout, SemanticLayout):
             raise ConfigError(f"layout must be a langqd.envs.SemanticLayout, got {type(layout).__name__}")
 

@@ -27,7 +27,7 @@ import numpy as np
 
 from langqd._core._io import atomic_write_text
 from langqd.annotate import Annotation
-from langqd.envs import SemanticLayout, paper_layout
+from langqd.envs import SemanticLayout, layout_or_paper
 from langqd.errors import ConfigError, FormatError
 from langqd.llm._cache import read_jsonl
 from langqd.llm._describer import (
@@ -119,7 +119,7 @@ def export_batch(
     if not isinstance(model, str) or not model.strip():
         raise ConfigError(f"model must be a non-empty model name, got {model!r}")
     config = config if config is not None else DescribeConfig()
-    layout = layout if layout is not None else paper_layout()
+    layout = layout_or_paper(layout)
     job = _open_job(log_path, config, seed, layout)
     try:
         plans = _plans(job, annotations)
@@ -219,7 +219,7 @@ def import_batch(
     if not source.is_file():
         raise FormatError(f"batch results file not found: {source}")
     config = config if config is not None else DescribeConfig()
-    layout = layout if layout is not None else paper_layout()
+    layout = layout_or_paper(layout)
     job = _open_job(log_path, config, seed, layout)
     try:
         job.validator = Validator(layout)

@@ -40,7 +40,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from langqd._core._progress import ProgressBar
 from langqd._core._rng import as_generator, derive_seed
 from langqd.annotate import Annotation, EventProgram, event_program
-from langqd.envs import SemanticLayout, paper_layout
+from langqd.envs import SemanticLayout, layout_or_paper
 from langqd.errors import ConfigError, FormatError, InputError
 from langqd.llm._cache import CachedBackend, Durability, JsonlLog, ResponseCache, read_jsonl
 from langqd.llm._concurrency import complete_many
@@ -708,7 +708,7 @@ def describe(
     config = config if config is not None else DescribeConfig()
     if not isinstance(config, DescribeConfig):
         raise ConfigError(f"config must be a DescribeConfig, got {type(config).__name__}")
-    layout = layout if layout is not None else paper_layout()
+    layout = layout_or_paper(layout)
     owned_cache = isinstance(cache, (str, os.PathLike))
     response_cache = ResponseCache(cache, fsync=config.durability) if isinstance(cache, (str, os.PathLike)) else cache
     if response_cache is not None and not isinstance(response_cache, ResponseCache):

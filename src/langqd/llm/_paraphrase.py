@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from langqd.annotate import Annotation
-from langqd.envs import SemanticLayout, paper_layout
+from langqd.envs import SemanticLayout, layout_or_paper
 from langqd.errors import ConfigError, FormatError, InputError
 from langqd.llm._cache import Durability, JsonlLog, read_jsonl
 from langqd.llm._concurrency import complete_many
@@ -192,7 +192,7 @@ def paraphrase(
     request failed. Returns the descriptions in input order.
     """
     started = time.perf_counter()
-    layout = layout if layout is not None else paper_layout()
+    layout = layout_or_paper(layout)
     validator = Validator(layout)
     by_index = {a.trajectory_index: a for a in annotations}
     items = list(descriptions)

@@ -18,11 +18,11 @@ from typing import Any, ClassVar
 
 from pydantic import Field
 
-from langqd.envs import paper_layout
 from langqd.errors import ConfigError, FormatError
 from langqd.evaluate import Deployment, ScoringItem, ScoringServer, ScoringSession, serve_scoring
 from langqd.pipeline._config import StageConfig
 from langqd.pipeline._deploy import deployment_meta, load_deployment
+from langqd.pipeline._layout import run_world
 from langqd.pipeline._manifest import StageInput, StageRun, read_manifest, require_stage
 
 __all__ = ["SCORES_FILE", "ScoreStageConfig", "open_scoring", "scored_deployment", "scoring_items"]
@@ -71,6 +71,7 @@ def open_scoring(
     """
     deploy_dir = Path(deployment)
     require_stage(deploy_dir, "deploy", what="the deployment to score")
+    layout = run_world(deploy_dir).layout  # the layout the repertoire recorded: the page draws its walls
     folder = Path(out)
     inputs = {"deployment": StageInput(deploy_dir, _DEPLOY_FILES)}
     stage = StageRun.prepare("score", config, out=folder, seed=0, resume=True, inputs=inputs)
@@ -80,9 +81,11 @@ def open_scoring(
         stage.start()
         summary: dict[str, Any] = {"items": len(items), "policy": deployment_meta(deploy_dir).get("policy")}
         stage.complete({"scores": SCORES_FILE}, summary)
-    layout = paper_layout()
     if dep.layout_name != layout.name:
-        raise ConfigError(f"the deployment ran in layout {dep.layout_name!r}; the scoring page draws {layout.name!r}")
+        raise ConfigError(
+            f"the deployment ran in layout {dep.layout_name!r}, but its repertoire recorded {layout.name!r}; "
+            "re-run the deploy stage from that repertoire's run"
+        )
     session = ScoringSession(
         items, folder / SCORES_FILE, layout=layout, shuffle_seed=config.shuffle_seed, scale=config.scale
     )
