@@ -331,16 +331,18 @@ def _cmd_export(args: argparse.Namespace) -> int:
     """``langqd export minari``: a repertoire (stage directory or saved folder) as a local Minari dataset."""
     import os
 
-    from langqd.envs import MazeConfig
+    from langqd.envs import MazeConfig, MazeLayout
     from langqd.qd import Repertoire, minari_dataset_exists, to_minari
 
     source = Path(args.repertoire)
-    if (source / "manifest.json").is_file():  # a repertoire stage: its [env] settings made the episodes
-        from langqd.pipeline import RepertoireStageConfig, require_stage
+    layout: MazeLayout | None = None  # None: the paper's maze (a saved Repertoire folder records no layout)
+    if (source / "manifest.json").is_file():  # a repertoire stage: its recorded layout and [env] settings
+        from langqd.pipeline import require_stage, run_world
 
         manifest = require_stage(source, "repertoire", what="the --repertoire input")
         repertoire = Repertoire.load(manifest.output("repertoire"))
-        maze = RepertoireStageConfig.create(**manifest.config).maze()
+        world = run_world(source)  # not the config again: a relative layout path was relative to another cwd
+        layout, maze = world.layout, world.maze
     elif (source / "repertoire.json").is_file():  # a folder written by Repertoire.save
         repertoire = Repertoire.load(source)
         maze = MazeConfig(episode_steps=repertoire.steps)
@@ -360,12 +362,23 @@ def _cmd_export(args: argparse.Namespace) -> int:
             "~/.minari/datasets); pass --overwrite to replace it, or choose another --dataset-id"
         )
     dataset = to_minari(
-        repertoire, args.dataset_id, root=root, config=maze, overwrite=args.overwrite, progress=not args.quiet
+        repertoire,
+        args.dataset_id,
+        root=root,
+        layout=layout,
+        config=maze,
+        overwrite=args.overwrite,
+        progress=not args.quiet,
     )
     if not args.quiet:
+        rebuild = (  # to_minari records an env_spec for the paper's maze only (it warned otherwise)
+            "rebuild the env with dataset.recover_environment()"
+            if dataset.env_spec is not None
+            else f"rebuild the env with SemanticMazeEnv(load_layout({str(source / 'layout.json')!r}), config)"
+        )
         print(
             f"minari: wrote {dataset.total_episodes} episodes ({dataset.total_steps} steps) as {args.dataset_id!r}; "
-            "load it with minari.load_dataset(...), rebuild the env with dataset.recover_environment()"
+            f"load it with minari.load_dataset(...), {rebuild}"
         )
     return 0
 
@@ -522,7 +535,8 @@ def build_parser() -> argparse.ArgumentParser:
         "minari",
         help="a repertoire as a local Minari offline-RL dataset (one episode per elite; extra minari)",
         description="Write a repertoire as a local Minari dataset: one episode per elite, the actions the "
-        "simulator applied, and an env_spec that dataset.recover_environment() turns back into the maze. "
+        "simulator applied, on the layout and [env] settings the repertoire stage recorded, and (paper's maze "
+        "only) an env_spec that dataset.recover_environment() turns back into the maze. "
         "Minari keeps datasets under $MINARI_DATASETS_PATH (default ~/.minari/datasets).",
         epilog="examples:\n  langqd export minari --repertoire runs/x/repertoire --dataset-id langqd/maze-v0\n"
         "  MINARI_DATASETS_PATH=data/minari langqd export minari --repertoire runs/x/repertoire "

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from langqd.cli import main
+from langqd.envs import generate_maze, save_layout
 from langqd.pipeline import RepertoireStageConfig, run_repertoire
 from langqd.qd import Repertoire, from_minari
 
@@ -52,3 +53,32 @@ def test_export_minari_command(
 def test_export_minari_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["export", "minari", "--repertoire", str(tmp_path), "--dataset-id", "x-v0"]) == 2
     assert "neither a repertoire stage directory" in capsys.readouterr().err
+
+
+def test_export_minari_of_a_run_on_a_relative_layout_file_from_another_directory(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The export reads the layout the stage recorded, not the config's relative path (from another cwd)."""
+    made = tmp_path / "made"
+    made.mkdir()
+    layout = generate_maze(3, 3, seed=5, objects=["lamp", "piano", "aquarium"], name="three-rooms")
+    save_layout(layout, made / "maze.json")
+    monkeypatch.chdir(made)
+    config = RepertoireStageConfig.cpu(
+        pop_size=6, offspring=6, archive_add=2, generations=2, episode_steps=20, env={"layout": "maze.json"}
+    )
+    stage_dir = run_repertoire(config, out=made / "repertoire", progress=False)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)  # maze.json is not here: the config's relative path no longer resolves
+    monkeypatch.setenv("MINARI_DATASETS_PATH", "minari")
+    command = ["export", "minari", "--repertoire", str(stage_dir), "--dataset-id", "langqd/rooms-v0"]
+    with pytest.warns(UserWarning, match="records no env_spec"):  # not the paper's maze: no registered env
+        assert main(command) == 0
+    out = capsys.readouterr().out
+    assert "wrote" in out and "SemanticMazeEnv(load_layout(" in out and "recover_environment" not in out
+    dataset = minari.load_dataset("langqd/rooms-v0")
+    rep = Repertoire.load(stage_dir / "repertoire")
+    assert rep.layout_name == "three-rooms" and dataset.env_spec is None
+    assert dataset.total_episodes == len(rep) and dataset.total_steps == len(rep) * 20
+    np.testing.assert_array_equal(from_minari(dataset).genomes, rep.genomes)
