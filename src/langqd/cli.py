@@ -189,6 +189,15 @@ def _print_summary(stage: str, out: Path) -> None:
 
 def _cmd_stage(command: StageCommand, args: argparse.Namespace) -> int:
     config = _load_stage_config(command.stage, args)  # every value checked before any work
+    if command.stage == "train":  # --nproc N: torchrun runs N `langqd train` workers (see langqd.pipeline._ddp)
+        from langqd.pipeline._ddp import check_processes, join_torchrun, launch_train, launched_by_torchrun
+
+        if launched_by_torchrun():
+            join_torchrun(args)
+        else:
+            check_processes(config, args.nproc, out=Path(args.out), resume=args.resume)
+            if args.nproc > 1:
+                return launch_train(args, args.nproc)
     positional: list[Any] = []
     keywords: dict[str, Any] = {}
     for item in command.inputs:
@@ -454,6 +463,15 @@ def build_parser() -> argparse.ArgumentParser:
         )
         if command.stage == "repertoire":
             p.add_argument("--generations", type=int, default=None, help="override the config's generations")
+        if command.stage == "train":
+            p.add_argument(
+                "--nproc",
+                type=int,
+                default=1,
+                metavar="N",
+                help="train the transformer with N data-parallel processes on this machine (DDP over gloo, "
+                "launched by torchrun; default 1: this process)",
+            )
         p.set_defaults(func=lambda args, c=command: _cmd_stage(c, args))
 
     gen = sub.add_parser(

@@ -21,11 +21,17 @@ group and
 
 Each process prints one JSON line when it finishes (rank, steps, checkpoint, largest weight
 difference to rank 0). Everything here also works in one process (``world_size == 1``).
+
+``langqd train --nproc N`` builds on the helpers here: :func:`torchrun` launches the workers
+through torchrun's public launcher, :func:`join_process_group` joins the group in each worker,
+and :func:`weights_digest` is how every rank records its final weights.
 """
 
 from __future__ import annotations
 
 import argparse
+import atexit
+import hashlib
 import importlib
 import json
 import os
@@ -34,13 +40,14 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
+import torch
 import torch.distributed as dist
 
 from langqd._core._io import read_json
 from langqd.errors import ConfigError
 from langqd.model._train import DDPJob, DistContext, TrainConfig, Trainer, barrier, dist_context
 
-__all__ = ["main", "process_group"]
+__all__ = ["join_process_group", "main", "process_group", "torchrun", "weights_digest"]
 
 
 @contextmanager
@@ -61,6 +68,62 @@ def process_group(backend: str = "gloo") -> Iterator[DistContext]:
     finally:
         if started:
             dist.destroy_process_group()
+
+
+def join_process_group(backend: str = "gloo") -> DistContext:
+    """Initialise the process group from torchrun's environment for the rest of the process (left at exit).
+
+    For a command that runs as a torchrun worker from start to end (``langqd train`` under
+    torchrun); :func:`process_group` is the scoped form.
+    """
+    if not dist.is_available():
+        raise ConfigError("this torch build has no torch.distributed; install a build with distributed support")
+    if not dist.is_initialized():
+        dist.init_process_group(backend=backend)
+        atexit.register(dist.destroy_process_group)
+    return dist_context()
+
+
+def torchrun(nproc: int, module: str, args: Sequence[str]) -> tuple[int, int | None]:
+    """Run ``python -m module *args`` as ``nproc`` local torchrun workers; return (status, failed rank).
+
+    Uses torchrun's public launcher (:mod:`torch.distributed.run`) with ``--standalone
+    --nproc-per-node nproc --max-restarts 0``; the workers share this process's terminal. The
+    status is 0 when every worker finished, else the exit status of the first one that failed
+    (and its rank); 130 when this launcher was interrupted. ``OMP_NUM_THREADS`` is set for the
+    workers (physical cores / ``nproc``) unless it is set already.
+    """
+    from torch.distributed.elastic.multiprocessing.api import SignalException
+    from torch.distributed.elastic.multiprocessing.errors import ChildFailedError
+    from torch.distributed.run import parse_args, run
+
+    from langqd.model._train import physical_cores
+
+    argv = ["--standalone", "--nproc-per-node", str(nproc), "--max-restarts", "0", "-m", module, *args]
+    before = os.environ.get("OMP_NUM_THREADS")
+    if before is None:  # torchrun would set 1 and warn; the Trainer shares the cores out anyway
+        os.environ["OMP_NUM_THREADS"] = str(max(1, physical_cores() // nproc))
+    try:
+        run(parse_args(argv))  # type: ignore[no-untyped-call]
+    except ChildFailedError as exc:
+        rank, failure = exc.get_first_failure()
+        return failure.exitcode, rank
+    except (SignalException, KeyboardInterrupt):
+        return 130, None
+    finally:
+        if before is None:
+            os.environ.pop("OMP_NUM_THREADS", None)
+    return 0, None
+
+
+def weights_digest(model: torch.nn.Module) -> str:
+    """SHA-256 of a model's state dict (names, dtypes, shapes, bytes; in name order): equal digest, equal weights."""
+    digest = hashlib.sha256()
+    for name, tensor in sorted(model.state_dict().items()):
+        value = tensor.detach().cpu().contiguous()
+        digest.update(f"{name}|{value.dtype}|{tuple(value.shape)}|".encode())
+        digest.update(value.reshape(-1).view(torch.uint8).numpy().tobytes())
+    return digest.hexdigest()
 
 
 def _load_factory(spec: str) -> Callable[[], DDPJob]:

@@ -16,6 +16,7 @@ from langqd.errors import ConfigError, FormatError
 from langqd.llm import Description, read_descriptions
 from langqd.pipeline._annotate import load_repertoire
 from langqd.pipeline._config import PRESETS, Preset, StageConfig
+from langqd.pipeline._ddp import stage_processes, write_rank_report
 from langqd.pipeline._layout import RunWorld, repertoire_files, same_world
 from langqd.pipeline._manifest import StageInput, StageRun, find_upstream, require_stage
 from langqd.qd import split_rows
@@ -280,7 +281,9 @@ def run_train(
             f"episodes; set transformer.max_steps >= {rep.steps}"
         )
     texts = _descriptions(describe_dir, config.valid_only)
-    stage.start()
+    ctx = stage_processes(config)  # data-parallel: every rank checked `out` above; rank 0 writes, the others read
+    if ctx.is_main:
+        stage.start()
 
     from langqd.model import (
         DescribedDataset,
@@ -291,25 +294,28 @@ def run_train(
         Trainer,
         TransformerConfig,
     )
+    from langqd.model._train import barrier
 
     folder = stage.out
     split_seed = seed if config.split_seed is None else config.split_seed
     train_rows, val_rows, test_rows = split_rows(len(rep), config.split, seed=split_seed)
-    atomic_write_json(
-        folder / "split.json",
-        {
-            "fractions": list(config.split),
-            "seed": split_seed,
-            "n_rows": len(rep),
-            "train": train_rows.tolist(),
-            "val": val_rows.tolist(),
-            "test": test_rows.tolist(),
-        },
-    )
+    if ctx.is_main:
+        atomic_write_json(
+            folder / "split.json",
+            {
+                "fractions": list(config.split),
+                "seed": split_seed,
+                "n_rows": len(rep),
+                "train": train_rows.tolist(),
+                "val": val_rows.tolist(),
+                "test": test_rows.tolist(),
+            },
+        )
     train_set = {int(r) for r in train_rows}
     tok_path, codec_path = folder / "tokenizer.json", folder / "codec.json"
     max_text = int((config.transformer if config.model == "transformer" else config.steering)["max_text"])
-    if tok_path.exists():
+    if tok_path.exists() or not ctx.is_main:
+        barrier(ctx)  # rank 0's files: a tokenizer fitted in each process may break frequency ties differently
         tokenizer = TextTokenizer.load(tok_path)
     else:
         tokenizer = TextTokenizer(
@@ -319,13 +325,15 @@ def run_train(
             overflow="truncate",
         ).fit(d.text for d in texts if d.trajectory_index in train_set)
         tokenizer.save(tok_path)
+        barrier(ctx)
     if config.model == "steering":
         outputs, summary = _train_steering(
             config, rep, texts, tokenizer, (train_rows, val_rows, test_rows), seed, progress, folder, world
         )
         stage.complete(outputs, summary)
         return folder
-    if codec_path.exists():
+    if codec_path.exists() or not ctx.is_main:
+        barrier(ctx)
         codec = KMeansActionCodec.load(codec_path)
     else:
         clusters: int | tuple[int, ...] = config.clusters[0] if config.codec_mode == "joint" else config.clusters
@@ -333,6 +341,7 @@ def run_train(
             rep.actions[train_rows].reshape(-1, rep.actions.shape[2])
         )
         codec.save(codec_path)
+        barrier(ctx)
     model_config = TransformerConfig(
         vocab_size=tokenizer.vocab_size_, head_bins=codec.n_bins, obs_dim=rep.obs_dim, **config.transformer
     )
@@ -382,6 +391,10 @@ def run_train(
         "final_train_loss": None if last is None else last.train_loss,
         "resumed_from": result.resumed_from,
     }
+    if ctx.distributed:  # every rank records its final weights; rank 0's summary says how far they differ
+        digest = write_rank_report(folder, ctx, model, step=trainer_config.max_steps)
+        summary.update(processes=ctx.world_size, replica_max_abs_diff=result.replica_max_abs_diff)
+        summary["weights_sha256"] = digest
     outputs = {
         "split": "split.json",
         "tokenizer": "tokenizer.json",
@@ -390,7 +403,9 @@ def run_train(
         "final_checkpoint": os.path.relpath(result.last_checkpoint, folder),
         "metrics": "run/metrics.jsonl",
     }
-    stage.complete(outputs, summary)
+    if ctx.is_main:
+        stage.complete(outputs, summary)
+    barrier(ctx)  # every rank returns a complete stage
     return folder
 
 
