@@ -8,6 +8,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from langqd._core._checks import frozen
 from langqd._core._progress import progress as _progress
 from langqd._core._types import FloatArray
 from langqd.envs._sim import BatchSimulator
@@ -33,15 +34,6 @@ class Policy(Protocol):
         ...
 
 
-def _frozen(array: FloatArray, dtype: type, last_dim: int | None, name: str) -> np.ndarray:
-    """A read-only copy of ``array`` as ``dtype``, checking its last dimension."""
-    arr: np.ndarray = np.array(array, dtype=dtype, copy=True)
-    if last_dim is not None and (arr.ndim == 0 or arr.shape[-1] != last_dim):
-        raise InputError(f"{name} must have a last dimension of {last_dim}, got shape {arr.shape}")
-    arr.setflags(write=False)
-    return arr
-
-
 @dataclass(frozen=True, slots=True, eq=False)
 class Trajectory:
     """One episode: what the policy saw and did, and where the robot went.
@@ -57,9 +49,9 @@ class Trajectory:
     layout_name: str = "paper-maze"
 
     def __post_init__(self) -> None:
-        obs = _frozen(self.observations, np.float32, None, "observations")
-        act = _frozen(self.actions, np.float32, 2, "actions")
-        poses = _frozen(self.poses, np.float64, 3, "poses")
+        obs = frozen(self.observations, np.float32, name="observations")
+        act = frozen(self.actions, np.float32, name="actions", last_dim=2)
+        poses = frozen(self.poses, np.float64, name="poses", last_dim=3)
         if not (obs.ndim == act.ndim == poses.ndim == 2) or not (len(obs) == len(act) == len(poses) > 0):
             raise InputError(
                 "a Trajectory needs observations (T, D), actions (T, 2) and poses (T, 3) with the same T > 0; "
@@ -97,9 +89,9 @@ class Rollouts:
     layout_name: str = "paper-maze"
 
     def __post_init__(self) -> None:
-        obs = _frozen(self.observations, np.float32, None, "observations")
-        act = _frozen(self.actions, np.float32, 2, "actions")
-        poses = _frozen(self.poses, np.float64, 3, "poses")
+        obs = frozen(self.observations, np.float32, name="observations")
+        act = frozen(self.actions, np.float32, name="actions", last_dim=2)
+        poses = frozen(self.poses, np.float64, name="poses", last_dim=3)
         if not (obs.ndim == act.ndim == poses.ndim == 3) or not (obs.shape[:2] == act.shape[:2] == poses.shape[:2]):
             raise InputError(
                 f"Rollouts need (B, T, ...) arrays with equal B and T; got {obs.shape}, {act.shape}, {poses.shape}"

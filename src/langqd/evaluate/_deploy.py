@@ -21,6 +21,7 @@ from typing import Any, Literal, Protocol, runtime_checkable
 import numpy as np
 from scipy.spatial import cKDTree
 
+from langqd._core._checks import frozen, is_int
 from langqd._core._progress import ProgressBar
 from langqd._core._rng import as_generator
 from langqd._core._types import Float64Array, FloatArray, IntArray
@@ -74,22 +75,8 @@ def _accepts_seed(policy: GenerativePolicy) -> bool:
     return param is not None and param.kind in (param.POSITIONAL_OR_KEYWORD, param.KEYWORD_ONLY)
 
 
-def _frozen(value: Any, dtype: type, name: str, ndim: int) -> np.ndarray:
-    """``value`` as a read-only ``dtype`` array of rank ``ndim``; shared if it and its base are read-only."""
-    base = value.base if isinstance(value, np.ndarray) else None
-    if (
-        isinstance(value, np.ndarray)
-        and value.dtype == dtype
-        and not value.flags.writeable
-        and (base is None or (isinstance(base, np.ndarray) and not base.flags.writeable))
-    ):
-        arr: np.ndarray = value  # already frozen all the way down (deploy's own buffers): no copy
-    else:
-        arr = np.array(value, dtype=dtype, copy=True)
-        arr.setflags(write=False)
-    if arr.ndim != ndim:
-        raise InputError(f"{name} must be a {ndim}-d array (cases, rollouts, ...), got shape {arr.shape}")
-    return arr
+#: The leading axes of a Deployment's arrays, named in their rank error.
+_AXES = "cases, rollouts, ..."
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -176,9 +163,9 @@ class Deployment:
         cases = tuple(self.cases)
         if not cases or not all(isinstance(c, EvalCase) for c in cases):
             raise InputError("a Deployment needs a non-empty sequence of EvalCase records")
-        obs = _frozen(self.observations, np.float32, "observations", 4)
-        act = _frozen(self.actions, np.float32, "actions", 4)
-        poses = _frozen(self.poses, np.float64, "poses", 4)
+        obs = frozen(self.observations, np.float32, name="observations", ndim=4, axes=_AXES, copy=None)
+        act = frozen(self.actions, np.float32, name="actions", ndim=4, axes=_AXES, copy=None)
+        poses = frozen(self.poses, np.float64, name="poses", ndim=4, axes=_AXES, copy=None)
         c = len(cases)
         if poses.shape[0] != c or poses.shape[-1] != 3 or poses.shape[1] < 1 or poses.shape[2] < 1:
             raise InputError(f"poses must have shape ({c}, n_rollouts >= 1, T >= 1, 3), got {poses.shape}")
@@ -291,7 +278,7 @@ class Deployment:
 
 def _check_count(value: Any, name: str) -> int:
     """A positive int argument, or a ConfigError naming it."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+    if not is_int(value, numpy=True) or value < 1:
         raise ConfigError(f"{name} must be a positive int, got {value!r}")
     return int(value)
 

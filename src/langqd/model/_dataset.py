@@ -28,6 +28,7 @@ import numpy.typing as npt
 import torch
 from torch.utils.data import Dataset
 
+from langqd._core._checks import check_int, frozen, is_int
 from langqd._core._rng import as_generator
 from langqd.envs import MazeConfig, MazeLayout, layout_or_paper
 from langqd.errors import ConfigError, InputError
@@ -146,12 +147,6 @@ def denormalise_bd(bds: npt.ArrayLike, normalisation: Normalisation = NORMALISAT
 
 
 # -- records ------------------------------------------------------------------------------------
-def _frozen(arr: np.ndarray) -> np.ndarray:
-    out = np.array(arr, copy=True)
-    out.setflags(write=False)
-    return out
-
-
 @dataclass(frozen=True, slots=True, eq=False)
 class TrainingExample:
     """One (description, trajectory) pair, ready for the model; arrays read-only.
@@ -190,7 +185,7 @@ class TrainingExample:
                     + (f" and shape {shape}" if shape is not None else "")
                     + f", got {arr.dtype} {arr.shape}"
                 )
-            object.__setattr__(self, name, _frozen(arr))
+            object.__setattr__(self, name, frozen(arr))
         if self.action_ids.shape[0] != t:
             raise InputError(f"action_ids has {self.action_ids.shape[0]} steps, observations {t}")
         object.__setattr__(self, "trajectory_index", int(self.trajectory_index))
@@ -208,7 +203,7 @@ def _pairs(descriptions: Sequence[Description] | Mapping[int, str]) -> list[tupl
     if isinstance(descriptions, Mapping):
         out = []
         for key, text in descriptions.items():
-            if isinstance(key, bool) or not isinstance(key, (int, np.integer)) or not isinstance(text, str):
+            if not is_int(key, numpy=True) or not isinstance(text, str):
                 raise InputError(f"a descriptions mapping must map int rows to str texts, got {key!r}: {text!r}")
             out.append((int(key), text, ""))
         return out
@@ -261,7 +256,7 @@ def described_rows(
 def _check_window(window: int | None, steps: int) -> int | None:
     if window is None:
         return None
-    if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or not 1 <= window <= steps:
+    if not is_int(window, numpy=True) or not 1 <= window <= steps:
         raise ConfigError(f"window must be None or an int in [1, {steps}] (the trajectory length), got {window!r}")
     return int(window)
 
@@ -426,9 +421,7 @@ class DescribedDataset(Dataset[dict[str, torch.Tensor]]):
 
     def set_epoch(self, epoch: int) -> None:
         """Draw new random windows: item ``i``'s crop depends on ``(seed, epoch, i)``."""
-        if isinstance(epoch, bool) or not isinstance(epoch, (int, np.integer)) or epoch < 0:
-            raise ConfigError(f"epoch must be an int >= 0, got {epoch!r}")
-        self.epoch = int(epoch)
+        self.epoch = check_int(epoch, "epoch", minimum=0, numpy=True)
 
     def window_start(self, index: int) -> int:
         """First step t0 of item ``index``'s window (0 without ``window``)."""

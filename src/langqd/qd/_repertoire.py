@@ -22,6 +22,7 @@ from typing import Any, Literal
 import numpy as np
 
 from langqd import __version__
+from langqd._core._checks import check_int, frozen, is_int
 from langqd._core._io import atomic_write_json, atomic_write_npz, check_header, read_json, read_npz
 from langqd._core._rng import as_generator
 from langqd._core._types import FloatArray, IntArray
@@ -84,15 +85,9 @@ def _column(value: Any, name: str) -> np.ndarray:
     return arr
 
 
-def _frozen(arr: np.ndarray) -> np.ndarray:
-    """Mark a freshly made array read-only (so :func:`_column` shares it instead of copying)."""
-    arr.setflags(write=False)
-    return arr
-
-
 def _check_layer_sizes(layer_sizes: Sequence[int]) -> tuple[int, ...]:
     sizes = tuple(layer_sizes)
-    if len(sizes) < 2 or any(isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 1 for s in sizes):
+    if len(sizes) < 2 or any(not is_int(s, numpy=True) or s < 1 for s in sizes):
         raise InputError(f"layer_sizes must be at least two positive ints (input ... output), got {layer_sizes!r}")
     return tuple(int(s) for s in sizes)
 
@@ -100,7 +95,7 @@ def _check_layer_sizes(layer_sizes: Sequence[int]) -> tuple[int, ...]:
 def _check_seed(seed: Any) -> int | None:
     if seed is None:
         return None
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+    if not is_int(seed, numpy=True) or seed < 0:
         raise InputError(f"seed provenance must be a non-negative int or None, got {seed!r}")
     return int(seed)
 
@@ -323,7 +318,7 @@ class Repertoire:
         except ValueError as exc:
             raise InputError(f"elites have different genome sizes or trajectory shapes: {exc}") from exc
         return cls(
-            **{k: _frozen(v) for k, v in stacked.items()},
+            **{k: frozen(v, copy=False) for k, v in stacked.items()},
             generation=np.array([e.generation for e in elites], dtype=np.int64),
             novelty=np.array([e.novelty for e in elites], dtype=np.float64),
             source=np.array([e.source for e in elites], dtype=np.int64),
@@ -395,7 +390,7 @@ class Repertoire:
             raise InputError(f"indices must be a 1-d array of ints or a boolean mask, got {idx.dtype} {idx.shape}")
         if idx.size and (idx.min() < -n or idx.max() >= n):
             raise InputError(f"indices must lie in [-{n}, {n}) for a repertoire of {n} elites")
-        return self._with_columns({name: _frozen(getattr(self, name)[idx]) for name in _COLUMNS})
+        return self._with_columns({name: frozen(getattr(self, name)[idx], copy=False) for name in _COLUMNS})
 
     def _with_columns(self, columns: dict[str, Any], **provenance: Any) -> Repertoire:
         fields: dict[str, Any] = {
@@ -501,7 +496,7 @@ class Repertoire:
                 )
         try:
             return cls(
-                **{name: _frozen(arrays[name]) for name in _COLUMNS},
+                **{name: frozen(arrays[name], copy=False) for name in _COLUMNS},
                 layer_sizes=tuple(prov["layer_sizes"]),
                 algorithm=prov["algorithm"],
                 config_json=prov["config_json"],
@@ -604,7 +599,7 @@ def merge(
         "bd_tolerance": float(bd_tolerance),
     }
     return Repertoire(
-        **{name: _frozen(col[keep]) for name, col in columns.items()},
+        **{name: frozen(col[keep], copy=False) for name, col in columns.items()},
         layer_sizes=first.layer_sizes,
         algorithm=algorithms.pop() if len(algorithms) == 1 else "mixed",
         config_json=json.dumps(config, sort_keys=True),
@@ -647,9 +642,7 @@ def split_rows(
     :func:`split` cuts a repertoire with exactly these rows; use the rows directly when
     other records (descriptions) are indexed by the repertoire's rows.
     """
-    if isinstance(n_rows, bool) or not isinstance(n_rows, (int, np.integer)) or n_rows < 0:
-        raise ConfigError(f"n_rows must be an int >= 0, got {n_rows!r}")
-    n = int(n_rows)
+    n = check_int(n_rows, "n_rows", minimum=0, numpy=True)
     a, b, _ = _split_counts(n, fractions)
     perm = as_generator(seed).permutation(n)
     return np.sort(perm[:a]), np.sort(perm[a : a + b]), np.sort(perm[a + b :])
