@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from langqd._core._checks import is_int
 from langqd._core._io import atomic_write_json
 from langqd.envs import MazeLayout, layout_to_json, load_layout
 from langqd.errors import ConfigError, InputError
@@ -84,7 +85,7 @@ def generate(
     xy = np.asarray(target, dtype=np.float64)
     if xy.shape != (2,) or not np.isfinite(xy).all():
         raise InputError(f"the target must be two finite numbers X Y (world frame), got {target!r}")
-    if isinstance(rollouts, bool) or not isinstance(rollouts, int) or rollouts < 1:
+    if not is_int(rollouts) or rollouts < 1:
         raise InputError(f"rollouts must be a positive int, got {rollouts!r}")
     directory = checkpoint if checkpoint is not None else pretrained_path(pretrained)
     recorded, maze = checkpoint_world(directory)

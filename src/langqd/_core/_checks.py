@@ -8,7 +8,7 @@ their arrays: a read-only copy, so a record can never be changed behind its back
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal, TypeGuard, overload
 
 import numpy as np
 import numpy.typing as npt
@@ -18,7 +18,11 @@ from langqd.errors import ConfigError, InputError, LangQDError
 __all__ = ["check_int", "frozen", "is_int", "is_number"]
 
 
-def is_int(value: object, *, numpy: bool = False) -> bool:
+@overload
+def is_int(value: object, *, numpy: Literal[False] = False) -> TypeGuard[int]: ...
+@overload
+def is_int(value: object, *, numpy: bool) -> TypeGuard[int | np.integer[Any]]: ...
+def is_int(value: object, *, numpy: bool = False) -> TypeGuard[int | np.integer[Any]]:
     """Whether ``value`` is an ``int`` and not a ``bool`` (with ``numpy=True``, a NumPy integer also counts).
 
     Plain ``int`` only by default, because most callers keep the value as given and a NumPy
@@ -29,7 +33,11 @@ def is_int(value: object, *, numpy: bool = False) -> bool:
     return isinstance(value, (int, np.integer)) if numpy else isinstance(value, int)
 
 
-def is_number(value: object, *, numpy: bool = False) -> bool:
+@overload
+def is_number(value: object, *, numpy: Literal[False] = False) -> TypeGuard[int | float]: ...
+@overload
+def is_number(value: object, *, numpy: bool) -> TypeGuard[int | float | np.integer[Any] | np.floating[Any]]: ...
+def is_number(value: object, *, numpy: bool = False) -> TypeGuard[int | float | np.integer[Any] | np.floating[Any]]:
     """Whether ``value`` is an ``int`` or ``float``, not a ``bool`` (``numpy=True``: NumPy scalars count too)."""
     if isinstance(value, bool):
         return False

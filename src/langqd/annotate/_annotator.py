@@ -17,6 +17,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from langqd._core._checks import check_int
 from langqd._core._types import FloatArray
 from langqd.annotate._directions import RELATIONS, relation_codes
 from langqd.annotate._records import AnnotatedPoint, Annotation, _round1
@@ -116,9 +117,7 @@ class Annotator:
         :class:`~langqd.envs.Trajectory` (lengths may differ). The i-th record gets
         ``trajectory_index = start_index + i``. 16 000 trajectories of 400 steps take about 1.5 s.
         """
-        if isinstance(start_index, bool) or not isinstance(start_index, (int, np.integer)) or start_index < 0:
-            raise InputError(f"start_index must be an int >= 0, got {start_index!r}")
-        start = int(start_index)
+        start = check_int(start_index, "start_index", minimum=0, numpy=True, error=InputError)
         if isinstance(source, Trajectory):
             raise InputError("annotate_many() takes a batch; wrap the trajectory in a list or call annotate()")
         if isinstance(source, Rollouts):

@@ -11,6 +11,7 @@ import numpy as np
 from gymnasium import Env
 from gymnasium.utils.env_checker import check_env
 
+from langqd._core._checks import is_number
 from langqd._core._types import FloatArray
 from langqd.envs._protocols import SemanticEnv, SemanticLayout, SemanticTiles
 from langqd.errors import InputError
@@ -85,7 +86,7 @@ def _episode(env: Env[Any, Any], base: SemanticEnv, actions: list[Any], seed: in
 
 def _finite_positive(layout: SemanticLayout, member: str) -> float:
     value = getattr(layout, member)
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+    if not is_number(value, numpy=True):
         raise AssertionError(f"layout.{member} must be a number, got {type(value).__name__}")
     if not (math.isfinite(float(value)) and float(value) > 0):
         raise AssertionError(f"layout.{member} must be finite and > 0, got {value!r}")

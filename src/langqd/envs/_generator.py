@@ -15,6 +15,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from langqd._core._checks import check_int
 from langqd._core._rng import as_generator
 from langqd._core._types import BoolArray, Float64Array
 from langqd.envs._layout import PAPER_OBJECTS, PAPER_TILE_COLORS, MazeLayout, Pose, SemanticObject, TileGrid
@@ -182,8 +183,7 @@ def generate_maze(
     corridors would be too narrow for a robot of ``robot_radius``.
     """
     for label, value in (("rows", rows), ("cols", cols), ("loops", loops)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-            raise ConfigError(f"{label} must be an int, got {value!r}")
+        check_int(value, label, numpy=True)
     rows, cols, loops = int(rows), int(cols), int(loops)
     if rows < 1 or cols < 1:
         raise ConfigError(f"a maze needs rows >= 1 and cols >= 1, got rows={rows}, cols={cols}")

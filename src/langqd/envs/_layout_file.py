@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from langqd._core._checks import is_number
 from langqd._core._io import atomic_write_json, read_json
 from langqd.envs._generator import reachable_mask
 from langqd.envs._layout import MazeLayout, Pose, SemanticObject, TileGrid
@@ -75,7 +76,7 @@ class _Reader:
         return value
 
     def number(self, value: Any, field: str, *, positive: bool = False) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(float(value)):
+        if not is_number(value) or not math.isfinite(float(value)):
             raise self.fail(field, f"must be a finite number, got {value!r}")
         if positive and float(value) <= 0:
             raise self.fail(field, f"must be > 0, got {value!r}")

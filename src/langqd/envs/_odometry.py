@@ -25,6 +25,7 @@ from typing import Literal
 
 import numpy as np
 
+from langqd._core._checks import is_int
 from langqd._core._types import BoolArray, Float64Array, FloatArray
 from langqd.envs._config import MazeConfig
 from langqd.envs._geometry import wrap_angle
@@ -81,7 +82,7 @@ class Odometry:
 
     def reset(self, n: int, start: FloatArray | None = None) -> None:
         """Start ``n`` estimates at the layout's start pose (or at ``start``, (3,) or (n, 3))."""
-        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        if not is_int(n, numpy=True) or n < 1:
             raise InputError(f"n must be a positive int, got {n!r}")
         if start is None:
             s = self.layout.start

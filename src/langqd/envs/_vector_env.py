@@ -9,6 +9,7 @@ import numpy.typing as npt
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from langqd._core._checks import is_int
 from langqd._core._types import BoolArray, Float32Array, Float64Array, FloatArray
 from langqd.envs._config import MazeConfig
 from langqd.envs._layout import MazeLayout
@@ -57,7 +58,7 @@ class SemanticMazeVectorEnv(VectorEnv[Float32Array, Float32Array, npt.NDArray[An
         config: MazeConfig | None = None,
         render_mode: str | None = None,
     ) -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+        if not is_int(num_envs, numpy=True) or num_envs < 1:
             raise ConfigError(f"num_envs must be a positive integer (the number of robots), got {num_envs!r}")
         self.num_envs = int(num_envs)
         self.render_mode = check_render_mode(render_mode)

@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from langqd._core._checks import check_int, is_number
 from langqd.errors import ConfigError, InputError
 from langqd.evaluate._judges import SCORES
 
@@ -327,11 +328,9 @@ def agreement(
     gives the same intervals, and the same resamples for every judge compared on the same
     pairs.
     """
-    if isinstance(n_boot, bool) or not isinstance(n_boot, int) or n_boot < 0:
-        raise ConfigError(f"n_boot must be an int >= 0, got {n_boot!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int):
-        raise ConfigError(f"seed must be an int, got {seed!r}")
-    if isinstance(confidence, bool) or not isinstance(confidence, (int, float)) or not 0 < confidence < 1:
+    check_int(n_boot, "n_boot", minimum=0)
+    check_int(seed, "seed")
+    if not is_number(confidence) or not 0 < confidence < 1:
         raise ConfigError(f"confidence must be a number in (0, 1), got {confidence!r}")
     judge = as_scores(judge_scores, "judge_scores")
     human = as_scores(human_scores, "human_scores")

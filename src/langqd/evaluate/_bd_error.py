@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from langqd._core._checks import is_number
 from langqd._core._types import Float64Array, FloatArray
 from langqd.envs import SemanticLayout
 from langqd.errors import InputError
@@ -16,7 +17,7 @@ __all__ = ["bd_error"]
 def _diagonal_length(diagonal: float | SemanticLayout) -> float:
     """The diagonal in world units: a number, or a layout's ``diagonal``."""
     value = diagonal.diagonal if isinstance(diagonal, SemanticLayout) else diagonal
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+    if not is_number(value, numpy=True):
         raise InputError(
             f"diagonal must be a positive number (world units) or a layout, got {type(diagonal).__name__}; "
             "pass e.g. layout.diagonal"

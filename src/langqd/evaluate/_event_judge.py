@@ -23,6 +23,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
+from langqd._core._checks import is_number
 from langqd._core._memo import cache_key
 from langqd.annotate import Annotation, EventProgram, event_program, parse_semantic
 from langqd.envs import SemanticLayout, Trajectory, layout_or_paper
@@ -463,7 +464,7 @@ class EventJudge:
             "moved": moved_weight,
         }
         for key, value in weights.items():
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+            if not is_number(value) or not math.isfinite(value) or value < 0:
                 raise ConfigError(f"{key}_weight must be a finite number >= 0, got {value!r}")
         if sum(weights.values()) <= 0:
             raise ConfigError("at least one weight must be > 0")

@@ -45,6 +45,7 @@ from urllib.parse import parse_qs, quote, unquote, urlsplit
 import numpy as np
 import numpy.typing as npt
 
+from langqd._core._checks import check_int, is_int
 from langqd._core._jsonl import JsonlLog, read_jsonl
 from langqd._core._types import FloatArray
 from langqd.envs import MazeLayout, Trajectory, layout_or_paper, render_layout
@@ -95,7 +96,7 @@ def _check_text(value: object, what: str, limit: int) -> str:
 
 def _check_score(value: object) -> int:
     """``value`` as an int score in 0..MAX_SCORE (bools and floats are refused)."""
-    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_SCORE:
+    if not is_int(value) or not 0 <= value <= MAX_SCORE:
         raise InputError(f"score must be an integer from 0 to {MAX_SCORE}, got {value!r}")
     return value
 
@@ -217,8 +218,7 @@ class HumanScores:
 
     def mean_normalised(self, *, min_raters: int = 1) -> dict[str, float]:
         """``{item_id: mean score / 10}`` in [0, 1] (SPEC section 7), over items with ``min_raters`` or more raters."""
-        if isinstance(min_raters, bool) or not isinstance(min_raters, int) or min_raters < 1:
-            raise ConfigError(f"min_raters must be an int >= 1, got {min_raters!r}")
+        check_int(min_raters, "min_raters", minimum=1)
         return {
             item: float(np.mean(list(by_rater.values()))) / MAX_SCORE
             for item, by_rater in self.scores.items()
@@ -409,9 +409,7 @@ class ScoringSession:
             ids = [item.item_id for item in self._items]
             dup = next(i for i in ids if ids.count(i) > 1)
             raise ConfigError(f"item ids must be unique; {dup!r} appears more than once")
-        if shuffle_seed is not None and (
-            isinstance(shuffle_seed, bool) or not isinstance(shuffle_seed, int) or shuffle_seed < 0
-        ):
+        if shuffle_seed is not None and (not is_int(shuffle_seed) or shuffle_seed < 0):
             raise ConfigError(f"shuffle_seed must be a non-negative int or None, got {shuffle_seed!r}")
         self.layout = layout_or_paper(layout)
         for item in self._items:
@@ -847,7 +845,7 @@ def serve_scoring(session: ScoringSession, *, host: str = "127.0.0.1", port: int
     locked now, so a second server on the same file fails here rather than at the first score.
     """
     address, family = _loopback(host)
-    if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+    if not is_int(port) or not 0 <= port <= 65535:
         raise ConfigError(f"port must be an int in 0..65535 (0: any free port), got {port!r}")
     if session._serving:
         raise ConfigError("this session is already being served; close that ScoringServer first")

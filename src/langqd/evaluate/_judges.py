@@ -21,6 +21,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from langqd._core._checks import is_number
 from langqd.annotate import Annotation
 from langqd.envs import Trajectory
 from langqd.errors import InputError
@@ -46,7 +47,7 @@ def quantise_score(value: float) -> float:
 
 def is_score(value: object) -> bool:
     """Whether ``value`` is a number equal (within 1e-9) to one of the eleven :data:`SCORES`."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
+    if not is_number(value):
         return False
     x = float(value)
     return math.isfinite(x) and any(abs(x - s) <= 1e-9 for s in SCORES)

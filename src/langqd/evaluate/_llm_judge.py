@@ -24,6 +24,7 @@ import re
 from collections.abc import Mapping, Sequence
 from typing import Any, Literal, get_args
 
+from langqd._core._checks import check_int
 from langqd.annotate import Annotation, event_program
 from langqd.envs import SemanticLayout, Trajectory, layout_or_paper
 from langqd.errors import ConfigError, InputError
@@ -193,10 +194,8 @@ class LLMJudge:
             or temperature < 0
         ):
             raise ConfigError(f"temperature must be a number >= 0, got {temperature!r}")
-        if isinstance(seed, bool) or not isinstance(seed, int):
-            raise ConfigError(f"seed must be an int, got {seed!r}")
-        if isinstance(max_tokens, bool) or not isinstance(max_tokens, int) or max_tokens < 16:
-            raise ConfigError(f"max_tokens must be an int >= 16, got {max_tokens!r}")
+        check_int(seed, "seed")
+        check_int(max_tokens, "max_tokens", minimum=16)
         if not isinstance(structured, bool) or not isinstance(reask, bool):
             raise ConfigError("structured and reask must be bools")
         self.backend = backend

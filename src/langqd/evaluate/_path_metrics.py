@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from langqd._core._checks import is_number
 from langqd._core._types import FloatArray
 from langqd.annotate import Annotation
 from langqd.envs import SemanticLayout, Trajectory, layout_or_paper
@@ -57,7 +58,7 @@ def _pair(reference: object, query: object) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _check_threshold(d_th: float) -> float:
-    if isinstance(d_th, bool) or not isinstance(d_th, (int, float)) or not math.isfinite(d_th) or d_th <= 0:
+    if not is_number(d_th) or not math.isfinite(d_th) or d_th <= 0:
         raise ConfigError(f"d_th (the success radius) must be a finite number > 0, got {d_th!r}")
     return float(d_th)
 

@@ -12,6 +12,7 @@ import zlib
 import numpy as np
 import numpy.typing as npt
 
+from langqd._core._checks import is_int
 from langqd.errors import ConfigError, InputError
 
 __all__ = ["PNG_SIGNATURE", "encode_png"]
@@ -34,7 +35,7 @@ def encode_png(image: npt.NDArray[np.uint8], *, compression: int = 6) -> bytes:
     Row 0 is the top of the picture (as :func:`langqd.envs.render_layout` draws it).
     ``compression`` is the zlib level, 0 (none, fastest) to 9 (smallest).
     """
-    if isinstance(compression, bool) or not isinstance(compression, int) or not 0 <= compression <= 9:
+    if not is_int(compression) or not 0 <= compression <= 9:
         raise ConfigError(f"compression must be an int zlib level in 0..9, got {compression!r}")
     arr = np.asarray(image)
     if arr.dtype != np.uint8:

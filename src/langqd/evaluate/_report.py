@@ -20,6 +20,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from langqd import __version__
+from langqd._core._checks import is_number
 from langqd._core._io import atomic_write_json, atomic_write_text
 from langqd.errors import InputError
 from langqd.evaluate._deploy import BDErrorSummary, Deployment
@@ -194,7 +195,7 @@ def _scores(name: str, judgements: Sequence[_Scored], n_cases: int) -> np.ndarra
     values = np.empty(n_cases, dtype=np.float64)
     for i, item in enumerate(judgements):
         score = getattr(item, "score", None)
-        if isinstance(score, bool) or not isinstance(score, (int, float, np.floating, np.integer)):
+        if not is_number(score, numpy=True):
             raise InputError(
                 f"judgement {i} of judge {name!r} has no numeric .score (got {type(item).__name__}); "
                 "pass Judgement records or objects with a float score attribute"

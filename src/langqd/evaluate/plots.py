@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
+from langqd._core._checks import is_int
 from langqd._core._io import atomic_write_bytes
 from langqd._core._types import Float64Array, FloatArray
 from langqd.envs import MazeLayout, Trajectory
@@ -186,7 +187,7 @@ def plot_bd_errors(
         best_errors = _as_errors(best, "best")
         every = None if all_rollouts is None else _as_errors(all_rollouts, "all_rollouts")
         n_rollouts = None
-    if isinstance(bins, bool) or not isinstance(bins, int) or bins < 1:
+    if not is_int(bins) or bins < 1:
         raise InputError(f"bins must be a positive int, got {bins!r}")
     _pyplot()
     fig, axes = _new_axes(ax)
@@ -325,10 +326,10 @@ def plot_gallery(
     from langqd.envs.plots import add_map_legend, add_time_colorbar, mark_target
 
     panels = _gallery_items(items, prompts)
-    if isinstance(ncols, bool) or not isinstance(ncols, int) or ncols < 1:
+    if not is_int(ncols) or ncols < 1:
         raise InputError(f"ncols must be a positive int, got {ncols!r}")
     if max_items is not None:
-        if isinstance(max_items, bool) or not isinstance(max_items, int) or max_items < 1:
+        if not is_int(max_items) or max_items < 1:
             raise InputError(f"max_items must be a positive int or None, got {max_items!r}")
         panels = panels[:max_items]
     plt = _pyplot()

@@ -15,8 +15,9 @@ import inspect
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
+from langqd._core._checks import check_int
 from langqd._core._progress import ProgressBar
-from langqd.errors import ConfigError, InputError
+from langqd.errors import InputError
 from langqd.llm._errors import LLMError
 from langqd.llm._protocol import LLMBackend
 from langqd.llm._records import Completion, CompletionRequest
@@ -55,8 +56,7 @@ def complete_many(
     tqdm bar. An exception that is not an ``LLMError`` (a bug in the backend or raised by
     ``on_result``) cancels the requests not yet started and propagates.
     """
-    if isinstance(concurrency, bool) or not isinstance(concurrency, int) or concurrency < 1:
-        raise ConfigError(f"concurrency must be an int >= 1, got {concurrency!r}")
+    check_int(concurrency, "concurrency", minimum=1)
     if not isinstance(backend, LLMBackend):
         raise InputError(
             f"backend must be an LLMBackend (a `name` property and a `complete(request)` method), "

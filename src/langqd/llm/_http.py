@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Literal, NoReturn
 
 import httpx
 
+from langqd._core._checks import check_int, is_int, is_number
 from langqd.errors import ConfigError
 from langqd.llm._errors import (
     LLMAuthError,
@@ -59,7 +60,7 @@ _QUOTA_CODES = frozenset({"insufficient_quota", "quota_exceeded", "billing_hard_
 def _as_timeout(timeout: httpx.Timeout | float) -> httpx.Timeout:
     if isinstance(timeout, httpx.Timeout):
         return timeout
-    if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or not timeout > 0:
+    if not is_number(timeout) or not timeout > 0:
         raise ConfigError(f"timeout must be an httpx.Timeout or a positive number of seconds, got {timeout!r}")
     return httpx.Timeout(float(timeout))
 
@@ -155,8 +156,7 @@ class _HTTPBackend:
                 "extra_headers sets Authorization while api_key_env is set; drop one (the key goes in Authorization)"
             )
         self._extra_headers = headers
-        if isinstance(default_seed, bool) or not isinstance(default_seed, int):
-            raise ConfigError(f"default_seed must be an int, got {default_seed!r}")
+        check_int(default_seed, "default_seed")
         self._default_seed = default_seed
         self._user_client = client
         self._own_client: httpx.Client | None = None
@@ -615,7 +615,7 @@ class OllamaBackend(_HTTPBackend):
         keep_alive: str | None = None,
         default_seed: int = 0,
     ) -> None:
-        if isinstance(num_ctx, bool) or not isinstance(num_ctx, int) or num_ctx < 1:
+        if not is_int(num_ctx) or num_ctx < 1:
             raise ConfigError(f"num_ctx must be an int >= 1 (tokens of context), got {num_ctx!r}")
         options = dict(extra_options or {})
         reserved = sorted(set(options) & {"temperature", "seed", "num_ctx", "num_predict"})

@@ -14,6 +14,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal, get_args
 
+from langqd._core._checks import check_int, is_int, is_number
 from langqd.errors import InputError
 
 __all__ = ["ChatMessage", "Completion", "CompletionRequest", "MessageDict", "Role"]
@@ -156,15 +157,14 @@ class CompletionRequest:
             converted.append(message)
         messages = tuple(converted)
         temperature = self.temperature
-        if isinstance(temperature, bool) or not isinstance(temperature, (int, float)) or not math.isfinite(temperature):
+        if not is_number(temperature) or not math.isfinite(temperature):
             raise InputError(f"CompletionRequest.temperature must be a finite number, got {temperature!r}")
         if temperature < 0:
             raise InputError(f"CompletionRequest.temperature must be >= 0, got {temperature}")
         max_tokens = self.max_tokens
-        if isinstance(max_tokens, bool) or not isinstance(max_tokens, int) or max_tokens < 1:
-            raise InputError(f"CompletionRequest.max_tokens must be an int >= 1, got {max_tokens!r}")
+        check_int(max_tokens, "CompletionRequest.max_tokens", minimum=1, error=InputError)
         seed = self.seed
-        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
+        if seed is not None and not is_int(seed):
             raise InputError(f"CompletionRequest.seed must be an int or None, got {seed!r}")
         object.__setattr__(self, "messages", messages)
         object.__setattr__(self, "temperature", float(temperature))
@@ -265,8 +265,7 @@ class Completion:
             ):
                 raise InputError(f"Completion.usage must map str to int (token counts), got {self.usage!r}")
             object.__setattr__(self, "usage", dict(self.usage))
-        if isinstance(self.attempts, bool) or not isinstance(self.attempts, int) or self.attempts < 1:
-            raise InputError(f"Completion.attempts must be an int >= 1, got {self.attempts!r}")
+        check_int(self.attempts, "Completion.attempts", minimum=1, error=InputError)
         latency: Any = self.latency_s
         if (
             isinstance(latency, bool)

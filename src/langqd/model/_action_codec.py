@@ -25,6 +25,7 @@ import numpy as np
 import numpy.typing as npt
 
 from langqd import __version__
+from langqd._core._checks import is_int
 from langqd._core._io import atomic_write_json, check_header, read_json
 from langqd._core._rng import as_generator
 from langqd.errors import ConfigError, FormatError, InputError
@@ -42,7 +43,7 @@ Float64Array = npt.NDArray[np.float64]
 
 
 def _positive_int(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+    if not is_int(value, numpy=True) or value < 1:
         raise ConfigError(f"{name} must be a positive int, got {value!r}")
     return int(value)
 

@@ -29,6 +29,7 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
+from langqd._core._checks import is_number
 from langqd._core._rng import as_generator
 from langqd.envs import MazeConfig, MazeLayout, dead_reckon
 from langqd.errors import ConfigError, InputError
@@ -137,7 +138,7 @@ class GoalDataset:
         goals of slots that keep their prompt, so that the exact BD cannot name the demonstrator
         and the prompt has to tell the route.
         """
-        if isinstance(goal_noise, bool) or not isinstance(goal_noise, (int, float)) or not goal_noise >= 0:
+        if not is_number(goal_noise) or not goal_noise >= 0:
             raise ConfigError(f"goal_noise must be a number >= 0 (world units), got {goal_noise!r}")
         if relabel_text not in ("drop", "keep"):
             raise ConfigError(f"relabel_text must be 'drop' or 'keep', got {relabel_text!r}")
@@ -146,7 +147,7 @@ class GoalDataset:
         if not isinstance(tokenizer, TextTokenizer) or not tokenizer.fitted:
             raise InputError("tokenizer must be a fitted TextTokenizer: call TextTokenizer().fit(texts) first")
         for name, value in (("relabel", relabel), ("text_dropout", text_dropout)):
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
+            if not is_number(value) or not 0.0 <= value <= 1.0:
                 raise ConfigError(f"{name} must be a number in [0, 1], got {value!r}")
         if repertoire.obs_dim != config.obs_dim:
             raise InputError(

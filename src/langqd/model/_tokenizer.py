@@ -29,6 +29,7 @@ import numpy.typing as npt
 from tokenizers import AddedToken, Tokenizer, decoders, models, normalizers, pre_tokenizers
 
 from langqd import __version__
+from langqd._core._checks import check_int
 from langqd._core._io import atomic_write_json, check_header, read_json
 from langqd.errors import ConfigError, FormatError, InputError
 from langqd.llm import DESCRIPTOR
@@ -47,12 +48,6 @@ PAD, UNK, CLS, SEP = "[PAD]", "[UNK]", "[CLS]", "[SEP]"
 # In id order: [PAD]=0, [UNK]=1, [CLS]=2, [SEP]=3, <DESCRIPTOR>=4.
 _SPECIALS = (PAD, UNK, CLS, SEP, DESCRIPTOR)
 _WORDPIECE_PREFIX = "##"
-
-
-def _check_int(name: str, value: Any, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ConfigError(f"{name} must be an int >= {minimum}, got {value!r}")
-    return int(value)
 
 
 class TextTokenizer:
@@ -85,9 +80,9 @@ class TextTokenizer:
         max_length: int = 226,
         overflow: Overflow = "error",
     ) -> None:
-        self.vocab_size = _check_int("vocab_size", vocab_size, len(_SPECIALS) + 1)
-        self.min_frequency = _check_int("min_frequency", min_frequency, 1)
-        self.max_length = _check_int("max_length", max_length, 3)
+        self.vocab_size = check_int(vocab_size, "vocab_size", minimum=len(_SPECIALS) + 1, numpy=True)
+        self.min_frequency = check_int(min_frequency, "min_frequency", minimum=1, numpy=True)
+        self.max_length = check_int(max_length, "max_length", minimum=3, numpy=True)
         if not isinstance(lowercase, bool) or not isinstance(strip_accents, bool):
             raise ConfigError(f"lowercase and strip_accents must be bools, got {lowercase!r} and {strip_accents!r}")
         self.lowercase = lowercase
@@ -279,7 +274,7 @@ class TextTokenizer:
         if pad_to is None:
             width = longest
         else:
-            width = _check_int("pad_to", pad_to, 0)
+            width = check_int(pad_to, "pad_to", minimum=0, numpy=True)
             if width < longest:
                 raise InputError(f"pad_to={width} is shorter than the longest encoding ({longest} tokens); raise it")
         ids_out = np.full((len(encoded), width), self.pad_id, dtype=np.int64)

@@ -25,6 +25,7 @@ from typing import Any, Literal
 import numpy as np
 
 from langqd import __version__
+from langqd._core._checks import check_int
 from langqd._core._io import atomic_write_json, check_header, read_json
 from langqd.errors import ConfigError, FormatError
 from langqd.pipeline._config import StageConfig
@@ -325,8 +326,7 @@ class StageRun:
         """Check that the stage may run into ``out``; raise :class:`ConfigError` (and write nothing) if not."""
         if not isinstance(config, StageConfig) or config.stage != stage:
             raise ConfigError(f"the {stage} stage needs its own configuration class, got {type(config).__name__}")
-        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-            raise ConfigError(f"seed must be an int >= 0, got {seed!r}")
+        check_int(seed, "seed", minimum=0)
         folder = Path(out)
         if folder.exists() and not folder.is_dir():
             raise ConfigError(f"the output directory {folder} is a file; pass a directory path")

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from langqd._core._checks import is_int
 from langqd._core._types import BoolArray, FloatArray, IntArray
 from langqd.envs import MazeLayout
 from langqd.errors import ConfigError, InputError
@@ -96,7 +97,7 @@ def _as_bds(bds_or_repertoire: Any) -> np.ndarray:
 
 def _cells(cells: int | tuple[int, int]) -> tuple[int, int]:
     pair = (cells, cells) if isinstance(cells, (int, np.integer)) else tuple(cells)
-    if len(pair) != 2 or any(isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1 for v in pair):
+    if len(pair) != 2 or any(not is_int(v, numpy=True) or v < 1 for v in pair):
         raise ConfigError(f"cells must be a positive int or a (rows, columns) pair of positive ints, got {cells!r}")
     return int(pair[0]), int(pair[1])
 

@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from langqd._core._checks import is_int
 from langqd._core._progress import ProgressBar
 from langqd._core._types import FloatArray
 from langqd.envs import BatchSimulator, MazeConfig, MazeLayout, Rollouts, rollout
@@ -112,7 +113,7 @@ def evaluate_genomes(
         return rollout(policy, BatchSimulator(layout, config, n=n), progress=progress)
     if chunk_size is None:
         size = max(1, math.ceil(n / (2 * _executor_workers(executor))))
-    elif isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1:
+    elif not is_int(chunk_size, numpy=True) or chunk_size < 1:
         raise ConfigError(f"chunk_size must be a positive int (genomes per task), got {chunk_size!r}")
     else:
         size = int(chunk_size)

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from langqd._core._checks import check_int, is_int
 from langqd._core._io import atomic_write_json, check_header, read_json
 from langqd._core._progress import ProgressBar
 from langqd._core._types import FloatArray
@@ -156,9 +157,8 @@ def run(
         generations = getattr(getattr(algorithm, "config", None), "generations", None)
         if generations is None:
             raise ConfigError(f"pass generations=...: {type(algorithm).__name__} has no config.generations default")
-    if isinstance(generations, bool) or not isinstance(generations, int) or generations < 1:
-        raise ConfigError(f"generations must be an int >= 1, got {generations!r}")
-    if isinstance(checkpoint_every, bool) or not isinstance(checkpoint_every, int) or checkpoint_every < 1:
+    check_int(generations, "generations", minimum=1)
+    if not is_int(checkpoint_every) or checkpoint_every < 1:
         raise ConfigError(
             f"checkpoint_every must be an int >= 1 (generations between checkpoints), got {checkpoint_every!r}"
         )

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from langqd._core._checks import is_int
 from langqd._core._types import Float64Array, FloatArray
 from langqd.errors import ConfigError, InputError
 
@@ -41,7 +42,7 @@ def novelty(bds: FloatArray, reference: FloatArray, k: int = 15, *, exclude_self
     >>> novelty([[0.0, 0.0]], [[3.0, 4.0], [6.0, 8.0]], k=2, exclude_self=False)
     array([7.5])
     """
-    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
+    if not is_int(k, numpy=True) or k < 1:
         raise ConfigError(f"k (number of nearest neighbours) must be an integer >= 1, got {k!r}")
     queries = _points(bds, "bds")
     ref = _points(reference, "reference")
