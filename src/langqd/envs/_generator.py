@@ -15,7 +15,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from langqd._core._checks import check_int
+from langqd._core._checks import check_int, is_int
 from langqd._core._rng import as_generator
 from langqd._core._types import BoolArray, Float64Array
 from langqd.envs._layout import PAPER_OBJECTS, PAPER_TILE_COLORS, MazeLayout, Pose, SemanticObject, TileGrid
@@ -125,7 +125,7 @@ def _runs(present: Sequence[bool]) -> list[tuple[int, int]]:
 def _object_names(objects: int | Sequence[str]) -> list[tuple[str, tuple[str, ...]]]:
     """Resolve the ``objects`` argument into (name, aliases) pairs."""
     known = dict(_HOUSEHOLD_OBJECTS)
-    if isinstance(objects, (int, np.integer)) and not isinstance(objects, bool):
+    if is_int(objects, numpy=True):
         count = int(objects)
         if not 0 <= count <= len(_HOUSEHOLD_OBJECTS):
             raise ConfigError(

@@ -20,6 +20,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from langqd._core._checks import is_number
 from langqd._core._io import atomic_write_text
 from langqd._core._types import FloatArray, IntArray
 from langqd.envs import SemanticLayout, Trajectory, layout_or_paper
@@ -219,11 +220,7 @@ def _case_from_record(record: Any, where: str) -> EvalCase:
     if unknown:
         raise FormatError(f"{where}: unknown field(s) {unknown}; allowed fields are {list(_FIELDS)}")
     bd = record["target_bd"]
-    if (
-        not isinstance(bd, list)
-        or len(bd) != 2
-        or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in bd)
-    ):
+    if not isinstance(bd, list) or len(bd) != 2 or not all(is_number(v) and math.isfinite(v) for v in bd):
         raise FormatError(f"{where}: target_bd must be a list of two finite numbers [x, y], got {bd!r}")
     case_id = record.get("case_id")
     style = record.get("style")

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any, Literal
 
+from langqd._core._checks import is_int
 from langqd.errors import ConfigError, InputError
 from langqd.evaluate._agreement import AgreementReport, Estimate, agreement
 
@@ -54,7 +55,7 @@ _BY_KEY: Mapping[str, Criterion] = MappingProxyType({c.key: c for c in CRITERIA}
 
 
 def _criterion(criterion: str | int) -> Criterion:
-    if isinstance(criterion, int) and not isinstance(criterion, bool) and 0 <= criterion < len(CRITERIA):
+    if is_int(criterion) and 0 <= criterion < len(CRITERIA):
         return CRITERIA[criterion]
     if isinstance(criterion, str):
         key = criterion.strip().lower()

@@ -25,6 +25,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from langqd._core._checks import is_int
 from langqd._core._io import atomic_write_text
 from langqd.annotate import Annotation
 from langqd.envs import SemanticLayout, layout_or_paper
@@ -180,11 +181,7 @@ def _parse_line(record: Mapping[str, Any], source: Path) -> tuple[str, Completio
     if finish == "length":
         return custom_id, LLMTruncated(f"batch request {custom_id} stopped at max_tokens; export with a larger one")
     usage = body.get("usage")
-    counts = (
-        {k: v for k, v in usage.items() if isinstance(v, int) and not isinstance(v, bool) and v >= 0}
-        if isinstance(usage, Mapping)
-        else None
-    )
+    counts = {k: v for k, v in usage.items() if is_int(v) and v >= 0} if isinstance(usage, Mapping) else None
     model = body.get("model")
     return custom_id, Completion(
         text=content,

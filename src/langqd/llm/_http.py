@@ -107,7 +107,7 @@ def _error_detail(body: Any) -> tuple[str, str]:
 
 
 def _usage(values: Mapping[str, Any]) -> dict[str, int] | None:
-    usage = {k: v for k, v in values.items() if isinstance(v, int) and not isinstance(v, bool) and v >= 0}
+    usage = {k: v for k, v in values.items() if is_int(v) and v >= 0}
     return usage or None
 
 
@@ -676,9 +676,9 @@ class OllamaBackend(_HTTPBackend):
         reason = body.get("done_reason")
         usage: dict[str, int] = {}
         prompt, completion = body.get("prompt_eval_count"), body.get("eval_count")
-        if isinstance(prompt, int) and not isinstance(prompt, bool):
+        if is_int(prompt):
             usage["prompt_tokens"] = prompt
-        if isinstance(completion, int) and not isinstance(completion, bool):
+        if is_int(completion):
             usage["completion_tokens"] = completion
         if len(usage) == 2:
             usage["total_tokens"] = usage["prompt_tokens"] + usage["completion_tokens"]

@@ -261,7 +261,7 @@ class Completion:
             raise InputError("Completion.model and Completion.finish_reason must be str")
         if self.usage is not None:
             if not isinstance(self.usage, Mapping) or not all(
-                isinstance(k, str) and isinstance(v, int) and not isinstance(v, bool) for k, v in self.usage.items()
+                isinstance(k, str) and is_int(v) for k, v in self.usage.items()
             ):
                 raise InputError(f"Completion.usage must map str to int (token counts), got {self.usage!r}")
             object.__setattr__(self, "usage", dict(self.usage))

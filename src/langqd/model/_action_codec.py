@@ -78,7 +78,7 @@ class KMeansActionCodec:
         if mode not in ("per_dim", "joint"):
             raise ConfigError(f"mode must be 'per_dim' or 'joint', got {mode!r}")
         self.mode: CodecMode = mode
-        if isinstance(clusters, (int, np.integer)) and not isinstance(clusters, bool):
+        if is_int(clusters, numpy=True):
             self.clusters: int | tuple[int, ...] = _positive_int("clusters", clusters)
         elif isinstance(clusters, (tuple, list)) and clusters:
             self.clusters = tuple(_positive_int("clusters", c) for c in clusters)

@@ -613,7 +613,7 @@ def _split_counts(n: int, fractions: Sequence[float] | Sequence[int]) -> list[in
     values = list(fractions)
     if len(values) != 3:
         raise ConfigError(f"split needs three sizes (train, val, test), got {len(values)}: {fractions!r}")
-    if all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in values):
+    if all(is_int(v, numpy=True) for v in values):
         counts = [int(v) for v in values]
         if any(c < 0 for c in counts) or sum(counts) != n:
             raise ConfigError(f"split counts must be >= 0 and sum to the repertoire size {n}, got {counts}")
