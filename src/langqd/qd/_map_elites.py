@@ -3,24 +3,21 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from pydantic import BaseModel
 
 from langqd._core._types import IntArray
 from langqd.envs import Rollouts
-from langqd.errors import FormatError, InputError
+from langqd.errors import FormatError
+from langqd.qd._base import AskTellBase
 from langqd.qd._config import MapElitesConfig
-from langqd.qd._protocol import _AskTellBase, _Columns, grid_cells
-
-if TYPE_CHECKING:
-    from typing import Self
+from langqd.qd._grid import grid_cells
+from langqd.qd._store import ColumnStore
 
 __all__ = ["MapElites"]
 
 
-class MapElites(_AskTellBase[MapElitesConfig]):
+class MapElites(AskTellBase[MapElitesConfig]):
     """MAP-Elites on a regular grid over ``[bd_low, bd_high]``, driven by ask/tell.
 
     * Generation 1: ``ask()`` returns ``initial_size`` uniform random genomes.
@@ -41,6 +38,7 @@ class MapElites(_AskTellBase[MapElitesConfig]):
     _KIND = "langqd.map-elites-state"
     _ALGORITHM = "map_elites"
     _CONFIG = MapElitesConfig
+    _BD_CELLS_HINT = "one per grid dimension of config.cells"
 
     def __init__(
         self,
@@ -50,24 +48,11 @@ class MapElites(_AskTellBase[MapElitesConfig]):
         bd_low: Sequence[float] = (0.0, 0.0),
         bd_high: Sequence[float] = (600.0, 600.0),
     ) -> None:
-        super().__init__(config if config is not None else MapElitesConfig(), seed)
-        cells = self._config.cells
-        self._bd_low = np.asarray(bd_low, dtype=np.float64)
-        self._bd_high = np.asarray(bd_high, dtype=np.float64)
-        if (
-            self._bd_low.shape != (len(cells),)
-            or self._bd_high.shape != (len(cells),)
-            or not np.all(np.isfinite(self._bd_low) & np.isfinite(self._bd_high))
-            or not np.all(self._bd_low < self._bd_high)
-        ):
-            raise InputError(
-                f"bd_low and bd_high must be finite, of length {len(cells)} (one per grid dimension of "
-                f"config.cells) with bd_low < bd_high; got {tuple(bd_low)} and {tuple(bd_high)}"
-            )
-        self._n_cells = int(np.prod(cells))
+        super().__init__(config if config is not None else MapElitesConfig(), seed, bd_low=bd_low, bd_high=bd_high)
+        self._n_cells = int(np.prod(self._config.cells))
         self._row_of_cell = np.full(self._n_cells, -1, dtype=np.int64)  # elite row per cell, -1 if empty
         self._cell_of_row = np.zeros(0, dtype=np.int64)
-        self._elites_store: _Columns | None = None
+        self._elites_store: ColumnStore | None = None
 
     @property
     def bd_bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -84,6 +69,9 @@ class MapElites(_AskTellBase[MapElitesConfig]):
         return grid_cells(np.asarray(bds, dtype=np.float64), self._bd_low, self._bd_high, self._config.cells)
 
     # -- hooks ----------------------------------------------------------------------------------
+    def _bd_cells(self) -> tuple[int, ...]:
+        return self._config.cells
+
     def _propose(self) -> np.ndarray:
         cfg = self._config
         store = self._elites_store
@@ -96,7 +84,7 @@ class MapElites(_AskTellBase[MapElitesConfig]):
         if self._elites_store is None:
             self._elites_store = self._new_columns()
         store = self._elites_store
-        born = _Columns.from_rollouts(genomes, rollouts, self._generation)
+        born = ColumnStore.from_rollouts(genomes, rollouts, self._generation)
         bds = born.bds
         cells = self.cell_index(bds)
         n_elites = len(store)
@@ -127,33 +115,20 @@ class MapElites(_AskTellBase[MapElitesConfig]):
             self._cell_of_row = np.concatenate([self._cell_of_row, cells[new]])
         return scores
 
-    def _elites(self) -> _Columns:
+    def _elites(self) -> ColumnStore:
         return self._elites_store if self._elites_store is not None else self._new_columns()
 
     def _fill(self) -> float:
-        return len(self._cell_of_row) / self._n_cells
+        return len(self._cell_of_row) / self._n_cells  # one elite per filled cell: no grid pass needed
 
-    def _state_arrays(self) -> dict[str, np.ndarray]:
-        out: dict[str, np.ndarray] = {"cell_of_row": self._cell_of_row}
-        if self._elites_store is not None:
-            out.update({f"elites.{name}": col for name, col in self._elites_store.arrays().items()})
-        return out
+    def _stores(self) -> dict[str, ColumnStore | None]:
+        return {"elites": self._elites_store}
 
-    def _state_extra(self) -> dict[str, Any]:
-        return {
-            "bd_low": self._bd_low.tolist(),
-            "bd_high": self._bd_high.tolist(),
-            "has_elites": self._elites_store is not None,
-        }
+    def _extra_arrays(self) -> dict[str, np.ndarray]:
+        return {"cell_of_row": self._cell_of_row}
 
-    @classmethod
-    def _from_state(cls, config: BaseModel, extra: Any) -> Self:
-        assert isinstance(config, MapElitesConfig)
-        return cls(config, seed=0, bd_low=extra["bd_low"], bd_high=extra["bd_high"])
-
-    def _restore(self, arrays: dict[str, np.ndarray], extra: Any) -> None:
-        if extra["has_elites"]:
-            self._elites_store = _Columns.from_arrays({name: arrays[f"elites.{name}"] for name in _Columns.NAMES})
+    def _restore(self, stores: dict[str, ColumnStore | None], arrays: dict[str, np.ndarray]) -> None:
+        self._elites_store = stores["elites"]
         cell_of_row = np.asarray(arrays["cell_of_row"], dtype=np.int64)
         n_rows = 0 if self._elites_store is None else len(self._elites_store)
         if cell_of_row.shape != (n_rows,) or (n_rows and (cell_of_row.min() < 0 or cell_of_row.max() >= self._n_cells)):

@@ -3,23 +3,18 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from pydantic import BaseModel
 
 from langqd.envs import Rollouts
-from langqd.errors import InputError
+from langqd.qd._base import AskTellBase
 from langqd.qd._config import NoveltySearchConfig
-from langqd.qd._protocol import _AskTellBase, _Columns, grid_fill
-
-if TYPE_CHECKING:
-    from typing import Self
+from langqd.qd._store import ColumnStore
 
 __all__ = ["NoveltySearch"]
 
 
-class NoveltySearch(_AskTellBase[NoveltySearchConfig]):
+class NoveltySearch(AskTellBase[NoveltySearchConfig]):
     """Novelty Search with an archive, driven by ask/tell (the caller evaluates the genomes).
 
     * Generation 1: ``ask()`` returns ``pop_size`` uniform random genomes; after ``tell`` they
@@ -50,6 +45,7 @@ class NoveltySearch(_AskTellBase[NoveltySearchConfig]):
     _KIND = "langqd.novelty-search-state"
     _ALGORITHM = "novelty_search"
     _CONFIG = NoveltySearchConfig
+    _BD_CELLS_HINT = "as config.stats_cells"
 
     def __init__(
         self,
@@ -59,22 +55,9 @@ class NoveltySearch(_AskTellBase[NoveltySearchConfig]):
         bd_low: Sequence[float] = (0.0, 0.0),
         bd_high: Sequence[float] = (600.0, 600.0),
     ) -> None:
-        super().__init__(config if config is not None else NoveltySearchConfig(), seed)
-        self._bd_low = np.asarray(bd_low, dtype=np.float64)
-        self._bd_high = np.asarray(bd_high, dtype=np.float64)
-        cells = self._config.stats_cells
-        if (
-            self._bd_low.shape != (len(cells),)
-            or self._bd_high.shape != (len(cells),)
-            or not np.all(np.isfinite(self._bd_low) & np.isfinite(self._bd_high))
-            or not np.all(self._bd_low < self._bd_high)
-        ):
-            raise InputError(
-                f"bd_low and bd_high must be finite, of length {len(cells)} (as config.stats_cells) with "
-                f"bd_low < bd_high; got {tuple(bd_low)} and {tuple(bd_high)}"
-            )
-        self._population: _Columns | None = None
-        self._archive: _Columns | None = None
+        super().__init__(config if config is not None else NoveltySearchConfig(), seed, bd_low=bd_low, bd_high=bd_high)
+        self._population: ColumnStore | None = None
+        self._archive: ColumnStore | None = None
 
     @property
     def population(self) -> tuple[np.ndarray, np.ndarray]:
@@ -84,6 +67,9 @@ class NoveltySearch(_AskTellBase[NoveltySearchConfig]):
         return self._population.column("genomes").copy(), self._population.bds.copy()
 
     # -- hooks ----------------------------------------------------------------------------------
+    def _bd_cells(self) -> tuple[int, ...]:
+        return self._config.stats_cells
+
     def _propose(self) -> np.ndarray:
         cfg = self._config
         if self._population is None:
@@ -93,13 +79,13 @@ class NoveltySearch(_AskTellBase[NoveltySearchConfig]):
 
     def _integrate(self, genomes: np.ndarray, rollouts: Rollouts) -> np.ndarray:
         cfg = self._config
-        born = _Columns.from_rollouts(genomes, rollouts, self._generation)
+        born = ColumnStore.from_rollouts(genomes, rollouts, self._generation)
         if self._archive is None:
             self._archive = self._new_columns()
         if self._population is None:  # generation 1: the random population, no archive yet
             combined = born
         else:  # a copy: the population stays intact if anything below raises
-            combined = _Columns.from_arrays(self._population.arrays())
+            combined = ColumnStore.from_arrays(self._population.arrays())
             combined.append(born.arrays())
         bds = combined.bds
         reference = np.concatenate([bds, self._archive.bds]) if len(self._archive) else bds
@@ -108,10 +94,10 @@ class NoveltySearch(_AskTellBase[NoveltySearchConfig]):
         if self._population is not None:
             self._grow_archive(combined, scores)
         order = np.argsort(-scores, kind="stable")[: cfg.pop_size]
-        self._population = _Columns.from_arrays(combined.take(order))
+        self._population = ColumnStore.from_arrays(combined.take(order))
         return scores
 
-    def _grow_archive(self, combined: _Columns, scores: np.ndarray) -> None:
+    def _grow_archive(self, combined: ColumnStore, scores: np.ndarray) -> None:
         cfg = self._config
         assert self._archive is not None
         if cfg.archive_add > 0:
@@ -128,38 +114,14 @@ class NoveltySearch(_AskTellBase[NoveltySearchConfig]):
             else:
                 self._archive.drop_rows(self._rng.choice(len(self._archive), size=excess, replace=False))
 
-    def _elites(self) -> _Columns:
+    def _elites(self) -> ColumnStore:
         return self._archive if self._archive is not None else self._new_columns()
 
-    def _fill(self) -> float:
-        return grid_fill(self._elites().bds, self._bd_low, self._bd_high, self._config.stats_cells)
+    def _stores(self) -> dict[str, ColumnStore | None]:
+        return {"population": self._population, "archive": self._archive}
 
-    def _state_arrays(self) -> dict[str, np.ndarray]:
-        out: dict[str, np.ndarray] = {}
-        for prefix, store in (("population", self._population), ("archive", self._archive)):
-            if store is not None:
-                out.update({f"{prefix}.{name}": col for name, col in store.arrays().items()})
-        return out
-
-    def _state_extra(self) -> dict[str, Any]:
-        return {
-            "bd_low": self._bd_low.tolist(),
-            "bd_high": self._bd_high.tolist(),
-            "has_population": self._population is not None,
-            "has_archive": self._archive is not None,
-        }
-
-    @classmethod
-    def _from_state(cls, config: BaseModel, extra: Any) -> Self:
-        assert isinstance(config, NoveltySearchConfig)
-        return cls(config, seed=0, bd_low=extra["bd_low"], bd_high=extra["bd_high"])
-
-    def _restore(self, arrays: dict[str, np.ndarray], extra: Any) -> None:
-        def store(prefix: str) -> _Columns:
-            return _Columns.from_arrays({name: arrays[f"{prefix}.{name}"] for name in _Columns.NAMES})
-
-        self._population = store("population") if extra["has_population"] else None
-        self._archive = store("archive") if extra["has_archive"] else None
+    def _restore(self, stores: dict[str, ColumnStore | None], arrays: dict[str, np.ndarray]) -> None:
+        self._population, self._archive = stores["population"], stores["archive"]
 
     def __repr__(self) -> str:
         size = 0 if self._archive is None else len(self._archive)

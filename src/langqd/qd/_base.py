@@ -1,0 +1,440 @@
+"""What the built-in QD algorithms share: ask/tell alternation, validation, stats and exact save/load.
+
+:class:`AskTellBase` implements the whole :class:`langqd.qd.QDAlgorithm` contract once, so that
+:class:`langqd.qd.NoveltySearch` and :class:`langqd.qd.MapElites` only say how they propose
+genomes and how they integrate evaluated ones (the abstract methods). A new algorithm outside
+langqd needs none of this: it implements the Protocol directly (``docs/extending/qd_algorithm.md``).
+"""
+
+from __future__ import annotations
+
+import math
+import uuid
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, ClassVar, Generic, Protocol, TypeVar
+
+import numpy as np
+from pydantic import BaseModel
+
+from langqd._core._io import atomic_write_json, atomic_write_npz, check_header, read_json, read_npz
+from langqd._core._rng import as_generator
+from langqd._core._types import Float64Array, FloatArray
+from langqd.envs import Rollouts
+from langqd.errors import ConfigError, FormatError, InputError
+from langqd.qd._grid import grid_fill
+from langqd.qd._mlp_policy import genome_size
+from langqd.qd._novelty import novelty
+from langqd.qd._operators import polynomial_bounded_mutation, uniform_genomes
+from langqd.qd._protocol import GenerationStats
+from langqd.qd._repertoire import Repertoire
+from langqd.qd._store import ColumnStore
+
+if TYPE_CHECKING:
+    from typing import Self
+
+__all__ = ["AskTellBase", "AskTellSettings", "rng_from_json", "rng_state_to_json"]
+
+_CHECKPOINT_VERSION = 1
+_STATE_FILE = "state.json"
+_BIT_GENERATORS = ("PCG64", "PCG64DXSM", "MT19937", "Philox", "SFC64")
+
+
+def rng_state_to_json(rng: np.random.Generator) -> dict[str, Any]:
+    """The bit generator's state as JSON-ready data (``rng.bit_generator.state``, arrays as lists)."""
+
+    def plain(value: Any) -> Any:
+        if isinstance(value, dict):
+            return {str(k): plain(v) for k, v in value.items()}
+        if isinstance(value, np.ndarray):
+            return value.tolist()
+        if isinstance(value, np.integer):
+            return int(value)
+        return value
+
+    state = plain(rng.bit_generator.state)
+    if state.get("bit_generator") not in _BIT_GENERATORS:
+        raise ConfigError(f"cannot save a {state.get('bit_generator')!r} generator; use one of {_BIT_GENERATORS}")
+    return dict(state)
+
+
+def rng_from_json(state: Any, *, source: Path) -> np.random.Generator:
+    """Rebuild a Generator from :func:`rng_state_to_json` output (exactly the same future draws)."""
+    name = state.get("bit_generator") if isinstance(state, dict) else None
+    if name not in _BIT_GENERATORS:
+        raise FormatError(f"{source}: unknown or missing random generator state ({name!r})")
+    bit_generator = getattr(np.random, str(name))()
+    restored = dict(state)
+    if name == "MT19937":
+        inner = dict(restored["state"])
+        inner["key"] = np.asarray(inner["key"], dtype=np.uint32)
+        restored["state"] = inner
+    try:
+        bit_generator.state = restored
+    except (KeyError, TypeError, ValueError) as exc:
+        raise FormatError(f"{source}: invalid random generator state: {exc}") from exc
+    return np.random.Generator(bit_generator)
+
+
+class AskTellSettings(Protocol):
+    """The settings :class:`AskTellBase` reads, so that it reads them typed.
+
+    Both built-in configs have them: the MLP and mutation settings of their shared base
+    (``_EvolutionSettings``) and the novelty estimate's ``k`` and ``exclude_self``, which each
+    declares itself (they come at different places in the two configs' saved JSON). Read-only
+    properties, because the configs are frozen pydantic models.
+    """
+
+    @property
+    def layer_sizes(self) -> tuple[int, ...]:
+        """MLP layer sizes (inputs, hidden..., 2)."""
+        ...
+
+    @property
+    def genome_bounds(self) -> tuple[float, float]:
+        """Every gene stays in [low, high]."""
+        ...
+
+    @property
+    def eta(self) -> float:
+        """Distribution index of the polynomial bounded mutation."""
+        ...
+
+    @property
+    def mutation_prob(self) -> float:
+        """Per-gene mutation probability."""
+        ...
+
+    @property
+    def k(self) -> int:
+        """Nearest neighbours in the novelty estimate."""
+        ...
+
+    @property
+    def exclude_self(self) -> bool:
+        """Whether novelty ignores an individual's zero distance to itself."""
+        ...
+
+    def model_dump(self, *, mode: str = ...) -> dict[str, Any]:
+        """The settings as a dict (pydantic's ``model_dump``; ``mode="json"`` for checkpoints)."""
+        ...
+
+    def model_dump_json(self) -> str:
+        """The settings as JSON (the repertoire's ``config_json`` provenance)."""
+        ...
+
+
+C = TypeVar("C", bound=AskTellSettings)
+
+
+class AskTellBase(ABC, Generic[C]):
+    """What the built-in algorithms share: ask/tell alternation, validation, stats, save/load.
+
+    A subclass sets ``_KIND`` (checkpoint format name), ``_ALGORITHM`` (provenance name),
+    ``_CONFIG`` (its config class) and ``_BD_CELLS_HINT`` (where the BD grid's cells come from,
+    for error messages) and implements the abstract methods. Both built-ins search a box
+    ``[bd_low, bd_high]`` of the behaviour space divided into the grid of :meth:`_bd_cells`;
+    the base checks the box and records it in checkpoints.
+    """
+
+    _KIND: ClassVar[str]
+    _ALGORITHM: ClassVar[str]
+    _CONFIG: ClassVar[type[BaseModel]]
+    _BD_CELLS_HINT: ClassVar[str]
+
+    def __init__(
+        self,
+        config: C,
+        seed: int | np.random.Generator | None,
+        *,
+        bd_low: Sequence[float],
+        bd_high: Sequence[float],
+    ) -> None:
+        given: object = config  # checked as an object: a caller may pass any config, typed or not
+        if not isinstance(given, self._CONFIG):
+            raise ConfigError(
+                f"{type(self).__name__} needs a {self._CONFIG.__name__}, got {type(config).__name__}; "
+                f"build one with {self._CONFIG.__name__}(...)"
+            )
+        self._config: C = config
+        self._rng = as_generator(seed)
+        self._seed: int | None = int(seed) if isinstance(seed, (int, np.integer)) else None
+        self._layer_sizes = config.layer_sizes
+        self._genome_size = genome_size(config.layer_sizes)
+        self._generation = 0
+        self._evaluations = 0
+        self._pending: np.ndarray | None = None
+        self._episode: tuple[int, int] | None = None  # (steps, obs_dim) fixed by the first tell
+        self._layout_name: str | None = None
+        self._stats = GenerationStats(0, 0, 0.0, math.nan, math.nan, 0)
+        self._bd_low, self._bd_high = self._check_bd_bounds(bd_low, bd_high)
+
+    def _check_bd_bounds(self, bd_low: Sequence[float], bd_high: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+        """``bd_low`` and ``bd_high`` as arrays, checked to be a finite box with one side per grid dimension."""
+        cells = self._bd_cells()
+        low = np.asarray(bd_low, dtype=np.float64)
+        high = np.asarray(bd_high, dtype=np.float64)
+        if (
+            low.shape != (len(cells),)
+            or high.shape != (len(cells),)
+            or not np.all(np.isfinite(low) & np.isfinite(high))
+            or not np.all(low < high)
+        ):
+            raise InputError(
+                f"bd_low and bd_high must be finite, of length {len(cells)} ({self._BD_CELLS_HINT}) with "
+                f"bd_low < bd_high; got {tuple(bd_low)} and {tuple(bd_high)}"
+            )
+        return low, high
+
+    # -- public API ---------------------------------------------------------------------------
+    @property
+    def config(self) -> C:
+        """The (frozen) configuration."""
+        return self._config
+
+    @property
+    def generation(self) -> int:
+        """Completed ask/tell rounds (0 before the first ``tell``)."""
+        return self._generation
+
+    @property
+    def genome_size(self) -> int:
+        """Genes per genome."""
+        return self._genome_size
+
+    @property
+    def awaiting_tell(self) -> bool:
+        """True between an ``ask`` and its ``tell``."""
+        return self._pending is not None
+
+    def ask(self) -> Float64Array:
+        """Genomes (n, G) to evaluate next: random ones in the first generation, mutants afterwards.
+
+        Raises :class:`InputError` if the previous ``ask`` has not been answered by ``tell``.
+        """
+        if self._pending is not None:
+            raise InputError(
+                f"ask() was called twice without tell(): evaluate the {len(self._pending)} genomes of the last "
+                "ask() and pass them with their rollouts to tell(genomes, rollouts) first"
+            )
+        genomes = np.ascontiguousarray(self._propose(), dtype=np.float64)
+        genomes.setflags(write=False)
+        self._pending = genomes
+        return genomes.copy()
+
+    def tell(self, genomes: FloatArray, rollouts: Rollouts) -> None:
+        """Integrate the rollouts of the genomes returned by the last ``ask`` (same order)."""
+        if self._pending is None:
+            raise InputError(
+                "tell() was called without a pending ask(): call ask(), evaluate the genomes it returns "
+                "(e.g. with langqd.qd.evaluate_genomes) and tell() them"
+            )
+        arr = np.asarray(genomes, dtype=np.float64)
+        if arr.shape != self._pending.shape or not np.array_equal(arr, self._pending):
+            raise InputError(
+                f"tell() must receive the genomes returned by the last ask() (shape {self._pending.shape}), "
+                f"unchanged and in the same order; got shape {arr.shape}"
+                + (" with different values" if arr.shape == self._pending.shape else "")
+            )
+        self._check_rollouts(rollouts, len(arr))
+        scored = self._integrate(self._pending, rollouts)
+        self._pending = None
+        self._generation += 1
+        self._evaluations += len(arr)
+        finite = scored[np.isfinite(scored)]
+        self._stats = GenerationStats(
+            generation=self._generation,
+            archive_size=self._archive_size(),
+            fill=self._fill(),
+            mean_novelty=float(finite.mean()) if finite.size else math.nan,
+            max_novelty=float(finite.max()) if finite.size else math.nan,
+            evaluations=self._evaluations,
+        )
+
+    def stats(self) -> GenerationStats:
+        """Statistics of the last completed generation (all zero / NaN before the first ``tell``)."""
+        return self._stats
+
+    def repertoire(self) -> Repertoire:
+        """A frozen snapshot of the current elites as a :class:`langqd.qd.Repertoire`."""
+        if self._episode is None or self._layout_name is None:
+            raise InputError(
+                "the repertoire is undefined before the first tell(): run at least one ask()/tell() generation"
+            )
+        columns = {name: np.array(col, copy=True) for name, col in self._elites().arrays().items()}
+        for col in columns.values():
+            col.setflags(write=False)
+        return Repertoire(
+            **columns,
+            layer_sizes=self._layer_sizes,
+            algorithm=self._ALGORITHM,
+            config_json=self._config.model_dump_json(),
+            seed=self._seed,
+            layout_name=self._layout_name,
+        )
+
+    def save(self, directory: str | Path) -> None:
+        """Write the whole state (config, RNG state, counters, archive, pending ask) into ``directory``.
+
+        ``state.json`` (versioned header, config, RNG ``bit_generator.state``, counters) plus one
+        ``arrays-*.npz``; no pickle. The arrays are written first under a fresh name and the JSON
+        that points at them last, both atomically, so a crash at any moment leaves the previous
+        checkpoint or the new one, never a mix. Older array files are removed afterwards.
+        """
+        target = Path(directory)
+        if target.exists() and not target.is_dir():
+            raise InputError(f"save() takes a directory, but {target} is a file; pass a folder path")
+        stores = self._stores()
+        arrays = dict(self._extra_arrays())
+        for prefix, store in stores.items():
+            if store is not None:
+                arrays.update(store.prefixed(prefix))
+        if self._pending is not None:
+            arrays["pending"] = self._pending
+        name = f"arrays-{self._generation:06d}-{uuid.uuid4().hex[:8]}.npz"
+        atomic_write_npz(target / name, arrays)
+        header = {
+            "format": self._KIND,
+            "version": _CHECKPOINT_VERSION,
+            "config": self._config.model_dump(mode="json"),
+            "rng": rng_state_to_json(self._rng),
+            "seed": self._seed,
+            "generation": self._generation,
+            "evaluations": self._evaluations,
+            "episode": None if self._episode is None else list(self._episode),
+            "layout_name": self._layout_name,
+            "stats": self._stats.to_json(),
+            "arrays": name,
+            "extra": {
+                "bd_low": self._bd_low.tolist(),
+                "bd_high": self._bd_high.tolist(),
+                **{f"has_{prefix}": store is not None for prefix, store in stores.items()},
+            },
+        }
+        atomic_write_json(target / _STATE_FILE, header)
+        for old in target.glob("arrays-*.npz"):
+            if old.name != name:
+                old.unlink(missing_ok=True)
+
+    @classmethod
+    def load(cls, directory: str | Path) -> Self:
+        """Restore an algorithm written by :meth:`save`; continuing it equals an uninterrupted run."""
+        source = Path(directory) / _STATE_FILE
+        meta = read_json(source, what=f"{cls.__name__} checkpoint")
+        if not isinstance(meta, dict):
+            raise FormatError(f"{source} is not a langqd checkpoint (expected a JSON object)")
+        check_header(meta, kind=cls._KIND, versions=(_CHECKPOINT_VERSION,), source=source)
+        try:
+            config: Any = cls._CONFIG.model_validate(meta["config"])  # Any: __init__ checks its class
+            arrays = read_npz(Path(directory) / str(meta["arrays"]), what=f"{cls.__name__} checkpoint arrays")
+            extra = meta["extra"]
+            obj = cls(config, seed=0, bd_low=extra["bd_low"], bd_high=extra["bd_high"])
+            obj._rng = rng_from_json(meta["rng"], source=source)
+            obj._seed = None if meta["seed"] is None else int(meta["seed"])
+            obj._generation = int(meta["generation"])
+            obj._evaluations = int(meta["evaluations"])
+            episode = meta["episode"]
+            obj._episode = None if episode is None else (int(episode[0]), int(episode[1]))
+            obj._layout_name = None if meta["layout_name"] is None else str(meta["layout_name"])
+            obj._stats = GenerationStats.from_json(meta["stats"])
+            pending = arrays.pop("pending", None)
+            if pending is not None:
+                pending.setflags(write=False)
+            obj._pending = pending
+            stores = {
+                prefix: ColumnStore.from_prefixed(arrays, prefix) if extra[f"has_{prefix}"] else None
+                for prefix in obj._stores()
+            }
+            obj._restore(stores, arrays)
+        except (KeyError, TypeError, ValueError, IndexError) as exc:
+            raise FormatError(f"{source} holds an inconsistent {cls.__name__} checkpoint: {exc}") from exc
+        return obj
+
+    # -- helpers ------------------------------------------------------------------------------
+    def _check_rollouts(self, rollouts: Rollouts, n: int) -> None:
+        if not isinstance(rollouts, Rollouts):
+            raise InputError(f"rollouts must be a langqd.envs.Rollouts, got {type(rollouts).__name__}")
+        if len(rollouts) != n:
+            raise InputError(f"got {len(rollouts)} rollouts for {n} genomes; evaluate every asked genome once")
+        _, steps, obs_dim = rollouts.observations.shape
+        if not np.all(np.isfinite(rollouts.bds)):
+            raise InputError(
+                "some rollouts end at a NaN or infinite position; check the simulator or evaluate function"
+            )
+        if obs_dim != self._layer_sizes[0]:
+            raise InputError(
+                f"the rollouts' observations have {obs_dim} values but the MLP's layer_sizes start with "
+                f"{self._layer_sizes[0]}; make layer_sizes[0] equal to the maze's observation size"
+            )
+        if self._episode is not None and (steps, obs_dim) != self._episode:
+            raise InputError(
+                f"rollouts have {steps} steps of {obs_dim} observations, but earlier generations had "
+                f"{self._episode[0]} of {self._episode[1]}; evaluate every generation with the same maze settings"
+            )
+        if self._layout_name is not None and rollouts.layout_name != self._layout_name:
+            raise InputError(
+                f"rollouts come from layout {rollouts.layout_name!r} but earlier ones from {self._layout_name!r}; "
+                "use one layout per run"
+            )
+        self._episode = (steps, obs_dim)
+        self._layout_name = rollouts.layout_name
+
+    def _novelty_of(self, bds: np.ndarray, reference: np.ndarray) -> Float64Array:
+        """Novelty with the config's ``k`` and ``exclude_self``; 0 where there is nobody to compare with."""
+        exclude_self = self._config.exclude_self
+        if len(reference) - int(exclude_self) < 1:
+            return np.zeros(len(bds), dtype=np.float64)
+        return novelty(bds, reference, self._config.k, exclude_self=exclude_self)
+
+    def _mutate(self, parents: np.ndarray) -> Float64Array:
+        cfg = self._config
+        low, high = cfg.genome_bounds
+        return polynomial_bounded_mutation(
+            parents, eta=cfg.eta, prob=cfg.mutation_prob, low=low, high=high, rng=self._rng
+        )
+
+    def _random_genomes(self, n: int) -> Float64Array:
+        low, high = self._config.genome_bounds
+        return uniform_genomes(n, self._genome_size, low=low, high=high, rng=self._rng)
+
+    def _new_columns(self) -> ColumnStore:
+        steps, obs_dim = self._episode if self._episode is not None else (1, self._layer_sizes[0])
+        return ColumnStore(self._genome_size, steps, obs_dim)
+
+    # -- what a subclass says -------------------------------------------------------------------
+    @abstractmethod
+    def _bd_cells(self) -> tuple[int, ...]:
+        """Cells per dimension of the grid over ``[bd_low, bd_high]`` (called once the config is checked)."""
+
+    @abstractmethod
+    def _propose(self) -> np.ndarray:
+        """The genomes of the next ``ask`` (before they are frozen and recorded as pending)."""
+
+    @abstractmethod
+    def _integrate(self, genomes: np.ndarray, rollouts: Rollouts) -> np.ndarray:
+        """Use the evaluated genomes; return the novelties scored this generation (for stats)."""
+
+    @abstractmethod
+    def _elites(self) -> ColumnStore:
+        """The store whose rows are the repertoire (an empty one before the first ``tell``)."""
+
+    @abstractmethod
+    def _stores(self) -> dict[str, ColumnStore | None]:
+        """The stores a checkpoint holds, by name (None for one not made yet); the names must not change."""
+
+    @abstractmethod
+    def _restore(self, stores: dict[str, ColumnStore | None], arrays: dict[str, np.ndarray]) -> None:
+        """Take back the :meth:`_stores` of a checkpoint and its :meth:`_extra_arrays` (in ``arrays``)."""
+
+    def _extra_arrays(self) -> dict[str, np.ndarray]:
+        """Arrays besides the stores that a checkpoint must keep (none by default)."""
+        return {}
+
+    def _archive_size(self) -> int:
+        """``GenerationStats.archive_size``: the number of elites."""
+        return len(self._elites())
+
+    def _fill(self) -> float:
+        """``GenerationStats.fill``: the fraction of the BD grid's cells holding an elite."""
+        return grid_fill(self._elites().bds, self._bd_low, self._bd_high, self._bd_cells())
