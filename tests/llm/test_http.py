@@ -514,6 +514,49 @@ def test_check_backend_passes_for_ollama(llm_server: LLMServer) -> None:
         check_backend(backend)
 
 
+# -- the probe: each backend checks its own server before a job --------------------------------------
+
+
+def _listing(status: int, body: object, seen: list[httpx.Request]) -> httpx.Client:
+    def handler(request: httpx.Request) -> httpx.Response:
+        seen.append(request)
+        return httpx.Response(status, json=body)
+
+    return httpx.Client(transport=httpx.MockTransport(handler))
+
+
+def test_probe_uses_the_backends_own_endpoint_and_headers(api_key: str) -> None:
+    seen: list[httpx.Request] = []
+    openai = OpenAICompatibleBackend(
+        "http://127.0.0.1:1/v1", "m", api_key_env=TEST_KEY_ENV, client=_listing(200, {"data": [{"id": "m"}]}, seen)
+    )
+    openai.probe()
+    assert seen[-1].method == "GET" and seen[-1].url == "http://127.0.0.1:1/v1/models"
+    assert seen[-1].headers["authorization"] == f"Bearer {api_key}"
+    ollama = OllamaBackend(model="llama3", client=_listing(200, {"models": [{"name": "llama3:latest"}]}, seen))
+    ollama.probe()
+    assert seen[-1].url == "http://127.0.0.1:11434/api/tags" and "authorization" not in seen[-1].headers
+    OllamaBackend(model="llama3", client=_listing(404, {}, seen)).probe()  # a live server without a model list
+
+
+def test_probe_errors_are_llm_errors(api_key: str, closed_port: int) -> None:
+    seen: list[httpx.Request] = []
+    refused = OpenAICompatibleBackend(
+        "http://127.0.0.1:1/v1", "m", api_key_env=TEST_KEY_ENV, client=_listing(401, {}, seen)
+    )
+    with pytest.raises(LLMAuthError, match=rf"refused the key in {TEST_KEY_ENV} \(HTTP 401\)") as info:
+        refused.probe()
+    assert api_key not in str(info.value)
+    missing = OllamaBackend(model="qwen", client=_listing(200, {"models": [{"name": "x"}]}, seen))
+    with pytest.raises(LLMBadRequest, match=r"does not serve model 'qwen'; it lists \['x'\]: ollama pull qwen"):
+        missing.probe()
+    with (
+        OllamaBackend(f"http://127.0.0.1:{closed_port}", "m") as down,
+        pytest.raises(LLMConnectionError, match=rf"cannot reach the ollama server at http://127.0.0.1:{closed_port}"),
+    ):
+        down.probe()
+
+
 def test_every_error_is_an_llm_error() -> None:
     for cls in (
         LLMAuthError,

@@ -53,6 +53,8 @@ DEFAULT_TIMEOUT = httpx.Timeout(connect=10.0, read=120.0, write=30.0, pool=10.0)
 DEFAULT_OLLAMA_TIMEOUT = httpx.Timeout(connect=10.0, read=300.0, write=30.0, pool=10.0)
 """Default timeouts of :class:`OllamaBackend`: a longer read, since Ollama may first load the model."""
 
+_PROBE_TIMEOUT = 5.0  # seconds probe() waits for the server: a live one lists its models at once
+
 _EXCERPT = 300
 _QUOTA_CODES = frozenset({"insufficient_quota", "quota_exceeded", "billing_hard_limit_reached"})
 
@@ -116,6 +118,9 @@ class _HTTPBackend:
 
     _kind: ClassVar[str] = "http"
     _path: ClassVar[str] = ""
+    _models_path: ClassVar[str] = ""  # the cheap GET that lists the served models (the probe's endpoint)
+    _models_field: ClassVar[tuple[str, str]] = ("", "")  # (list key, name key) of that answer
+    _pull_hint: ClassVar[str] = "pick one of them"  # what to do when the model is not listed
 
     def __init__(
         self,
@@ -459,6 +464,61 @@ class _HTTPBackend:
         parsed, attempts = await aretry_call(attempt, self._retry, what=self.name, key=request.hash())
         return self._build(parsed, attempts, started)
 
+    # -- the probe --------------------------------------------------------------------------------
+
+    def probe(self, *, timeout: float = _PROBE_TIMEOUT) -> None:
+        """Check that the server answers, takes the key and serves the model, before any job starts.
+
+        One cheap ``GET`` of the server's model list (``{base_url}/models`` for an
+        OpenAI-compatible server, ``{base_url}/api/tags`` for Ollama) with this backend's own
+        headers, not retried and waiting at most ``timeout`` seconds. Raises
+        :class:`~langqd.llm.LLMAuthError` for a missing key variable or a refused key
+        (401/403), :class:`~langqd.llm.LLMConnectionError` for an unreachable server and
+        :class:`~langqd.llm.LLMBadRequest` when the server lists its models and ``model`` is
+        not among them (a tag such as ``llama3:latest`` also matches ``llama3``). Any other
+        answer (a 404 from a server without a model list, say) counts as a live server.
+        """
+        key = self._api_key()
+        try:
+            response = self._client().get(
+                self._base_url + self._models_path, headers=self._headers(key), timeout=timeout
+            )
+        except httpx.TransportError as exc:
+            detail = self._scrub(f"{type(exc).__name__}: {exc}", key)
+            raise LLMConnectionError(
+                f"cannot reach the {self._kind} server at {self._base_url} ({detail}); "
+                "start the server, or fix base_url"
+            ) from None
+        status = response.status_code
+        if status in (401, 403):
+            where = f"the key in {self._api_key_env}" if self._api_key_env else "requests without a key"
+            raise LLMAuthError(
+                f"the server at {self._base_url} refused {where} (HTTP {status}); "
+                "check the key, or set api_key_env to the variable that holds it",
+                status=status,
+            )
+        if status != 200:
+            return
+        try:
+            listed = self._listed_models(response.json())
+        except ValueError:
+            listed = []
+        names = {m for name in listed for m in (name, name.split(":")[0])}
+        if listed and self._model not in names:
+            raise LLMBadRequest(
+                f"the server at {self._base_url} does not serve model {self._model!r}; it lists "
+                f"{sorted(listed)[:10]}: {self._pull_hint.format(model=self._model)}, or fix model",
+                status=status,
+            )
+
+    def _listed_models(self, body: Any) -> list[str]:
+        """The model names in the answer of :attr:`_models_path` (empty when it has none)."""
+        items_key, name_key = self._models_field
+        items = body.get(items_key) if isinstance(body, dict) else None
+        if not isinstance(items, list):
+            return []
+        return [str(item[name_key]) for item in items if isinstance(item, dict) and name_key in item]
+
 
 def _schema_name(schema: Mapping[str, Any]) -> str:
     title = schema.get("title")
@@ -493,6 +553,8 @@ class OpenAICompatibleBackend(_HTTPBackend):
 
     _kind: ClassVar[str] = "openai-compatible"
     _path: ClassVar[str] = "/chat/completions"
+    _models_path: ClassVar[str] = "/models"
+    _models_field: ClassVar[tuple[str, str]] = ("data", "id")
 
     def __init__(
         self,
@@ -598,6 +660,9 @@ class OllamaBackend(_HTTPBackend):
 
     _kind: ClassVar[str] = "ollama"
     _path: ClassVar[str] = "/api/chat"
+    _models_path: ClassVar[str] = "/api/tags"
+    _models_field: ClassVar[tuple[str, str]] = ("models", "name")
+    _pull_hint: ClassVar[str] = "ollama pull {model}"
 
     def __init__(
         self,

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import os
-from typing import Any, Literal
+from typing import Literal
 
 import httpx
 
@@ -12,8 +12,6 @@ from langqd.llm import LLMBackend, LLMError, OllamaBackend, OpenAICompatibleBack
 from langqd.pipeline._config import BackendSettings
 
 __all__ = ["make_backend", "probe_backend"]
-
-_PROBE_TIMEOUT = 5.0
 
 
 def _key_problem(settings: BackendSettings, table: str) -> str | None:
@@ -44,6 +42,13 @@ def make_backend(
     """
     if settings.backend == "offline":
         return TemplateBackend(seed=seed, wording=wording)
+    return _server_backend(settings, table=table, retry=retry)
+
+
+def _server_backend(
+    settings: BackendSettings, *, table: str, retry: RetryPolicy | None = None, client: httpx.Client | None = None
+) -> OpenAICompatibleBackend | OllamaBackend:
+    """The HTTP backend of a server ``settings`` (on ``client`` when given); ConfigError naming ``[table]``."""
     problem = _key_problem(settings, table)
     if problem is not None:
         raise ConfigError(problem)
@@ -52,71 +57,29 @@ def make_backend(
     try:
         if settings.backend == "openai-compatible":
             return OpenAICompatibleBackend(
-                url, model, api_key_env=settings.api_key_env, timeout=settings.timeout_s, retry=retry
+                url, model, api_key_env=settings.api_key_env, timeout=settings.timeout_s, retry=retry, client=client
             )
-        return OllamaBackend(url, model, api_key_env=settings.api_key_env, timeout=settings.timeout_s, retry=retry)
+        return OllamaBackend(
+            url, model, api_key_env=settings.api_key_env, timeout=settings.timeout_s, retry=retry, client=client
+        )
     except LLMError as exc:
         raise ConfigError(f"[{table}] backend = {settings.backend!r}: {exc}") from None
-
-
-def _listed_models(body: Any, kind: str) -> list[str]:
-    if not isinstance(body, dict):
-        return []
-    items = body.get("data") if kind == "openai-compatible" else body.get("models")
-    if not isinstance(items, list):
-        return []
-    key = "id" if kind == "openai-compatible" else "name"
-    return [str(item[key]) for item in items if isinstance(item, dict) and key in item]
 
 
 def probe_backend(settings: BackendSettings, *, table: str = "describe", client: httpx.Client | None = None) -> None:
     """Check that the server of ``settings`` answers and accepts the key; :class:`ConfigError` if not.
 
-    The probe is one cheap ``GET``: ``<base_url>/models`` for an OpenAI-compatible server,
-    ``<base_url>/api/tags`` for Ollama, with a 5-second timeout. It fails for an unreachable
-    server, a missing API key variable, a rejected key (401/403) and, when the server lists
-    its models, a model it does not serve. Any other answer counts as a live server. The
-    offline backend needs no probe.
+    The backend's own :meth:`~langqd.llm.OpenAICompatibleBackend.probe` does the work (one
+    cheap ``GET`` of its model list, with a 5-second timeout, on ``client`` when given); this
+    turns its errors into a :class:`ConfigError` naming the ``[table]`` of the configuration.
+    It fails for an unreachable server, a missing API key variable, a rejected key (401/403)
+    and, when the server lists its models, a model it does not serve. The offline backend
+    needs no probe.
     """
     if settings.backend == "offline":
         return
-    problem = _key_problem(settings, table)
-    if problem is not None:
-        raise ConfigError(problem)
-    url = settings.server_url
-    assert url is not None
-    endpoint = url + ("/models" if settings.backend == "openai-compatible" else "/api/tags")
-    headers = {"Accept": "application/json"}
-    if settings.api_key_env is not None:
-        headers["Authorization"] = f"Bearer {os.environ[settings.api_key_env].strip()}"
-    own = client is None
-    http = client if client is not None else httpx.Client(timeout=_PROBE_TIMEOUT)
-    try:
-        response = http.get(endpoint, headers=headers)
-    except httpx.TransportError as exc:
-        raise ConfigError(
-            f"[{table}] cannot reach the {settings.backend} server at {url} ({type(exc).__name__}: {exc}); "
-            "start the server, or fix base_url"
-        ) from None
-    finally:
-        if own:
-            http.close()
-    if response.status_code in (401, 403):
-        where = f"the key in {settings.api_key_env}" if settings.api_key_env else "requests without a key"
-        raise ConfigError(
-            f"[{table}] the server at {url} refused {where} (HTTP {response.status_code}); "
-            "check the key, or set api_key_env to the variable that holds it"
-        )
-    if response.status_code == 200:
+    with _server_backend(settings, table=table, client=client) as backend:
         try:
-            listed = _listed_models(response.json(), settings.backend)
-        except ValueError:
-            listed = []
-        model = str(settings.model)
-        names = {m for name in listed for m in (name, name.split(":")[0])}
-        if listed and model not in names:
-            hint = f"ollama pull {model}" if settings.backend == "ollama" else "pick one of them"
-            raise ConfigError(
-                f"[{table}] the server at {url} does not serve model {model!r}; it lists "
-                f"{sorted(listed)[:10]}: {hint}, or fix model"
-            )
+            backend.probe()
+        except LLMError as exc:
+            raise ConfigError(f"[{table}] {exc}") from None
