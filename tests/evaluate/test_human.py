@@ -29,9 +29,10 @@ from langqd.evaluate import (
     render_trajectory,
     serve_scoring,
 )
-from langqd.evaluate._human import _PAGE
+from langqd.evaluate._scoring_server import _page_html
 
 SCALE = 0.5  # 300 x 300 pictures: fast to draw and encode
+_PAGE = _page_html()  # the page as served (scoring_page.html, package data)
 
 
 def decode_png(data: bytes) -> np.ndarray:

@@ -122,13 +122,21 @@ def _fill_squares(img: UInt8Image, centres: FloatArray, half: int, colors: npt.N
     _paint(img, centres, np.stack([dx.ravel(), dy.ravel()], axis=-1), colors)
 
 
-def _fill_discs(img: UInt8Image, centres: FloatArray, radius: float, colors: npt.NDArray[np.uint8]) -> None:
-    """Fill discs of ``radius`` pixels at pixel ``centres`` (m, 2), one colour (m, 3) each."""
+def _disc_offsets(radius: float, inner: float = -1.0) -> npt.NDArray[np.int64]:
+    """Integer (dx, dy) pixel offsets with ``inner < distance <= radius`` (a disc, or a ring when ``inner >= 0``)."""
     r = max(1, math.ceil(radius))
     d = np.arange(-r, r + 1)
     dx, dy = np.meshgrid(d, d)
-    keep = dx * dx + dy * dy <= max(radius, 1.0) ** 2
-    _paint(img, centres, np.stack([dx[keep], dy[keep]], axis=-1), colors)
+    dist2 = dx * dx + dy * dy
+    keep = dist2 <= radius * radius
+    if inner >= 0:
+        keep &= dist2 > inner * inner
+    return np.stack([dx[keep], dy[keep]], axis=-1).astype(np.int64)
+
+
+def _fill_discs(img: UInt8Image, centres: FloatArray, radius: float, colors: npt.NDArray[np.uint8]) -> None:
+    """Fill discs of ``radius`` pixels (at least 1) at pixel ``centres`` (m, 2), one colour (m, 3) each."""
+    _paint(img, centres, _disc_offsets(max(radius, 1.0)), colors)
 
 
 def _paint(img: UInt8Image, centres: FloatArray, offsets: npt.NDArray[np.int64], colors: npt.NDArray[np.uint8]) -> None:

@@ -11,7 +11,8 @@
   :class:`StyleSummary`, :class:`CaseRow`): headline tables as JSON and Markdown.
 * :class:`ScoringSession`, :func:`serve_scoring`, :func:`read_scores`, :class:`HumanScores`: human
   0..10 scores of trajectory/prompt pairs in a local web page, for judge calibration;
-  :func:`render_trajectory` and :func:`encode_png` draw a path on the maze as PNG.
+  :func:`render_trajectory` and :func:`encode_png` draw a path on the maze as PNG (all of them
+  also in :mod:`langqd.evaluate.human`).
 * Judges: the :class:`Judge` protocol, :class:`Judgement` records on the eleven-value scale
   :data:`SCORES` (a missing score is ``parsed=False``, ``nan``) and :func:`check_judge`;
   :class:`EventJudge` (prompt places against the event program, :func:`parse_prompt`),
@@ -43,21 +44,9 @@ from langqd.evaluate._deploy import (
     deploy,
 )
 from langqd.evaluate._event_judge import EventJudge, ParsedPrompt, Place, parse_prompt, route_places
-from langqd.evaluate._human import (
-    HUMAN_SCORES_FORMAT,
-    HumanScores,
-    ScoreRecord,
-    ScoringItem,
-    ScoringServer,
-    ScoringSession,
-    read_scores,
-    render_trajectory,
-    serve_scoring,
-)
 from langqd.evaluate._judges import SCORES, Judge, Judgement, is_score, quantise_score
 from langqd.evaluate._llm_judge import JUDGE_PROMPT_VERSION, JUDGE_RESPONSE_SCHEMA, PROMPT_VARIANTS, LLMJudge
 from langqd.evaluate._path_metrics import PathJudge, PathScores, cls_score, dtw, ndtw, path_scores, sdtw
-from langqd.evaluate._png import encode_png
 from langqd.evaluate._report import (
     REPORT_FORMAT,
     CaseRow,
@@ -69,6 +58,18 @@ from langqd.evaluate._report import (
 )
 from langqd.evaluate._score_parse import parse_score, read_score_value
 from langqd.evaluate._selection import CRITERIA, Criterion, SelectionTable, compare_judges
+from langqd.evaluate.human import (
+    HUMAN_SCORES_FORMAT,
+    HumanScores,
+    ScoreRecord,
+    ScoringItem,
+    ScoringServer,
+    ScoringSession,
+    encode_png,
+    read_scores,
+    render_trajectory,
+    serve_scoring,
+)
 
 __all__ = [
     "CHECK_PROMPTS",
