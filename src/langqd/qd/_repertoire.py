@@ -5,7 +5,9 @@ descriptions, training): one row per elite, with its genome, its observation-act
 trajectory, its (x, y, theta) path, the generation it was found in and its novelty, plus the
 provenance needed to reproduce it. Rows are stored column-wise as read-only arrays, so a
 repertoire of 16 000 trajectories is a handful of arrays rather than 16 000 objects, and
-``save``/``load`` are one ``.npz`` plus a JSON sidecar (``docs/formats.md``).
+``save``/``load`` are one ``.npz`` plus a JSON sidecar (``docs/formats.md``). The columns'
+dtypes and shapes are declared once, in ``_columns.py`` (``REPERTOIRE_COLUMNS``), which the
+search algorithms' column store shares.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from langqd._core._rng import as_generator
 from langqd._core._types import FloatArray, IntArray
 from langqd.envs import Rollouts, Trajectory
 from langqd.errors import ConfigError, FormatError, InputError
+from langqd.qd._columns import ELITE_COLUMNS, REPERTOIRE_COLUMNS, elite_arrays
 from langqd.qd._mlp_policy import genome_size
 
 __all__ = [
@@ -47,21 +50,11 @@ _ARRAYS_FILE = "repertoire.npz"
 _SIDECAR_FILE = "repertoire.json"
 _MERGED_KEY = "merged_runs"
 
-# name -> (dtype, ndim) of every column, in storage order.
-_COLUMNS: dict[str, tuple[type[np.generic], int]] = {
-    "genomes": (np.float64, 2),
-    "observations": (np.float32, 3),
-    "actions": (np.float32, 3),
-    "poses": (np.float64, 3),
-    "generation": (np.int64, 1),
-    "novelty": (np.float64, 1),
-    "source": (np.int64, 1),
-}
-
 
 def _column(value: Any, name: str) -> np.ndarray:
     """``value`` as a read-only array of column ``name``'s dtype and rank (copied unless already frozen)."""
-    dtype, ndim = _COLUMNS[name]
+    spec = REPERTOIRE_COLUMNS[name]
+    dtype, ndim = spec.dtype, spec.ndim
     if (
         isinstance(value, np.ndarray)
         and value.dtype == dtype
@@ -192,26 +185,13 @@ class Repertoire:
         genomes = _column(self.genomes, "genomes")
         n = genomes.shape[0]
         source = _column(np.zeros(n, dtype=np.int64) if self.source is None else self.source, "source")
-        columns = {
-            "genomes": genomes,
-            "observations": _column(self.observations, "observations"),
-            "actions": _column(self.actions, "actions"),
-            "poses": _column(self.poses, "poses"),
-            "generation": _column(self.generation, "generation"),
-            "novelty": _column(self.novelty, "novelty"),
-            "source": source,
-        }
+        columns = {"genomes": genomes, "source": source}
+        columns.update({name: _column(getattr(self, name), name) for name in REPERTOIRE_COLUMNS if name not in columns})
         obs = columns["observations"]
         t, d = obs.shape[1], obs.shape[2]
-        expected = {
-            "observations": (n, t, d),
-            "actions": (n, t, 2),
-            "poses": (n, t, 3),
-            "generation": (n,),
-            "novelty": (n,),
-            "source": (n,),
-        }
-        for name, shape in expected.items():
+        dims = {"G": genomes.shape[1], "T": t, "D": d}
+        for name, spec in REPERTOIRE_COLUMNS.items():
+            shape = spec.shape(n, dims)
             if columns[name].shape != shape:
                 raise InputError(
                     f"Repertoire column {name} has shape {columns[name].shape}, expected {shape} "
@@ -278,13 +258,14 @@ class Repertoire:
         n = len(rollouts)
         gen = np.asarray(generation)
         nov = np.asarray(novelty, dtype=np.float64)
-        return cls(
-            genomes=genomes,
-            observations=rollouts.observations,
-            actions=rollouts.actions,
-            poses=rollouts.poses,
+        columns = elite_arrays(
+            genomes,
+            rollouts,
             generation=np.broadcast_to(gen, (n,)) if gen.ndim == 0 else gen,
             novelty=np.broadcast_to(nov, (n,)) if nov.ndim == 0 else nov,
+        )
+        return cls(
+            **columns,
             layer_sizes=tuple(layer_sizes),
             algorithm=algorithm,
             config_json=config_json,
@@ -390,7 +371,7 @@ class Repertoire:
             raise InputError(f"indices must be a 1-d array of ints or a boolean mask, got {idx.dtype} {idx.shape}")
         if idx.size and (idx.min() < -n or idx.max() >= n):
             raise InputError(f"indices must lie in [-{n}, {n}) for a repertoire of {n} elites")
-        return self._with_columns({name: frozen(getattr(self, name)[idx], copy=False) for name in _COLUMNS})
+        return self._with_columns({name: frozen(getattr(self, name)[idx], copy=False) for name in REPERTOIRE_COLUMNS})
 
     def _with_columns(self, columns: dict[str, Any], **provenance: Any) -> Repertoire:
         fields: dict[str, Any] = {
@@ -418,7 +399,7 @@ class Repertoire:
         directory = Path(path)
         if directory.exists() and not directory.is_dir():
             raise InputError(f"save() takes a directory, but {directory} is a file; pass a folder path")
-        arrays = {name: getattr(self, name) for name in _COLUMNS}
+        arrays = {name: getattr(self, name) for name in REPERTOIRE_COLUMNS}
         npz = atomic_write_npz(directory / _ARRAYS_FILE, arrays)
         digest, size = _sha256(npz)
         sidecar = {
@@ -478,13 +459,15 @@ class Repertoire:
                 "copy it again or re-save the repertoire"
             )
         arrays = read_npz(npz_path, what="repertoire arrays")
-        if set(arrays) != set(_COLUMNS) or set(specs) != set(_COLUMNS):
+        names = set(REPERTOIRE_COLUMNS)
+        if set(arrays) != names or set(specs) != names:
             raise FormatError(
-                f"{npz_path} must hold exactly the arrays {sorted(_COLUMNS)}; missing "
-                f"{sorted(set(_COLUMNS) - set(arrays))}, unexpected {sorted(set(arrays) - set(_COLUMNS))}, "
+                f"{npz_path} must hold exactly the arrays {sorted(names)}; missing "
+                f"{sorted(names - set(arrays))}, unexpected {sorted(set(arrays) - names)}, "
                 f"sidecar lists {sorted(specs)}"
             )
-        for name, (dtype, _) in _COLUMNS.items():
+        for name, column in REPERTOIRE_COLUMNS.items():
+            dtype = column.dtype
             arr, spec = arrays[name], specs[name]
             if not isinstance(spec, dict) or arr.dtype != dtype or spec.get("dtype") != np.dtype(dtype).name:
                 raise FormatError(
@@ -496,7 +479,7 @@ class Repertoire:
                 )
         try:
             return cls(
-                **{name: frozen(arrays[name], copy=False) for name in _COLUMNS},
+                **{name: frozen(arrays[name], copy=False) for name in REPERTOIRE_COLUMNS},
                 layer_sizes=tuple(prov["layer_sizes"]),
                 algorithm=prov["algorithm"],
                 config_json=prov["config_json"],
@@ -589,7 +572,7 @@ def merge(
     for r in reps:
         sources.append(r.source + len(runs))
         runs.extend(r.runs)
-    columns = {name: np.concatenate([getattr(r, name) for r in reps]) for name in _COLUMNS if name != "source"}
+    columns = {name: np.concatenate([getattr(r, name) for r in reps]) for name in ELITE_COLUMNS}
     columns["source"] = np.concatenate(sources)
     keep = _dedupe_mask(columns["genomes"], columns["poses"][:, -1, :2], dedupe, float(bd_tolerance))
     algorithms = {run.algorithm for run in runs}
