@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import functools
+import json
+import pickle
 
 import pytest
 from hypothesis import assume, given, settings
@@ -10,8 +12,9 @@ from hypothesis import strategies as st
 
 from langqd.annotate import AnnotatedPoint, Annotation
 from langqd.envs import SemanticObject, paper_layout
+from langqd.errors import InputError
 from langqd.llm import HallucinationReport, Validator
-from langqd.llm._validator import summarise
+from langqd.llm._validator import ValidationIssue, result_from_issues, summarise
 
 LAYOUT = paper_layout()
 NAMES = [o.name for o in LAYOUT.objects]
@@ -205,3 +208,18 @@ def test_the_fast_path_never_hides_an_issue(text: str) -> None:
     from langqd.llm._validator import _CHECKS, _check_issues
 
     assert _check_issues(text) == [name for name, pattern in _CHECKS if pattern.search(text)]
+
+
+def test_issues_are_typed_records_that_read_as_their_old_strings() -> None:
+    text = "At timestep forty the robot reaches the sofa."
+    result = Validator(paper_layout()).validate(text, _annotation([], ["red"]))
+    sofa = next(i for i in result.issues if i.kind == "hallucinated_object")
+    assert isinstance(sofa, ValidationIssue) and sofa.detail == "sofa" and sofa == "hallucinated_object:sofa"
+    assert ValidationIssue("digits") == "digits" and ValidationIssue("digits").detail == ""
+    assert json.loads(json.dumps(list(result.issues))) == [str(i) for i in result.issues]
+    assert pickle.loads(pickle.dumps(sofa)) == sofa and pickle.loads(pickle.dumps(sofa)).kind == "hallucinated_object"
+    assert ValidationIssue.parse("hallucinated_color:red").detail == "red"
+    rebuilt = result_from_issues(list(map(str, result.issues)))
+    assert rebuilt.issues == result.issues and rebuilt.hallucinated_objects == ("sofa",)
+    with pytest.raises(InputError):
+        ValidationIssue("a:b")

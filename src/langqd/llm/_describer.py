@@ -48,7 +48,7 @@ from langqd.llm._errors import LLMError, LLMTruncated
 from langqd.llm._prompts import PROMPT_VERSION, STYLES, Style, build_request
 from langqd.llm._protocol import LLMBackend
 from langqd.llm._records import ChatMessage, Completion, CompletionRequest
-from langqd.llm._validator import HallucinationReport, Validator, result_from_issues, summarise
+from langqd.llm._validator import HallucinationReport, ValidationIssue, Validator, result_from_issues, summarise
 
 __all__ = [
     "DESCRIPTIONS_FORMAT",
@@ -168,12 +168,12 @@ class Description:
     latency_s: float = 0.0
     usage: Mapping[str, int] | None = None
     valid: bool = True
-    issues: tuple[str, ...] = ()
+    issues: tuple[ValidationIssue, ...] = ()
 
     def __post_init__(self) -> None:
         if self.style not in STYLES:
             raise InputError(f"style must be one of {list(STYLES)}, got {self.style!r}")
-        object.__setattr__(self, "issues", tuple(self.issues))
+        object.__setattr__(self, "issues", tuple(ValidationIssue.parse(issue) for issue in self.issues))
         if self.usage is not None:
             object.__setattr__(self, "usage", dict(self.usage))
 
@@ -324,7 +324,7 @@ class _Todo:
     plan: _Plan
     round: int
     previous: str = ""
-    issues: tuple[str, ...] = ()
+    issues: tuple[ValidationIssue, ...] = ()
     attempts_before: int = 0
     max_tokens: int | None = None
 
@@ -358,7 +358,7 @@ class _State:
     failure: DescribeFailure | None = None
     failure_round: int = 0
     last_text: str = ""
-    last_issues: tuple[str, ...] = ()
+    last_issues: tuple[ValidationIssue, ...] = ()
     attempts: int = 0
 
 
@@ -520,23 +520,24 @@ _ISSUE_TEXT = {
 }
 
 
-def _feedback(issues: Sequence[str]) -> str:
+def _feedback(issues: Sequence[ValidationIssue]) -> str:
     parts = []
     for issue in issues:
-        kind, _, value = issue.partition(":")
-        if kind == "hallucinated_object":
-            parts.append(f"it names the {value}, which the robot never comes near")
-        elif kind == "hallucinated_color":
-            parts.append(f"it names the {value} tile, which the robot never crosses")
+        if issue.kind == "hallucinated_object":
+            parts.append(f"it names the {issue.detail}, which the robot never comes near")
+        elif issue.kind == "hallucinated_color":
+            parts.append(f"it names the {issue.detail} tile, which the robot never crosses")
         else:
-            parts.append(_ISSUE_TEXT.get(kind, kind))
+            parts.append(_ISSUE_TEXT.get(issue.kind, issue.kind))
     return (
         "That description breaks the rules: " + "; ".join(parts) + ". Write it again following every rule, "
         "and answer with the description only."
     )
 
 
-def reask_request(base: CompletionRequest, round: int, previous: str, issues: Sequence[str]) -> CompletionRequest:
+def reask_request(
+    base: CompletionRequest, round: int, previous: str, issues: Sequence[ValidationIssue]
+) -> CompletionRequest:
     """The ``round``-th re-ask: ``base`` plus the invalid answer and a message listing its problems."""
     messages = (*base.messages, ChatMessage("assistant", previous), ChatMessage("user", _feedback(issues)))
     context = dict(base.context or {})

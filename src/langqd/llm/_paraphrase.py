@@ -159,7 +159,7 @@ def paraphrase_request(
 def _judge(
     original: Description, candidate: str, annotation: Annotation, validator: Validator
 ) -> tuple[bool, tuple[str, ...]]:
-    reasons = list(validator.validate(candidate, annotation).issues)
+    reasons: list[str] = list(validator.validate(candidate, annotation).issues)
     if candidate.strip() == original.text.strip():
         reasons.append("unchanged")
     if (DESCRIPTOR in original.text) != (DESCRIPTOR in candidate):

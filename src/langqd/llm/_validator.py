@@ -30,9 +30,9 @@ from typing import Any, Literal
 
 from langqd.annotate import Annotation, parse_semantic
 from langqd.envs import SemanticLayout
-from langqd.errors import FormatError
+from langqd.errors import FormatError, InputError
 
-__all__ = ["OTHER_OBJECTS", "HallucinationReport", "Mention", "ValidationResult", "Validator"]
+__all__ = ["OTHER_OBJECTS", "HallucinationReport", "Mention", "ValidationIssue", "ValidationResult", "Validator"]
 
 _NUMBER_WORDS = (
     *("eleven", "twelve", "thirteen", "fourteen", "fifteen", "sixteen", "seventeen", "eighteen", "nineteen"),
@@ -142,16 +142,55 @@ class Mention:
         return self.kind == other.kind and bool(set(self.candidates) & set(other.candidates))
 
 
+class ValidationIssue(str):
+    """One problem the validator found: a ``kind`` and, for some kinds, a ``detail``.
+
+    ``ValidationIssue("hallucinated_object", "sofa")`` is the object the text names but the
+    annotation lacks; ``ValidationIssue("digits")`` a rule the text breaks (``detail`` "").
+    It *is* the string it was stored as before it was a record (``"hallucinated_object:sofa"``,
+    ``"digits"``): a ``str`` subclass, so descriptions.jsonl, logs, reports and code that
+    compares or prints issues see the same text, while code that needs the parts reads
+    ``kind`` and ``detail`` instead of splitting the string. :meth:`parse` reads a stored one back.
+    """
+
+    __slots__ = ()
+
+    def __new__(cls, kind: str, detail: str = "") -> ValidationIssue:
+        """The issue of ``kind`` (no ``:`` in it) with ``detail`` ("" for none)."""
+        if not isinstance(kind, str) or not kind or ":" in kind or not isinstance(detail, str):
+            raise InputError(f"an issue kind is a non-empty str without ':' and its detail a str, got {kind!r}")
+        return super().__new__(cls, f"{kind}:{detail}" if detail else kind)
+
+    @classmethod
+    def parse(cls, text: str) -> ValidationIssue:
+        """The issue stored as ``text`` (``"kind"`` or ``"kind:detail"``), exactly as written."""
+        return str.__new__(cls, text)
+
+    def __getnewargs__(self) -> tuple[str, str]:  # type: ignore[override]
+        return (self.kind, self.detail)
+
+    @property
+    def kind(self) -> str:
+        """What is wrong: ``"empty"``, a rule such as ``"digits"``, ``"hallucinated_object"``, ..."""
+        return self.partition(":")[0]
+
+    @property
+    def detail(self) -> str:
+        """The object or colour a ``hallucinated_*`` issue names; "" for the other kinds."""
+        return self.partition(":")[2]
+
+
 @dataclass(frozen=True, slots=True)
 class ValidationResult:
     """The verdict on one description: ``valid`` when ``issues`` is empty.
 
     ``objects`` / ``colors`` are the places mentioned (canonical, text order, repeats
     kept), ``hallucinated_objects`` / ``hallucinated_colors`` those the annotation lacks.
+    ``issues`` are :class:`ValidationIssue` records (strings such as ``"hallucinated_object:sofa"``).
     """
 
     valid: bool
-    issues: tuple[str, ...]
+    issues: tuple[ValidationIssue, ...]
     objects: tuple[str, ...]
     colors: tuple[str, ...]
     hallucinated_objects: tuple[str, ...]
@@ -324,11 +363,11 @@ class Validator:
     # -- validation -----------------------------------------------------------------------
     def validate(self, text: str, annotation: Annotation) -> ValidationResult:
         """Check one description against the annotation it describes."""
-        issues: list[str] = []
+        issues: list[ValidationIssue] = []
         lowered = text.lower()
         if not text.strip():
-            issues.append("empty")
-        issues += _check_issues(lowered)
+            issues.append(ValidationIssue("empty"))
+        issues += [ValidationIssue(name) for name in _check_issues(lowered)]
         present_objects, present_colors = self.contents(annotation)
         objects: list[str] = []
         colors: list[str] = []
@@ -343,8 +382,8 @@ class Validator:
                 colors.append(mention.name)
                 if mention.name not in present_colors:
                     bad_colors.setdefault(mention.name, None)
-        issues += [f"hallucinated_object:{name}" for name in bad_objects]
-        issues += [f"hallucinated_color:{color}" for color in bad_colors]
+        issues += [ValidationIssue("hallucinated_object", name) for name in bad_objects]
+        issues += [ValidationIssue("hallucinated_color", color) for color in bad_colors]
         return ValidationResult(
             valid=not issues,
             issues=tuple(issues),
@@ -371,13 +410,13 @@ def summarise(results: Iterable[ValidationResult]) -> HallucinationReport:
         n_obj += has_obj
         n_col += has_col
         n_any += has_obj or has_col
-        counts.update({issue.split(":", 1)[0] for issue in result.issues})
+        counts.update({issue.kind for issue in result.issues})
     return HallucinationReport(n, n_valid, n_obj, n_col, n_any, tuple(sorted(counts.items())))
 
 
 def result_from_issues(issues: Iterable[str]) -> ValidationResult:
     """A :class:`ValidationResult` rebuilt from stored issue strings (for reports over logged descriptions)."""
-    issues = tuple(issues)
-    objects = tuple(i.split(":", 1)[1] for i in issues if i.startswith("hallucinated_object:"))
-    colors = tuple(i.split(":", 1)[1] for i in issues if i.startswith("hallucinated_color:"))
-    return ValidationResult(not issues, issues, (), (), objects, colors)
+    typed = tuple(ValidationIssue.parse(i) for i in issues)
+    objects = tuple(i.detail for i in typed if i.kind == "hallucinated_object")
+    colors = tuple(i.detail for i in typed if i.kind == "hallucinated_color")
+    return ValidationResult(not typed, typed, (), (), objects, colors)
