@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from langqd._core._options import SAMPLINGS
 from langqd.errors import ConfigError, InputError, LangQDError
 
 __all__ = ["COMMANDS", "InputFlag", "StageCommand", "build_parser", "main"]
@@ -497,7 +498,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="the layout file to deploy on (default: the checkpoint's own; another one is refused)",
     )
     gen.add_argument("--rollouts", type=int, default=5, help="rollouts, the best by BD error is judged (default 5)")
-    gen.add_argument("--sampling", choices=("sample", "argmax", "nucleus"), default="sample", help="default sample")
+    gen.add_argument("--sampling", choices=SAMPLINGS, default="sample", help="default sample")
     gen.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     gen.add_argument("--quiet", action="store_true", help="print nothing")
     gen.set_defaults(func=_cmd_generate)

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -27,6 +27,7 @@ import numpy.typing as npt
 from langqd import __version__
 from langqd._core._checks import is_int
 from langqd._core._io import atomic_write_json, check_header, read_json
+from langqd._core._options import CODEC_MODES, CodecMode
 from langqd._core._rng import as_generator
 from langqd.errors import ConfigError, FormatError, InputError
 
@@ -38,7 +39,6 @@ CODEC_VERSION = 1
 
 _CHUNK = 65_536  # rows per distance block in joint encoding
 
-CodecMode = Literal["per_dim", "joint"]
 Float64Array = npt.NDArray[np.float64]
 
 
@@ -75,7 +75,7 @@ class KMeansActionCodec:
         n_init: int = 4,
         max_samples: int = 200_000,
     ) -> None:
-        if mode not in ("per_dim", "joint"):
+        if mode not in CODEC_MODES:
             raise ConfigError(f"mode must be 'per_dim' or 'joint', got {mode!r}")
         self.mode: CodecMode = mode
         if is_int(clusters, numpy=True):

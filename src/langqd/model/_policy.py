@@ -19,6 +19,7 @@ import numpy.typing as npt
 import torch
 from torch import Tensor
 
+from langqd._core._options import SAMPLINGS, Sampling
 from langqd._core._types import FloatArray
 from langqd.errors import ConfigError, InputError
 from langqd.model._action_codec import KMeansActionCodec
@@ -31,7 +32,6 @@ if TYPE_CHECKING:
 
 __all__ = ["ConditionedPolicy", "Sampling", "TransformerPolicy", "encode_prompts"]
 
-Sampling = Literal["sample", "argmax", "nucleus"]
 Overflow = Literal["error", "truncate"]
 
 
@@ -99,7 +99,7 @@ class TransformerPolicy:
         normalisation: Normalisation = NORMALISATION,
     ) -> None:
         cfg = model.config
-        if sampling not in ("sample", "argmax", "nucleus"):
+        if sampling not in SAMPLINGS:
             raise ConfigError(f"sampling must be 'sample', 'argmax' or 'nucleus', got {sampling!r}")
         if not temperature > 0:
             raise ConfigError(f"temperature must be > 0 (use sampling='argmax' for greedy), got {temperature}")

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import os
-from typing import Literal
 
 import httpx
 
 from langqd.errors import ConfigError
 from langqd.llm import LLMBackend, LLMError, OllamaBackend, OpenAICompatibleBackend, RetryPolicy, TemplateBackend
+from langqd.llm._offline import Wording
 from langqd.pipeline._config import BackendSettings
 
 __all__ = ["make_backend", "probe_backend"]
@@ -28,7 +28,7 @@ def make_backend(
     settings: BackendSettings,
     *,
     seed: int = 0,
-    wording: Literal["train", "test", "all"] = "train",
+    wording: Wording = "train",
     table: str = "describe",
     retry: RetryPolicy | None = None,
 ) -> LLMBackend:

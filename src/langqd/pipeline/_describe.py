@@ -5,12 +5,15 @@ from __future__ import annotations
 import os
 from collections import Counter
 from pathlib import Path
-from typing import Any, ClassVar, Literal, Self
+from typing import Any, ClassVar, Self
 
 from pydantic import Field, ValidationError, model_validator
 
+from langqd._core._jsonl import Durability
 from langqd.errors import IncompleteStageError
 from langqd.llm import STYLES, DescribeConfig, RetryPolicy, describe
+from langqd.llm._offline import Wording
+from langqd.llm._prompts import Style
 from langqd.pipeline._annotate import read_annotations
 from langqd.pipeline._backend import make_backend, probe_backend
 from langqd.pipeline._config import BackendSettings, StageConfig
@@ -18,8 +21,6 @@ from langqd.pipeline._layout import run_world
 from langqd.pipeline._manifest import StageInput, StageRun, require_stage
 
 __all__ = ["DescribeStageConfig", "run_describe"]
-
-Style = Literal["request", "instruction", "narrative"]
 
 
 class DescribeStageConfig(StageConfig, BackendSettings):
@@ -55,8 +56,8 @@ class DescribeStageConfig(StageConfig, BackendSettings):
     drop_invalid: bool = Field(False, description="leave descriptions the validator rejects out of the result")
     reask_invalid: int = Field(0, ge=0, description="times an invalid description is sent back to the model")
     idle_radius: float = Field(15.0, ge=0, allow_inf_nan=False, description="radius under which a path is idle")
-    durability: Literal["line", "batch", "none"] = Field("batch", description="fsync mode of the results log")
-    wording: Literal["train", "test", "all"] = Field("train", description="offline grammar phrasing split")
+    durability: Durability = Field("batch", description="fsync mode of the results log")
+    wording: Wording = Field("train", description="offline grammar phrasing split")
 
     @model_validator(mode="after")
     def _check_job(self) -> Self:

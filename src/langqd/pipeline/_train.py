@@ -12,6 +12,7 @@ import numpy as np
 from pydantic import Field, ValidationError, model_validator
 
 from langqd._core._io import atomic_write_json, read_json
+from langqd._core._options import CodecMode
 from langqd.errors import ConfigError, FormatError
 from langqd.llm import Description, read_descriptions
 from langqd.pipeline._annotate import load_repertoire
@@ -126,7 +127,7 @@ class TrainStageConfig(StageConfig):
     split_seed: int | None = Field(None, ge=0, description="seed of the split (None: the stage seed)")
     vocab_size: int = Field(1500, ge=8, description="tokenizer vocabulary size")
     min_frequency: int = Field(2, ge=1, description="tokenizer: minimum count of a learned word")
-    codec_mode: Literal["per_dim", "joint"] = Field("per_dim", description="k-means per action dimension or joint")
+    codec_mode: CodecMode = Field("per_dim", description="k-means per action dimension or joint")
     clusters: tuple[int, ...] = Field((4, 4), min_length=1, description="k-means clusters (per dimension, or one K)")
     max_val_rows: int | None = Field(None, ge=1, description="validate on at most this many rows (None: all)")
     valid_only: bool = Field(False, description="train only on descriptions the validator accepted")
