@@ -71,6 +71,19 @@ def _default_evaluate(algorithm: QDAlgorithm, executor: Executor | None = None) 
     return evaluate
 
 
+def _algorithm_saved(folder: Path) -> bool:
+    """Whether ``folder`` holds a finished ``QDAlgorithm.save``.
+
+    The built-in algorithms write their arrays first and ``state.json`` last, so arrays
+    without ``state.json`` are a save cut short; for other algorithms any file counts.
+    """
+    if not folder.is_dir():
+        return False
+    if (folder / "state.json").is_file():
+        return True
+    return not any(folder.glob("arrays-*.npz")) and any(folder.iterdir())
+
+
 def _read_checkpoint(directory: Path, algorithm: QDAlgorithm) -> tuple[QDAlgorithm, list[GenerationStats]] | None:
     """The algorithm and history held by a checkpoint directory, or None if it holds none."""
     run_file = directory / _RUN_FILE
@@ -85,6 +98,10 @@ def _read_checkpoint(directory: Path, algorithm: QDAlgorithm) -> tuple[QDAlgorit
             f"{directory} holds a checkpoint of a {meta.get('algorithm_class')} run, not of a "
             f"{type(algorithm).__qualname__}; pass another checkpoint_dir or the same algorithm type"
         )
+    if not _algorithm_saved(directory / _ALGORITHM_DIR):
+        # killed between writing run.json and the algorithm's first save: nothing to resume from,
+        # and a run is a pure function of its seed, so starting again gives the uninterrupted result
+        return None
     restored = type(algorithm).load(directory / _ALGORITHM_DIR)
     mine, theirs = getattr(algorithm, "config", None), getattr(restored, "config", None)
     if mine is not None and theirs is not None and mine != theirs:
