@@ -143,6 +143,30 @@ def test_crash_while_saving_the_algorithm(tmp_path: Path, monkeypatch: pytest.Mo
     assert straight.history == resumed.history
 
 
+@pytest.mark.parametrize("arrays_written", [False, True])
+def test_crash_during_the_first_save_starts_again(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, arrays_written: bool
+) -> None:
+    straight = run(NoveltySearch(CFG, seed=2), generations=6, evaluate=genome_bds, progress=False)
+    real_save = NoveltySearch.save
+
+    def cut_save(self: NoveltySearch, directory: str | Path) -> None:
+        if arrays_written:  # the arrays reached the disk, state.json did not
+            Path(directory).mkdir(parents=True, exist_ok=True)
+            (Path(directory) / "arrays-000002-deadbeef.npz").write_bytes(b"")
+        raise Crash("power cut")
+
+    monkeypatch.setattr(NoveltySearch, "save", cut_save)
+    with pytest.raises(Crash):
+        go(lambda: NoveltySearch(CFG, seed=2), 6, checkpoint_dir=tmp_path, checkpoint_every=2)
+    assert (tmp_path / "run.json").is_file()  # written before the algorithm
+    monkeypatch.setattr(NoveltySearch, "save", real_save)
+    resumed = go(lambda: NoveltySearch(CFG, seed=2), 6, checkpoint_dir=tmp_path, checkpoint_every=2)
+    assert resumed.resumed_from is None
+    same(straight.repertoire, resumed.repertoire)
+    assert straight.history == resumed.history
+
+
 def test_resume_refuses_another_configuration_or_algorithm(tmp_path: Path) -> None:
     run(NoveltySearch(CFG, seed=0), generations=2, evaluate=genome_bds, checkpoint_dir=tmp_path, progress=False)
     other = NoveltySearchConfig(pop_size=6, offspring=6, k=4, archive_add=2)
