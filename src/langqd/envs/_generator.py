@@ -145,6 +145,143 @@ def _object_names(objects: int | Sequence[str]) -> list[tuple[str, tuple[str, ..
     return aliases
 
 
+def _check_maze_args(
+    rows: int,
+    cols: int,
+    loops: int,
+    world_size: float,
+    border: float,
+    wall_thickness: float,
+    robot_radius: float,
+    start_cell: tuple[int, int] | None,
+    objects: int | Sequence[str],
+) -> tuple[int, int, int, tuple[int, int], list[tuple[str, tuple[str, ...]]]]:
+    """Validate :func:`generate_maze`'s arguments: ``(rows, cols, loops, start, names)`` as plain ints."""
+    for label, value in (("rows", rows), ("cols", cols), ("loops", loops)):
+        check_int(value, label, numpy=True)
+    rows, cols, loops = int(rows), int(cols), int(loops)
+    if rows < 1 or cols < 1:
+        raise ConfigError(f"a maze needs rows >= 1 and cols >= 1, got rows={rows}, cols={cols}")
+    max_loops = (rows - 1) * (cols - 1)
+    if not 0 <= loops <= max_loops:
+        raise ConfigError(
+            f"loops={loops} is out of range: a {rows}x{cols} maze has {max_loops} removable walls "
+            f"beyond its spanning tree, so pass 0 <= loops <= {max_loops}"
+        )
+    for label, fvalue in (
+        ("world_size", world_size),
+        ("wall_thickness", wall_thickness),
+        ("robot_radius", robot_radius),
+    ):
+        if not (math.isfinite(fvalue) and fvalue > 0):
+            raise ConfigError(f"{label} must be a positive finite number, got {fvalue!r}")
+    if not (math.isfinite(border) and 0 < border < world_size / 2):
+        raise ConfigError(f"border must lie in (0, world_size / 2) = (0, {world_size / 2:g}), got {border!r}")
+    if start_cell is None:
+        start_cell = (rows - 1, 0)
+    start_row, start_col = (int(v) for v in start_cell)
+    if not (0 <= start_row < rows and 0 <= start_col < cols):
+        raise ConfigError(f"start_cell {start_cell} is outside the maze: use 0 <= row < {rows} and 0 <= col < {cols}")
+    names = _object_names(objects)
+    if len(names) > rows * cols:
+        raise ConfigError(
+            f"{len(names)} objects need as many distinct cells but a {rows}x{cols} maze has {rows * cols}: "
+            f"pass objects={rows * cols} or fewer, or a larger maze"
+        )
+    return rows, cols, loops, (start_row, start_col), names
+
+
+Span = tuple[float, float]  # [lo, hi] along one axis, in world units
+
+
+class _Grid:
+    """The maze's pixel-snapped geometry: per axis, each boundary line's wall span and each cell's free span."""
+
+    def __init__(
+        self, rows: int, cols: int, world_size: float, border: float, wall_thickness: float, robot_radius: float
+    ) -> None:
+        self.world_size = float(world_size)
+        self.pixel = world_size / _PIXELS_PER_SIDE
+        self.inner_lo, self.inner_hi = self.snap(border), self.snap(world_size - border)
+        if self.inner_hi <= self.inner_lo:
+            raise ConfigError(f"border={border:g} leaves no inner area in a {world_size:g} world; use a thinner border")
+        self.xlines, self.xfree = self._wall_spans(cols, wall_thickness)
+        self.ylines, self.yfree = self._wall_spans(rows, wall_thickness)
+        narrowest = min(hi - lo for lo, hi in (*self.xfree, *self.yfree))
+        needed = 2 * robot_radius + _MARGIN_PIXELS * self.pixel
+        if narrowest <= needed:
+            cell = (self.inner_hi - self.inner_lo) / max(rows, cols)
+            raise ConfigError(
+                f"corridors are {narrowest:g} wide (cell {cell:g} - wall {wall_thickness:g}) but a robot of radius "
+                f"{robot_radius:g} needs more than {needed:g}: "
+                "use fewer rows/cols, thinner walls or a larger world_size"
+            )
+
+    def snap(self, v: float) -> float:
+        """``v`` rounded to the simulator's pixel grid."""
+        return float(round(v / self.pixel) * self.pixel)
+
+    def _wall_spans(self, n: int, wall_thickness: float) -> tuple[list[Span], list[Span]]:
+        """Per boundary line k = 0..n: the wall's [lo, hi] span, and per cell the free span."""
+        step = (self.inner_hi - self.inner_lo) / n
+        lines: list[Span] = [(0.0, self.inner_lo)]
+        for k in range(1, n):
+            centre = self.inner_lo + k * step
+            lo = self.snap(centre - wall_thickness / 2)
+            hi = max(self.snap(centre + wall_thickness / 2), lo + self.pixel)
+            lines.append((lo, hi))
+        lines.append((self.inner_hi, self.world_size))
+        free = [(lines[k][1], lines[k + 1][0]) for k in range(n)]
+        return lines, free
+
+    def cell_centre(self, r: int, c: int) -> tuple[float, float]:
+        """World position of the centre of the free part of cell ``(r, c)``."""
+        return (self.xfree[c][0] + self.xfree[c][1]) / 2, (self.yfree[r][0] + self.yfree[r][1]) / 2
+
+
+def _wall_rects(grid: _Grid, rows: int, cols: int, passages: set[Edge]) -> list[tuple[float, float, float, float]]:
+    """The outer walls, then the interior walls as merged runs of closed boundaries."""
+    size, lo, hi = grid.world_size, grid.inner_lo, grid.inner_hi
+    walls: list[tuple[float, float, float, float]] = [
+        (0.0, 0.0, size, lo),
+        (0.0, hi, size, size),
+        (0.0, lo, lo, hi),
+        (hi, lo, size, hi),
+    ]
+    # horizontal walls: between row k-1 and row k, one run of columns at a time
+    for k in range(1, rows):
+        closed = [((k - 1) * cols + c, k * cols + c) not in passages for c in range(cols)]
+        y0, y1 = grid.ylines[k]
+        for a, b in _runs(closed):
+            walls.append((max(grid.xlines[a][0], lo), y0, min(grid.xlines[b][1], hi), y1))
+    # vertical walls: between column k-1 and column k, one run of rows at a time
+    for k in range(1, cols):
+        closed = [(r * cols + k - 1, r * cols + k) not in passages for r in range(rows)]
+        x0, x1 = grid.xlines[k]
+        for a, b in _runs(closed):
+            walls.append((x0, max(grid.ylines[a][0], lo), x1, min(grid.ylines[b][1], hi)))
+    return walls
+
+
+def _place_objects(
+    grid: _Grid,
+    cols: int,
+    cells: int,
+    names: list[tuple[str, tuple[str, ...]]],
+    scale: float,
+    size: float,
+    rng: np.random.Generator,
+) -> list[SemanticObject]:
+    """Each named object at the centre of a distinct random cell, in annotation coordinates (y up)."""
+    placed: list[SemanticObject] = []
+    if names:
+        chosen = rng.choice(cells, size=len(names), replace=False)
+        for (obj_name, aliases), cell_index in zip(names, chosen, strict=True):
+            wx, wy = grid.cell_centre(*divmod(int(cell_index), cols))
+            placed.append(SemanticObject(obj_name, (wx * scale, size - wy * scale), aliases))
+    return placed
+
+
 def generate_maze(
     rows: int = 5,
     cols: int = 5,
@@ -182,107 +319,18 @@ def generate_maze(
     Raises :class:`~langqd.errors.ConfigError` when a parameter is out of range, e.g. when
     corridors would be too narrow for a robot of ``robot_radius``.
     """
-    for label, value in (("rows", rows), ("cols", cols), ("loops", loops)):
-        check_int(value, label, numpy=True)
-    rows, cols, loops = int(rows), int(cols), int(loops)
-    if rows < 1 or cols < 1:
-        raise ConfigError(f"a maze needs rows >= 1 and cols >= 1, got rows={rows}, cols={cols}")
-    max_loops = (rows - 1) * (cols - 1)
-    if not 0 <= loops <= max_loops:
-        raise ConfigError(
-            f"loops={loops} is out of range: a {rows}x{cols} maze has {max_loops} removable walls "
-            f"beyond its spanning tree, so pass 0 <= loops <= {max_loops}"
-        )
-    for label, fvalue in (
-        ("world_size", world_size),
-        ("wall_thickness", wall_thickness),
-        ("robot_radius", robot_radius),
-    ):
-        if not (math.isfinite(fvalue) and fvalue > 0):
-            raise ConfigError(f"{label} must be a positive finite number, got {fvalue!r}")
-    if not (math.isfinite(border) and 0 < border < world_size / 2):
-        raise ConfigError(f"border must lie in (0, world_size / 2) = (0, {world_size / 2:g}), got {border!r}")
-    if start_cell is None:
-        start_cell = (rows - 1, 0)
-    start_row, start_col = (int(v) for v in start_cell)
-    if not (0 <= start_row < rows and 0 <= start_col < cols):
-        raise ConfigError(f"start_cell {start_cell} is outside the maze: use 0 <= row < {rows} and 0 <= col < {cols}")
-    names = _object_names(objects)
-    if len(names) > rows * cols:
-        raise ConfigError(
-            f"{len(names)} objects need as many distinct cells but a {rows}x{cols} maze has {rows * cols}: "
-            f"pass objects={rows * cols} or fewer, or a larger maze"
-        )
-
-    pixel = world_size / _PIXELS_PER_SIDE
-
-    def snap(v: float) -> float:
-        return float(round(v / pixel) * pixel)
-
-    inner_lo, inner_hi = snap(border), snap(world_size - border)
-    if inner_hi <= inner_lo:
-        raise ConfigError(f"border={border:g} leaves no inner area in a {world_size:g} world; use a thinner border")
-
-    def wall_spans(n: int) -> tuple[list[tuple[float, float]], list[tuple[float, float]]]:
-        """Per boundary line k = 0..n: the wall's [lo, hi] span, and per cell the free span."""
-        step = (inner_hi - inner_lo) / n
-        lines: list[tuple[float, float]] = [(0.0, inner_lo)]
-        for k in range(1, n):
-            centre = inner_lo + k * step
-            lo = snap(centre - wall_thickness / 2)
-            hi = max(snap(centre + wall_thickness / 2), lo + pixel)
-            lines.append((lo, hi))
-        lines.append((inner_hi, float(world_size)))
-        free = [(lines[k][1], lines[k + 1][0]) for k in range(n)]
-        return lines, free
-
-    xlines, xfree = wall_spans(cols)
-    ylines, yfree = wall_spans(rows)
-    narrowest = min(hi - lo for lo, hi in (*xfree, *yfree))
-    needed = 2 * robot_radius + _MARGIN_PIXELS * pixel
-    if narrowest <= needed:
-        cell = (inner_hi - inner_lo) / max(rows, cols)
-        raise ConfigError(
-            f"corridors are {narrowest:g} wide (cell {cell:g} - wall {wall_thickness:g}) but a robot of radius "
-            f"{robot_radius:g} needs more than {needed:g}: use fewer rows/cols, thinner walls or a larger world_size"
-        )
-
+    rows, cols, loops, (start_row, start_col), names = _check_maze_args(
+        rows, cols, loops, world_size, border, wall_thickness, robot_radius, start_cell, objects
+    )
+    grid = _Grid(rows, cols, world_size, border, wall_thickness, robot_radius)
     rng = as_generator(seed)
     passages = _carve(rows, cols, loops, rng)
-
-    walls: list[tuple[float, float, float, float]] = [
-        (0.0, 0.0, float(world_size), inner_lo),
-        (0.0, inner_hi, float(world_size), float(world_size)),
-        (0.0, inner_lo, inner_lo, inner_hi),
-        (inner_hi, inner_lo, float(world_size), inner_hi),
-    ]
-    # horizontal walls: between row k-1 and row k, one run of columns at a time
-    for k in range(1, rows):
-        closed = [((k - 1) * cols + c, k * cols + c) not in passages for c in range(cols)]
-        y0, y1 = ylines[k]
-        for a, b in _runs(closed):
-            walls.append((max(xlines[a][0], inner_lo), y0, min(xlines[b][1], inner_hi), y1))
-    # vertical walls: between column k-1 and column k, one run of rows at a time
-    for k in range(1, cols):
-        closed = [(r * cols + k - 1, r * cols + k) not in passages for r in range(rows)]
-        x0, x1 = xlines[k]
-        for a, b in _runs(closed):
-            walls.append((x0, max(ylines[a][0], inner_lo), x1, min(ylines[b][1], inner_hi)))
-
-    def cell_centre(r: int, c: int) -> tuple[float, float]:
-        return (xfree[c][0] + xfree[c][1]) / 2, (yfree[r][0] + yfree[r][1]) / 2
-
-    sx, sy = cell_centre(start_row, start_col)
+    walls = _wall_rects(grid, rows, cols, passages)
+    sx, sy = grid.cell_centre(start_row, start_col)
     annotation_size = 200.0
     scale = annotation_size / world_size
-    placed: list[SemanticObject] = []
-    if names:
-        cells = rng.choice(rows * cols, size=len(names), replace=False)
-        for (obj_name, aliases), cell_index in zip(names, cells, strict=True):
-            wx, wy = cell_centre(*divmod(int(cell_index), cols))
-            placed.append(SemanticObject(obj_name, (wx * scale, annotation_size - wy * scale), aliases))
-
-    a0, a1 = inner_lo * scale, inner_hi * scale
+    placed = _place_objects(grid, cols, rows * cols, names, scale, annotation_size, rng)
+    a0, a1 = grid.inner_lo * scale, grid.inner_hi * scale
     if name is None:
         suffix = f"-seed{int(seed)}" if isinstance(seed, (int, np.integer)) else ""
         name = f"maze-{rows}x{cols}-loops{loops}{suffix}"
