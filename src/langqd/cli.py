@@ -15,7 +15,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeAlias
 
 from langqd._core._options import SAMPLINGS
 from langqd.errors import ConfigError, InputError, LangQDError
@@ -402,27 +402,24 @@ def _common(p: argparse.ArgumentParser, *, out_required: bool) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bars or summary")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser (exposed for documentation and tests)."""
-    parser = argparse.ArgumentParser(
-        prog="langqd",
-        description="Language-grounded generative Quality-Diversity: the pipeline as command-line stages.",
-        epilog=_EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+#: The parser's sub-command table (what ``add_subparsers`` returns).
+_Subparsers: TypeAlias = "argparse._SubParsersAction[argparse.ArgumentParser]"
+
+
+def _installed_version() -> str:
+    """The installed distribution's version (the source tree's when it was never installed)."""
     from importlib.metadata import PackageNotFoundError, version
 
     from langqd import __version__
 
     try:
-        installed = version("langqd")
+        return version("langqd")
     except PackageNotFoundError:  # run from a source tree that was never installed
-        installed = __version__
-    parser.add_argument(
-        "--version", action="version", version=f"langqd {installed}", help="print the installed version and exit"
-    )
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+        return __version__
 
+
+def _add_demo(sub: _Subparsers) -> None:
+    """The ``demo`` command."""
     demo = sub.add_parser(
         "demo",
         help="run the whole pipeline on embedded defaults (no network, no key, no GPU)",
@@ -438,43 +435,52 @@ def build_parser() -> argparse.ArgumentParser:
     )
     demo.set_defaults(func=_cmd_demo)
 
-    for command in COMMANDS:
-        p = sub.add_parser(
-            command.stage,
-            help=command.help,
-            description=command.help[0].upper() + command.help[1:] + ".",
-            epilog=f"example:\n  {command.example}\n\nsee the settings: langqd config show {command.stage}",
-            formatter_class=argparse.RawDescriptionHelpFormatter,
-        )
-        for item in command.inputs:
-            kwargs: dict[str, Any] = {"metavar": item.metavar, "help": item.help}
-            if item.many:
-                kwargs["action"] = "append"
-            p.add_argument(item.flag, required=item.required, **kwargs)
-        _common(p, out_required=True)
-        p.add_argument(
-            "--config",
-            metavar="FILE.toml",
-            help=f"TOML file with a [{command.stage}] table (over the preset)"
-            + (", [env] and [map-elites]" if command.stage == "repertoire" else "")
-            + "; other stages' tables may sit beside it, a table no stage reads is refused",
-        )
-        p.add_argument(
-            "--preset", choices=("paper", "cpu"), default=None, help="start from this preset (default: paper)"
-        )
-        if command.stage == "repertoire":
-            p.add_argument("--generations", type=int, default=None, help="override the config's generations")
-        if command.stage == "train":
-            p.add_argument(
-                "--nproc",
-                type=int,
-                default=1,
-                metavar="N",
-                help="train the transformer with N data-parallel processes on this machine (DDP over gloo, "
-                "launched by torchrun; default 1: this process)",
-            )
-        p.set_defaults(func=lambda args, c=command: _cmd_stage(c, args))
 
+def _add_stage_command(sub: _Subparsers, command: StageCommand) -> None:
+    """One stage command (``repertoire``, ..., ``report``) of :data:`COMMANDS`."""
+    p = sub.add_parser(
+        command.stage,
+        help=command.help,
+        description=command.help[0].upper() + command.help[1:] + ".",
+        epilog=f"example:\n  {command.example}\n\nsee the settings: langqd config show {command.stage}",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    for item in command.inputs:
+        kwargs: dict[str, Any] = {"metavar": item.metavar, "help": item.help}
+        if item.many:
+            kwargs["action"] = "append"
+        p.add_argument(item.flag, required=item.required, **kwargs)
+    _common(p, out_required=True)
+    p.add_argument(
+        "--config",
+        metavar="FILE.toml",
+        help=f"TOML file with a [{command.stage}] table (over the preset)"
+        + (", [env] and [map-elites]" if command.stage == "repertoire" else "")
+        + "; other stages' tables may sit beside it, a table no stage reads is refused",
+    )
+    p.add_argument("--preset", choices=("paper", "cpu"), default=None, help="start from this preset (default: paper)")
+    if command.stage == "repertoire":
+        p.add_argument("--generations", type=int, default=None, help="override the config's generations")
+    if command.stage == "train":
+        p.add_argument(
+            "--nproc",
+            type=int,
+            default=1,
+            metavar="N",
+            help="train the transformer with N data-parallel processes on this machine (DDP over gloo, "
+            "launched by torchrun; default 1: this process)",
+        )
+    p.set_defaults(func=lambda args, c=command: _cmd_stage(c, args))
+
+
+def _add_stage_commands(sub: _Subparsers) -> None:
+    """Every stage command, in pipeline order."""
+    for command in COMMANDS:
+        _add_stage_command(sub, command)
+
+
+def _add_generate(sub: _Subparsers) -> None:
+    """The ``generate`` command."""
     gen = sub.add_parser(
         "generate",
         help="roll out the pretrained (or a trained) policy for one prompt and target; save the figure",
@@ -503,6 +509,9 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--quiet", action="store_true", help="print nothing")
     gen.set_defaults(func=_cmd_generate)
 
+
+def _add_score(sub: _Subparsers) -> None:
+    """The ``score`` command."""
     score = sub.add_parser(
         "score",
         help="serve the human-scoring page of a deployment (loopback only; resumable)",
@@ -520,6 +529,9 @@ def build_parser() -> argparse.ArgumentParser:
     score.add_argument("--rater", metavar="NAME", help="open the page as this rater (else the page asks)")
     score.set_defaults(func=_cmd_score)
 
+
+def _add_layout(sub: _Subparsers) -> None:
+    """The ``layout generate`` and ``layout show`` commands."""
     lay = sub.add_parser("layout", help="write a generated maze as a layout file, or draw one")
     lay_sub = lay.add_subparsers(dest="layout_command", required=True, metavar="ACTION")
     lgen = lay_sub.add_parser(
@@ -548,6 +560,9 @@ def build_parser() -> argparse.ArgumentParser:
     lshow.add_argument("--quiet", action="store_true", help="print nothing")
     lay.set_defaults(func=_cmd_layout)
 
+
+def _add_export(sub: _Subparsers) -> None:
+    """The ``export minari`` command."""
     export = sub.add_parser("export", help="write a repertoire in another ecosystem's format (Minari)")
     export_sub = export.add_subparsers(dest="export_command", required=True, metavar="FORMAT")
     minari = export_sub.add_parser(
@@ -570,6 +585,9 @@ def build_parser() -> argparse.ArgumentParser:
     minari.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     minari.set_defaults(func=_cmd_export)
 
+
+def _add_config(sub: _Subparsers) -> None:
+    """The ``config show`` command."""
     cfg = sub.add_parser("config", help="inspect configurations")
     cfg_sub = cfg.add_subparsers(dest="config_command", required=True, metavar="ACTION")
     show = cfg_sub.add_parser(
@@ -583,6 +601,30 @@ def build_parser() -> argparse.ArgumentParser:
     )
     show.add_argument("--preset", choices=("paper", "cpu"), default=None, help="the preset to show (default: paper)")
     show.set_defaults(func=_cmd_config_show)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser (exposed for documentation and tests)."""
+    parser = argparse.ArgumentParser(
+        prog="langqd",
+        description="Language-grounded generative Quality-Diversity: the pipeline as command-line stages.",
+        epilog=_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "--version",
+        action="version",
+        version=f"langqd {_installed_version()}",
+        help="print the installed version and exit",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _add_demo(sub)
+    _add_stage_commands(sub)
+    _add_generate(sub)
+    _add_score(sub)
+    _add_layout(sub)
+    _add_export(sub)
+    _add_config(sub)
     return parser
 
 
