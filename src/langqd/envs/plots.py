@@ -156,6 +156,75 @@ def _new_axes(ax: Axes | None) -> tuple[Figure, Axes]:
     return fig, new_ax
 
 
+def _note(ax: Axes, text: str, xy: tuple[float, float], offset: tuple[float, float], **style: Any) -> None:
+    """Write ``text`` at ``offset`` points from ``xy`` (a tile's colour, an object's name)."""
+    ax.annotate(text, xy, xytext=offset, textcoords="offset points", **style)
+
+
+def _draw_tiles(ax: Axes, layout: MazeLayout, frame: _Frame, labels: bool, fontsize: float) -> None:
+    """The floor tiles as pale rectangles, with each tile's colour in its corner when ``labels``."""
+    from matplotlib.colors import is_color_like
+    from matplotlib.patches import Rectangle
+
+    n_rows, n_cols = layout.tiles.shape
+    x0, y0, x1, y1 = layout.tiles.bounds
+    w, h = (x1 - x0) / n_cols, (y1 - y0) / n_rows
+    for r, row in enumerate(layout.tiles.colors):
+        for c, color in enumerate(row):
+            lo: FloatArray = np.array([x0 + c * w, y1 - (r + 1) * h])  # annotation frame, row 0 on top
+            hi: FloatArray = lo + np.array([w, h])
+            if frame == "world":
+                lo, hi = layout.from_annotation_frame(lo), layout.from_annotation_frame(hi)
+            ax.add_patch(
+                Rectangle(
+                    (min(lo[0], hi[0]), min(lo[1], hi[1])),
+                    abs(hi[0] - lo[0]),
+                    abs(hi[1] - lo[1]),
+                    facecolor=color if is_color_like(color) else "0.85",
+                    edgecolor="none",
+                    alpha=_TILE_ALPHA,
+                    zorder=0,
+                )
+            )
+            if labels:  # in the tile's top-left corner, clear of the objects at cell centres
+                corner = (min(lo[0], hi[0]), max(lo[1], hi[1]) if frame == "annotation" else min(lo[1], hi[1]))
+                _note(ax, color, corner, (3, -3), ha="left", va="top", fontsize=fontsize, color="0.45", zorder=1)
+
+
+def _draw_walls_and_start(ax: Axes, layout: MazeLayout, frame: _Frame) -> None:
+    """The walls as dark rectangles and the start pose as the legend's white circle."""
+    from matplotlib.patches import Rectangle
+
+    for x0w, y0w, x1w, y1w in layout.walls:
+        corners = to_frame(layout, np.array([[x0w, y0w], [x1w, y1w]]), frame)
+        lo, hi = corners.min(axis=0), corners.max(axis=0)
+        ax.add_patch(Rectangle((lo[0], lo[1]), hi[0] - lo[0], hi[1] - lo[1], facecolor=_WALL_COLOR, zorder=2))
+    start = to_frame(layout, np.array([layout.start.x, layout.start.y]), frame)
+    ax.plot(start[0], start[1], linestyle="none", zorder=6, gid="start", **_START_STYLE)
+
+
+def _draw_objects(ax: Axes, layout: MazeLayout, frame: _Frame, labels: bool, fontsize: float) -> None:
+    """The objects as square markers, each named above it when ``labels``."""
+    pos = layout.object_positions
+    if frame == "world":
+        pos = layout.from_annotation_frame(pos)
+    ax.scatter(pos[:, 0], pos[:, 1], marker="s", s=30, color=_OBJECT_COLOR, edgecolors="white", zorder=4)
+    if labels:
+        for obj, (px, py) in zip(layout.objects, pos, strict=True):
+            _note(
+                ax,
+                obj.name,
+                (px, py),
+                (0, 5),
+                ha="center",
+                va="bottom",
+                fontsize=fontsize,
+                color="black",
+                zorder=7,
+                gid="object-name",
+            )
+
+
 def draw_maze(
     ax: Axes,
     layout: MazeLayout,
@@ -173,70 +242,13 @@ def draw_maze(
     axes get the limits of ``frame`` (world: y inverted, growing downwards) and its
     :data:`AXIS_LABELS`; the title is the layout's name.
     """
-    from matplotlib.colors import is_color_like
-    from matplotlib.patches import Rectangle
-
     _check_frame(frame)
     size = layout.annotation_size if frame == "annotation" else layout.world_size
     if show_tiles:
-        n_rows, n_cols = layout.tiles.shape
-        x0, y0, x1, y1 = layout.tiles.bounds
-        w, h = (x1 - x0) / n_cols, (y1 - y0) / n_rows
-        for r, row in enumerate(layout.tiles.colors):
-            for c, color in enumerate(row):
-                lo: FloatArray = np.array([x0 + c * w, y1 - (r + 1) * h])  # annotation frame, row 0 on top
-                hi: FloatArray = lo + np.array([w, h])
-                if frame == "world":
-                    lo, hi = layout.from_annotation_frame(lo), layout.from_annotation_frame(hi)
-                ax.add_patch(
-                    Rectangle(
-                        (min(lo[0], hi[0]), min(lo[1], hi[1])),
-                        abs(hi[0] - lo[0]),
-                        abs(hi[1] - lo[1]),
-                        facecolor=color if is_color_like(color) else "0.85",
-                        edgecolor="none",
-                        alpha=_TILE_ALPHA,
-                        zorder=0,
-                    )
-                )
-                if labels:  # in the tile's top-left corner, clear of the objects at cell centres
-                    corner = (min(lo[0], hi[0]), max(lo[1], hi[1]) if frame == "annotation" else min(lo[1], hi[1]))
-                    ax.annotate(
-                        color,
-                        corner,
-                        xytext=(3, -3),
-                        textcoords="offset points",
-                        ha="left",
-                        va="top",
-                        fontsize=fontsize,
-                        color="0.45",
-                        zorder=1,
-                    )
-    for x0w, y0w, x1w, y1w in layout.walls:
-        corners = to_frame(layout, np.array([[x0w, y0w], [x1w, y1w]]), frame)
-        lo, hi = corners.min(axis=0), corners.max(axis=0)
-        ax.add_patch(Rectangle((lo[0], lo[1]), hi[0] - lo[0], hi[1] - lo[1], facecolor=_WALL_COLOR, zorder=2))
-    start = to_frame(layout, np.array([layout.start.x, layout.start.y]), frame)
-    ax.plot(start[0], start[1], linestyle="none", zorder=6, gid="start", **_START_STYLE)
+        _draw_tiles(ax, layout, frame, labels, fontsize)
+    _draw_walls_and_start(ax, layout, frame)
     if show_objects and layout.objects:
-        pos = layout.object_positions
-        if frame == "world":
-            pos = layout.from_annotation_frame(pos)
-        ax.scatter(pos[:, 0], pos[:, 1], marker="s", s=30, color=_OBJECT_COLOR, edgecolors="white", zorder=4)
-        if labels:
-            for obj, (px, py) in zip(layout.objects, pos, strict=True):
-                ax.annotate(
-                    obj.name,
-                    (px, py),
-                    xytext=(0, 5),
-                    textcoords="offset points",
-                    ha="center",
-                    va="bottom",
-                    fontsize=fontsize,
-                    color="black",
-                    zorder=7,
-                    gid="object-name",
-                )
+        _draw_objects(ax, layout, frame, labels, fontsize)
     ax.set_xlim(0.0, size)
     ax.set_ylim((0.0, size) if frame == "annotation" else (size, 0.0))
     ax.set_aspect("equal")
