@@ -236,6 +236,124 @@ def _ends_with(piece: str, words: Sequence[str]) -> bool:
     return any(tail == w or tail.endswith(" " + w) for w in words)
 
 
+@dataclass
+class _Scan:
+    """The places a prompt names, in text order, and the text between them."""
+
+    places: list[Place]
+    pieces: list[str]  # residue before each place; pieces[-1] after the last
+    problems: list[str]
+    descriptor: bool = False
+    descriptor_index: int | None = None
+
+
+def _object_place(match: re.Match[str], rule: _Rule, lex: _Lexicon) -> Place:
+    """The object place of one matched phrase (with its compass or "on" relation)."""
+    name = lex.surfaces[match.group("o" + rule.group)]
+    relation: str | None = None
+    if rule.relation == "on":
+        relation = "on"
+    elif rule.relation == "dir":
+        direction = re.sub(r"[\s-]+", " ", match.group("d" + rule.group))
+        direction = {"northeast": "north east", "northwest": "north west"}.get(direction, direction)
+        direction = {"southeast": "south east", "southwest": "south west"}.get(direction, direction)
+        relation = f"{direction} of"
+    return Place("object", name, relation)
+
+
+def _scan(low: str, lex: _Lexicon) -> _Scan:
+    """Find every place phrase of the normalised prompt ``low``, in text order."""
+    scan = _Scan([], [], [])
+    cursor = 0
+    for match in lex.place_re.finditer(low):
+        group = match.lastgroup
+        if group is None:  # pragma: no cover - every alternative is a named group
+            continue
+        rule = lex.rules[group]
+        residue = low[cursor : match.start()]
+        cursor = match.end()
+        if rule.kind == "descriptor":
+            scan.descriptor = True
+            scan.descriptor_index = len(scan.places)
+            scan.pieces.append(residue)
+            scan.places.append(Place("tile", "<descriptor>"))  # placeholder, removed below
+            continue
+        if rule.bare:
+            scan.problems.append(f"a bare colour {match.group(0)!r} (say 'the {match.group('c' + rule.group)} tile')")
+        scan.pieces.append(residue)
+        if rule.kind == "tile":
+            scan.places.append(Place("tile", lex.colors[match.group("c" + rule.group)]))
+            continue
+        scan.places.append(_object_place(match, rule, lex))
+    scan.pieces.append(low[cursor:])
+    return scan
+
+
+def _residue_problems(residue: str, lex: _Lexicon) -> list[str]:
+    """What the text outside the places holds that the grammar never writes."""
+    problems: list[str] = []
+    if _NEGATION_RE.search(_IDLE_RE.sub(" ", residue)):
+        problems.append("a negation, which the grammar never uses (it cannot say where not to go)")
+    odd = sorted(set(_ALLOWED_CHARS.findall(residue)))
+    if odd:
+        problems.append("characters the grammar never uses: " + " ".join(repr(c) for c in odd))
+    words = _WORD_RE.findall(residue)
+    ambiguous = [w for w in dict.fromkeys(words) if w in lex.ambiguous]
+    for word in ambiguous:
+        problems.append(f"the ambiguous name {word!r} (it may mean {' or '.join(lex.ambiguous[word])})")
+    unknown = [w for w in dict.fromkeys(words) if w not in lex.vocabulary and w not in lex.ambiguous]
+    if unknown:
+        shown = ", ".join(unknown[:8]) + (", ..." if len(unknown) > 8 else "")
+        problems.append(f"words outside the describer's grammar: {shown}")
+    return problems
+
+
+@dataclass
+class _Roles:
+    """The roles of the places: the route (start first), the start, the final place and end tile."""
+
+    kept: tuple[Place, ...]
+    start: Place | None
+    final: Place | None
+    end_tile: str | None
+
+
+def _roles(scan: _Scan, idle: bool) -> _Roles:
+    """Assign the start, the final place and the end tile; add contradictions to ``scan.problems``."""
+    places, pieces = scan.places, scan.pieces
+    real = [(i, p) for i, p in enumerate(places) if i != scan.descriptor_index]
+    start: Place | None = None
+    start_index: int | None = None
+    for i, place in real:
+        if _ends_with(pieces[i], _START_WORDS):
+            start, start_index = place, i
+            break
+    final: Place | None = None
+    end_tile: str | None = None
+    rest = [(i, p) for i, p in real if i != start_index]
+    if idle:
+        if rest and start is None and pieces[rest[0][0]].rstrip().endswith(","):
+            start, start_index = rest[0][1], rest[0][0]  # "stay near the starting point, just north of the fridge"
+            rest = rest[1:]
+        if rest:
+            names = ", ".join(p.text() for _, p in rest)
+            scan.problems.append(f"a contradiction: it asks to stay near the start and also names {names}")
+    elif not scan.descriptor and rest:
+        final_index, final = rest[-1]
+        if (
+            final.kind == "tile"
+            and len(rest) >= 2
+            and rest[-2][1].kind == "object"
+            and rest[-2][0] == final_index - 1
+            and pieces[final_index].strip() == ","
+        ):
+            end_tile = final.name
+            final = rest[-2][1]
+    # route order: the start first, then the other places in text order
+    kept = tuple(p for i, p in real if i == start_index) + tuple(p for i, p in real if i != start_index)
+    return _Roles(kept, start, final, end_tile)
+
+
 def parse_prompt(text: str, layout: SemanticLayout | None = None, *, lenient: bool = False) -> ParsedPrompt:
     """Read the places a prompt asks for; see :class:`ParsedPrompt`.
 
@@ -260,94 +378,16 @@ def parse_prompt(text: str, layout: SemanticLayout | None = None, *, lenient: bo
     low = _normalise(text)
     if not low:
         return _unparsed("empty prompt")
-    places: list[Place] = []
-    pieces: list[str] = []  # residue before each place; pieces[-1] after the last
-    problems: list[str] = []
-    descriptor = False
-    descriptor_index: int | None = None
-    cursor = 0
-    for match in lex.place_re.finditer(low):
-        group = match.lastgroup
-        if group is None:  # pragma: no cover - every alternative is a named group
-            continue
-        rule = lex.rules[group]
-        residue = low[cursor : match.start()]
-        cursor = match.end()
-        if rule.kind == "descriptor":
-            descriptor = True
-            descriptor_index = len(places)
-            pieces.append(residue)
-            places.append(Place("tile", "<descriptor>"))  # placeholder, removed below
-            continue
-        if rule.bare:
-            problems.append(f"a bare colour {match.group(0)!r} (say 'the {match.group('c' + rule.group)} tile')")
-        pieces.append(residue)
-        if rule.kind == "tile":
-            places.append(Place("tile", lex.colors[match.group("c" + rule.group)]))
-            continue
-        name = lex.surfaces[match.group("o" + rule.group)]
-        relation: str | None = None
-        if rule.relation == "on":
-            relation = "on"
-        elif rule.relation == "dir":
-            direction = re.sub(r"[\s-]+", " ", match.group("d" + rule.group))
-            direction = {"northeast": "north east", "northwest": "north west"}.get(direction, direction)
-            direction = {"southeast": "south east", "southwest": "south west"}.get(direction, direction)
-            relation = f"{direction} of"
-        places.append(Place("object", name, relation))
-    pieces.append(low[cursor:])
-    residue = " \x00 ".join(pieces)
+    scan = _scan(low, lex)
+    residue = " \x00 ".join(scan.pieces)
     idle = _IDLE_RE.search(residue) is not None
-    if _NEGATION_RE.search(_IDLE_RE.sub(" ", residue)):
-        problems.append("a negation, which the grammar never uses (it cannot say where not to go)")
-
-    odd = sorted(set(_ALLOWED_CHARS.findall(residue)))
-    if odd:
-        problems.append("characters the grammar never uses: " + " ".join(repr(c) for c in odd))
-    words = _WORD_RE.findall(residue)
-    ambiguous = [w for w in dict.fromkeys(words) if w in lex.ambiguous]
-    for word in ambiguous:
-        problems.append(f"the ambiguous name {word!r} (it may mean {' or '.join(lex.ambiguous[word])})")
-    unknown = [w for w in dict.fromkeys(words) if w not in lex.vocabulary and w not in lex.ambiguous]
-    if unknown:
-        shown = ", ".join(unknown[:8]) + (", ..." if len(unknown) > 8 else "")
-        problems.append(f"words outside the describer's grammar: {shown}")
-
-    # roles
-    real = [(i, p) for i, p in enumerate(places) if i != descriptor_index]
-    start: Place | None = None
-    start_index: int | None = None
-    for i, place in real:
-        if _ends_with(pieces[i], _START_WORDS):
-            start, start_index = place, i
-            break
-    final: Place | None = None
-    end_tile: str | None = None
-    rest = [(i, p) for i, p in real if i != start_index]
-    if idle:
-        if rest and start is None and pieces[rest[0][0]].rstrip().endswith(","):
-            start, start_index = rest[0][1], rest[0][0]  # "stay near the starting point, just north of the fridge"
-            rest = rest[1:]
-        if rest:
-            names = ", ".join(p.text() for _, p in rest)
-            problems.append(f"a contradiction: it asks to stay near the start and also names {names}")
-    elif not descriptor and rest:
-        final_index, final = rest[-1]
-        if (
-            final.kind == "tile"
-            and len(rest) >= 2
-            and rest[-2][1].kind == "object"
-            and rest[-2][0] == final_index - 1
-            and pieces[final_index].strip() == ","
-        ):
-            end_tile = final.name
-            final = rest[-2][1]
-    # route order: the start first, then the other places in text order
-    kept = tuple(p for i, p in real if i == start_index) + tuple(p for i, p in real if i != start_index)
+    scan.problems += _residue_problems(residue, lex)
+    roles = _roles(scan, idle)
+    kept, start, final, end_tile, descriptor = roles.kept, roles.start, roles.final, roles.end_tile, scan.descriptor
     if not kept and not idle and not descriptor:
-        problems.append("it names no place of the maze and does not ask to stay near the start")
-    if problems:
-        reason = "; ".join(problems)
+        scan.problems.append("it names no place of the maze and does not ask to stay near the start")
+    if scan.problems:
+        reason = "; ".join(scan.problems)
         if not lenient:
             return _unparsed(reason)
         if idle and final is None and kept and start is None:
@@ -406,6 +446,16 @@ def _key(place: Place) -> tuple[str, str]:
 _COMPONENTS = ("recall", "precision", "order", "final", "moved")
 
 
+def _checked_weights(weights: Mapping[str, Any]) -> dict[str, float]:
+    """The component weights as floats; :class:`ConfigError` unless each is finite and >= 0 and one is > 0."""
+    for key, value in weights.items():
+        if not is_number(value) or not math.isfinite(value) or value < 0:
+            raise ConfigError(f"{key}_weight must be a finite number >= 0, got {value!r}")
+    if sum(weights.values()) <= 0:
+        raise ConfigError("at least one weight must be > 0")
+    return {k: float(v) for k, v in weights.items()}
+
+
 class EventJudge:
     """Scores a prompt against the event program of the trajectory's annotation (a deterministic rule judge).
 
@@ -456,24 +506,21 @@ class EventJudge:
         self.layout = layout_or_paper(layout)
         if not isinstance(self.layout, SemanticLayout):
             raise ConfigError(f"layout must be a langqd.envs.SemanticLayout, got {type(layout).__name__}")
-        weights = {
-            "recall": recall_weight,
-            "precision": precision_weight,
-            "order": order_weight,
-            "final": final_weight,
-            "moved": moved_weight,
-        }
-        for key, value in weights.items():
-            if not is_number(value) or not math.isfinite(value) or value < 0:
-                raise ConfigError(f"{key}_weight must be a finite number >= 0, got {value!r}")
-        if sum(weights.values()) <= 0:
-            raise ConfigError("at least one weight must be > 0")
+        weights = _checked_weights(
+            {
+                "recall": recall_weight,
+                "precision": precision_weight,
+                "order": order_weight,
+                "final": final_weight,
+                "moved": moved_weight,
+            }
+        )
         if not isinstance(lenient, bool):
             raise ConfigError(f"lenient must be a bool, got {lenient!r}")
         radius = float(idle_radius)
         if not (math.isfinite(radius) and radius >= 0):
             raise ConfigError(f"idle_radius must be a finite number >= 0, got {idle_radius!r}")
-        self.weights: Mapping[str, float] = {k: float(v) for k, v in weights.items()}
+        self.weights: Mapping[str, float] = weights
         self.lenient = lenient
         self.idle_radius = radius
         _lexicon(self.layout)  # build (and check) the lexicon now
