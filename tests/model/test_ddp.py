@@ -18,8 +18,9 @@ import torch
 
 from langqd.errors import ConfigError
 from langqd.model import DDPJob, KMeansActionCodec, LanguageBDTransformer, TextTokenizer, TrainConfig, Trainer
+from langqd.model._batches import Batches as _Batches
 from langqd.model._ddp import _load_factory, main, process_group
-from langqd.model._train import DistContext, _Batches, dist_context
+from langqd.model._dist import DistContext, dist_context
 from tests.model.test_train import tiny_model_config, tiny_setup, tiny_train_config
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -46,6 +46,7 @@ from langqd.model._checkpoint import (
     save_checkpoint,
     save_steering_checkpoint,
 )
+from langqd.model._cpu import physical_cores
 from langqd.model._dataset import (
     NORMALISATION,
     DescribedDataset,
@@ -59,6 +60,7 @@ from langqd.model._dataset import (
 )
 from langqd.model._goal_dataset import GoalBatch, GoalDataset
 from langqd.model._loss import LossParts, action_loss, focal_loss, validation_criterion
+from langqd.model._optim import weight_decay_groups
 from langqd.model._policy import ConditionedPolicy, TransformerPolicy
 from langqd.model._pretrained import (
     available_pretrained,
@@ -67,22 +69,15 @@ from langqd.model._pretrained import (
     pretrained_path,
     pretrained_policy,
 )
+from langqd.model._run_dir import latest_checkpoint, read_metrics
+from langqd.model._schedule import lr_at
 from langqd.model._steering import ActionGrid, PromptMemory, SteeringConfig, SteeringModel, goal_features
 from langqd.model._steering_policy import SteeringConditioned, SteeringPolicy
 from langqd.model._steering_train import SteeringTrainConfig, SteeringTrainer, SteeringTrainResult
 from langqd.model._tokenizer import TextTokenizer
-from langqd.model._train import (
-    DDPJob,
-    TrainConfig,
-    Trainer,
-    TrainRecord,
-    TrainResult,
-    latest_checkpoint,
-    lr_at,
-    physical_cores,
-    read_metrics,
-    weight_decay_groups,
-)
+from langqd.model._train import Trainer
+from langqd.model._train_config import DDPJob, TrainConfig
+from langqd.model._train_records import TrainRecord, TrainResult
 from langqd.model._transformer import KVCache, LanguageBDTransformer, ModelOutput, TransformerConfig, lookup_centres
 
 __all__ = [

@@ -45,7 +45,10 @@ import torch.distributed as dist
 
 from langqd._core._io import read_json
 from langqd.errors import ConfigError
-from langqd.model._train import DDPJob, DistContext, TrainConfig, Trainer, barrier, dist_context
+from langqd.model._cpu import physical_cores
+from langqd.model._dist import DistContext, barrier, dist_context
+from langqd.model._train import Trainer
+from langqd.model._train_config import DDPJob, TrainConfig
 
 __all__ = ["join_process_group", "main", "process_group", "torchrun", "weights_digest"]
 
@@ -96,8 +99,6 @@ def torchrun(nproc: int, module: str, args: Sequence[str]) -> tuple[int, int | N
     from torch.distributed.elastic.multiprocessing.api import SignalException
     from torch.distributed.elastic.multiprocessing.errors import ChildFailedError
     from torch.distributed.run import parse_args, run
-
-    from langqd.model._train import physical_cores
 
     argv = ["--standalone", "--nproc-per-node", str(nproc), "--max-restarts", "0", "-m", module, *args]
     before = os.environ.get("OMP_NUM_THREADS")

@@ -20,46 +20,42 @@ from __future__ import annotations
 
 import math
 import os
-import shutil
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 from pydantic import BaseModel, ConfigDict, Field, model_validator
-from torch import nn
 
 from langqd._core._io import atomic_write_json, read_json
 from langqd._core._progress import ProgressBar
 from langqd.envs import BatchSimulator, MazeConfig, MazeLayout, layout_or_paper, rollout
 from langqd.errors import ConfigError, FormatError
-from langqd.model._checkpoint import (
-    load_state_into,
-    load_tensors,
-    read_manifest,
-    save_steering_checkpoint,
-    save_tensors,
-)
+from langqd.model._checkpoint import save_steering_checkpoint, save_tensors
+from langqd.model._cpu import torch_threads
 from langqd.model._goal_dataset import GoalBatch, GoalDataset
+from langqd.model._optim import adamw, optimizer_step, optimizer_to_files, restore_optimizer
+from langqd.model._run_dir import (
+    BEST_DIR,
+    FINAL_DIR,
+    STATE_JSON,
+    append_metrics,
+    changed_settings,
+    latest_checkpoint,
+    load_weights,
+    prune_checkpoints,
+    replace_dir,
+    step_dir,
+)
+from langqd.model._schedule import check_schedule, lr_at, set_lr
 from langqd.model._steering import SteeringModel, goal_features
 from langqd.model._steering_policy import SteeringConditioned, SteeringPolicy
 from langqd.model._tokenizer import TextTokenizer
-from langqd.model._train import (
-    _append_metrics,
-    _optimizer_from_files,
-    _optimizer_to_files,
-    _replace_dir,
-    latest_checkpoint,
-    lr_at,
-    physical_cores,
-    weight_decay_groups,
-)
 
 __all__ = ["SteeringTrainConfig", "SteeringTrainResult", "SteeringTrainer", "closed_loop_errors"]
 
-_STATE_JSON = "train_state.json"
 _OPTIM = "optimizer.safetensors"
 _STATE_FORMAT = "langqd.steering_train_state"
 _RESUMABLE = frozenset({"eval_every", "checkpoint_every", "log_every", "keep_checkpoints", "num_threads", "val_cases"})
@@ -90,10 +86,7 @@ class SteeringTrainConfig(BaseModel):
 
     @model_validator(mode="after")
     def _check(self) -> SteeringTrainConfig:
-        if self.min_lr > self.lr:
-            raise ValueError(f"min_lr ({self.min_lr}) must not exceed lr ({self.lr})")
-        if self.warmup_steps > self.max_steps:
-            raise ValueError(f"warmup_steps ({self.warmup_steps}) must not exceed max_steps ({self.max_steps})")
+        check_schedule(self)
         return self
 
 
@@ -134,6 +127,31 @@ def _batch_loss(model: SteeringModel, batch: GoalBatch, bf16: bool) -> torch.Ten
     return loss
 
 
+@dataclass(slots=True)
+class _Progress:
+    """What a resumable checkpoint saves: steps done, the best closed-loop error so far, the history."""
+
+    step: int = 0
+    best_val: float = math.inf
+    best_step: int = 0
+    history: list[dict[str, Any]] = field(default_factory=list)
+
+
+@dataclass(slots=True)
+class _Run:
+    """One call of :meth:`SteeringTrainer.fit`: what its phases share, and the progress they move."""
+
+    model: SteeringModel
+    train: GoalDataset
+    val: GoalDataset | None
+    examples: np.ndarray | None  # the validation cases driven at each evaluation
+    saving: _Saver
+    optimizer: torch.optim.Optimizer
+    state: _Progress
+    resumed_from: int | None = None
+    started: float = 0.0
+
+
 class SteeringTrainer:
     """Trains a :class:`SteeringModel` on a :class:`GoalDataset`; see the module docstring."""
 
@@ -168,47 +186,30 @@ class SteeringTrainer:
             )
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        previous_threads = torch.get_num_threads()
-        torch.set_num_threads(cfg.num_threads or physical_cores())
-        try:
-            return self._fit(model, train, val, out, tokenizer, layout, maze, progress, resume)
-        finally:
-            torch.set_num_threads(previous_threads)
+        with torch_threads(cfg.num_threads):
+            run = self._start(model, train, val, _Saver(out, model, tokenizer, layout, maze, cfg), resume)
+            self._loop(run, progress)
+            return self._finish(run)
 
-    def _fit(
-        self,
-        model: SteeringModel,
-        train: GoalDataset,
-        val: GoalDataset | None,
-        out: Path,
-        tokenizer: TextTokenizer,
-        layout: MazeLayout,
-        maze: MazeConfig,
-        progress: bool,
-        resume: bool,
-    ) -> SteeringTrainResult:
-        cfg = self.config
-        groups = weight_decay_groups(model, cfg.weight_decay)
-        optimizer = torch.optim.AdamW(
-            [{"params": g["params"], "weight_decay": g["weight_decay"]} for g in groups],
-            lr=lr_at(cfg, 0),
-            betas=cfg.betas,
-            foreach=False,
-        )
-        saving = _Saver(out, model, tokenizer, layout, maze, cfg)
-        state: dict[str, Any] = {"step": 0, "best_val": math.inf, "best_step": 0, "history": []}
+    # -- the phases ------------------------------------------------------------------------------------------
+    def _start(
+        self, model: SteeringModel, train: GoalDataset, val: GoalDataset | None, saving: _Saver, resume: bool
+    ) -> _Run:
+        """The optimiser; the state of the latest checkpoint when resuming; the first metrics line."""
+        cfg, out = self.config, saving.out
+        optimizer, _ = adamw(model, lr=lr_at(cfg, 0), betas=cfg.betas, weight_decay=cfg.weight_decay)
+        run = _Run(model, train, val, None, saving, optimizer, _Progress())
         found = latest_checkpoint(out)
-        resumed_from: int | None = None
         if found is not None:
             if not resume:
                 raise ConfigError(
                     f"{out} already holds checkpoints ({found.name}); pass resume=True or a fresh out_dir"
                 )
-            state = saving.restore(found, optimizer)
-            resumed_from = int(state["step"])
-            _append_metrics(out, {"event": "resume", "step": resumed_from})
+            run.state = saving.restore(found, optimizer)
+            run.resumed_from = run.state.step
+            append_metrics(out, {"event": "resume", "step": run.resumed_from})
         else:
-            _append_metrics(
+            append_metrics(
                 out,
                 {
                     "event": "start",
@@ -218,70 +219,73 @@ class SteeringTrainer:
                     "threads": torch.get_num_threads(),
                 },
             )
-        examples = None
         if val is not None:
-            examples = np.random.default_rng(cfg.seed).permutation(len(val))[: cfg.val_cases]
+            run.examples = np.random.default_rng(cfg.seed).permutation(len(val))[: cfg.val_cases]
         model.train()
-        started = time.perf_counter()
+        run.started = time.perf_counter()
+        return run
+
+    def _loop(self, run: _Run, progress: bool) -> None:
+        """Optimiser steps up to ``max_steps``; a record, a validation and a checkpoint when each is due."""
+        cfg, state = self.config, run.state
         losses: list[float] = []
-        with ProgressBar(total=cfg.max_steps, initial=state["step"], desc="train", enabled=progress) as bar:
-            while state["step"] < cfg.max_steps:
-                step = int(state["step"])
-                lr = lr_at(cfg, step)
-                for group in optimizer.param_groups:
-                    group["lr"] = lr
-                loss = _batch_loss(model, train.batch(step, cfg.n_traj, cfg.steps_per_traj), cfg.bf16)
-                optimizer.zero_grad(set_to_none=True)
-                loss.backward()  # type: ignore[no-untyped-call]
-                nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
-                optimizer.step()
-                state["step"] = step + 1
+        with ProgressBar(total=cfg.max_steps, initial=state.step, desc="train", enabled=progress) as bar:
+            while state.step < cfg.max_steps:
+                lr = set_lr(run.optimizer, cfg, state.step)
+                loss = _batch_loss(run.model, run.train.batch(state.step, cfg.n_traj, cfg.steps_per_traj), cfg.bf16)
+                optimizer_step(run.optimizer, run.model, loss, cfg.grad_clip)
+                state.step += 1
                 losses.append(float(loss.item()))
                 bar.update(1, loss=f"{losses[-1]:.3f}", lr=f"{lr:.1e}")
-                done = state["step"] == cfg.max_steps
-                evaluate = val is not None and examples is not None and (state["step"] % cfg.eval_every == 0 or done)
-                if state["step"] % cfg.log_every == 0 or evaluate or done:
-                    record: dict[str, Any] = {
-                        "step": state["step"],
-                        "lr": lr,
-                        "loss": float(np.mean(losses)),
-                        "elapsed_s": time.perf_counter() - started,
-                    }
+                done = state.step == cfg.max_steps
+                evaluate = run.examples is not None and (state.step % cfg.eval_every == 0 or done)
+                if state.step % cfg.log_every == 0 or evaluate or done:
+                    self._record(run, lr, float(np.mean(losses)), evaluate)
                     losses = []
-                    if evaluate and val is not None and examples is not None:
-                        record.update(self._validate(model, tokenizer, val, examples, layout, maze))
-                        if record["val_mean_error"] < state["best_val"]:
-                            state["best_val"], state["best_step"] = record["val_mean_error"], state["step"]
-                            saving.model(out / "best", state, kind="best")
-                    state["history"].append(record)
-                    _append_metrics(out, record)
-                if state["step"] % cfg.checkpoint_every == 0 or done:
-                    saving.resumable(optimizer, state)
-        saving.model(out / "final", state, kind="final")
-        best = out / "best" if math.isfinite(state["best_val"]) else out / "final"
+                if state.step % cfg.checkpoint_every == 0 or done:
+                    run.saving.resumable(run.optimizer, state)
+
+    def _record(self, run: _Run, lr: float, loss: float, evaluate: bool) -> None:
+        """Close a metrics record (validating first if ``evaluate``); keep the model in ``best/`` if it improved."""
+        state = run.state
+        record: dict[str, Any] = {
+            "step": state.step,
+            "lr": lr,
+            "loss": loss,
+            "elapsed_s": time.perf_counter() - run.started,
+        }
+        if evaluate and run.val is not None and run.examples is not None:
+            record.update(self._validate(run.model, run.saving, run.val, run.examples))
+            if record["val_mean_error"] < state.best_val:
+                state.best_val, state.best_step = record["val_mean_error"], state.step
+                run.saving.model(BEST_DIR, state, kind="best")
+        state.history.append(record)
+        append_metrics(run.saving.out, record)
+
+    def _finish(self, run: _Run) -> SteeringTrainResult:
+        """Write ``final/`` and say where the best checkpoint is."""
+        state, out = run.state, run.saving.out
+        run.saving.model(FINAL_DIR, state, kind="final")
+        best = out / BEST_DIR if math.isfinite(state.best_val) else out / FINAL_DIR
         return SteeringTrainResult(
             checkpoint=best,
-            last_checkpoint=out / "final",
-            best_step=int(state["best_step"]),
-            best_val_error=float(state["best_val"]) if math.isfinite(state["best_val"]) else math.nan,
-            history=tuple(state["history"]),
-            resumed_from=resumed_from,
+            last_checkpoint=out / FINAL_DIR,
+            best_step=state.best_step,
+            best_val_error=state.best_val if math.isfinite(state.best_val) else math.nan,
+            history=tuple(state.history),
+            resumed_from=run.resumed_from,
         )
 
     def _validate(
-        self,
-        model: SteeringModel,
-        tokenizer: TextTokenizer,
-        val: GoalDataset,
-        examples: np.ndarray,
-        layout: MazeLayout,
-        maze: MazeConfig,
+        self, model: SteeringModel, saving: _Saver, val: GoalDataset, examples: np.ndarray
     ) -> dict[str, float]:
         model.eval()
         try:
             with torch.no_grad():
                 nll = float(_batch_loss(model, val.batch(0, relabel=0.0, text_dropout=0.0, examples=examples), False))
-            policy = SteeringPolicy(model, tokenizer, layout=layout, maze=maze, seed=self.config.seed)
+            policy = SteeringPolicy(
+                model, saving.tokenizer, layout=saving.layout, maze=saving.maze, seed=self.config.seed
+            )
             errors = closed_loop_errors(policy, val, examples, seed=self.config.seed)
         finally:
             model.train()
@@ -293,26 +297,16 @@ class SteeringTrainer:
         }
 
 
+@dataclass(frozen=True, slots=True)
 class _Saver:
     """Writes the best / final model checkpoints and the resumable ones, and restores the latter."""
 
-    def __init__(
-        self,
-        out: Path,
-        model: SteeringModel,
-        tokenizer: TextTokenizer,
-        layout: MazeLayout,
-        maze: MazeConfig,
-        config: SteeringTrainConfig,
-    ) -> None:
-        self.out, self.net, self.tokenizer, self.layout, self.maze, self.config = (
-            out,
-            model,
-            tokenizer,
-            layout,
-            maze,
-            config,
-        )
+    out: Path
+    net: SteeringModel
+    tokenizer: TextTokenizer
+    layout: MazeLayout
+    maze: MazeConfig
+    config: SteeringTrainConfig
 
     def _write_model(self, directory: Path, extra: dict[str, Any]) -> None:
         save_steering_checkpoint(
@@ -324,76 +318,57 @@ class _Saver:
             extra=extra,
         )
 
-    def model(self, directory: Path, state: dict[str, Any], *, kind: str) -> None:
-        best = state["best_val"]
+    def model(self, name: str, state: _Progress, *, kind: str) -> None:
+        best = state.best_val
         extra = {
             "kind": kind,
-            "step": int(state["step"]),
+            "step": state.step,
             "val_mean_error": best if kind == "best" and math.isfinite(best) else None,
             "train_config": self.config.model_dump(mode="json"),
         }
-        _replace_dir(directory, lambda tmp: self._write_model(tmp, extra))
+        replace_dir(self.out / name, lambda tmp: self._write_model(tmp, extra))
 
-    def resumable(self, optimizer: torch.optim.Optimizer, state: dict[str, Any]) -> None:
+    def resumable(self, optimizer: torch.optim.Optimizer, state: _Progress) -> None:
         def write(tmp: Path) -> None:
-            self._write_model(tmp, {"kind": "resumable", "step": int(state["step"])})
-            tensors, optim_meta = _optimizer_to_files(optimizer)
+            self._write_model(tmp, {"kind": "resumable", "step": state.step})
+            tensors, optim_meta = optimizer_to_files(optimizer)
             tensors["rng"] = torch.get_rng_state()
             sha = save_tensors(tmp / _OPTIM, tensors)
-            best = state["best_val"]
+            best = state.best_val
             document = {
                 "format": _STATE_FORMAT,
                 "version": 1,
                 "train_config": self.config.model_dump(mode="json"),
                 "model_config": self.net.config.model_dump(mode="json"),
-                "step": int(state["step"]),
+                "step": state.step,
                 "best_val": best if math.isfinite(best) else None,
-                "best_step": int(state["best_step"]),
-                "history": state["history"],
+                "best_step": state.best_step,
+                "history": state.history,
                 "optimizer": optim_meta,
                 "tensors_sha256": sha,
             }
-            atomic_write_json(tmp / _STATE_JSON, document)  # last: marks a complete checkpoint
+            atomic_write_json(tmp / STATE_JSON, document)  # last: marks a complete checkpoint
 
-        target = self.out / "checkpoints" / f"step-{int(state['step']):08d}"
-        _replace_dir(target, write)
-        kept = sorted(p for p in target.parent.glob("step-*") if p.name[5:].isdigit())
-        for old in kept[: -self.config.keep_checkpoints]:
-            shutil.rmtree(old, ignore_errors=True)
+        replace_dir(step_dir(self.out, state.step), write)
+        prune_checkpoints(self.out, self.config.keep_checkpoints)
 
-    def restore(self, directory: Path, optimizer: torch.optim.Optimizer) -> dict[str, Any]:
-        document = read_json(directory / _STATE_JSON, what="training state")
+    def restore(self, directory: Path, optimizer: torch.optim.Optimizer) -> _Progress:
+        document = read_json(directory / STATE_JSON, what="training state")
         if not isinstance(document, dict) or document.get("format") != _STATE_FORMAT:
-            raise FormatError(f"{directory / _STATE_JSON} is not a steering training state; remove {directory}")
+            raise FormatError(f"{directory / STATE_JSON} is not a steering training state; remove {directory}")
         if document.get("model_config") != self.net.config.model_dump(mode="json"):
             raise ConfigError(
                 f"the checkpoint {directory} was trained with another SteeringConfig; resume with the same model "
                 "configuration or use a fresh out_dir"
             )
         saved = dict(document.get("train_config", {}))
-        mine = self.config.model_dump(mode="json")
-        changed = sorted(k for k in mine if k not in _RESUMABLE and saved.get(k) != mine[k])
-        if changed:
-            detail = ", ".join(f"{k}: {saved.get(k)!r} -> {mine[k]!r}" for k in changed)
-            raise ConfigError(
-                f"cannot resume {directory}: the training settings changed ({detail}); use a fresh out_dir"
-            )
-        manifest = read_manifest(directory)
-        weights = manifest["files"]["weights"]
-        load_state_into(
-            self.net,
-            load_tensors(directory / weights["name"], sha256=weights.get("sha256"), what="weights file"),
-            directory,
-        )
-        tensors = load_tensors(directory / _OPTIM, sha256=document.get("tensors_sha256"), what="optimiser state file")
-        rng = tensors.pop("rng", None)
-        _optimizer_from_files(optimizer, tensors, document.get("optimizer", {}), directory)
-        if rng is not None:
-            torch.set_rng_state(rng)
+        changed_settings(directory, saved, self.config.model_dump(mode="json"), _RESUMABLE, "use a fresh out_dir")
+        load_weights(self.net, directory)
+        restore_optimizer(optimizer, directory / _OPTIM, document, rng_key="rng", source=directory)
         best = document.get("best_val")
-        return {
-            "step": int(document["step"]),
-            "best_val": math.inf if best is None else float(best),
-            "best_step": int(document.get("best_step", 0)),
-            "history": list(document.get("history", [])),
-        }
+        return _Progress(
+            step=int(document["step"]),
+            best_val=math.inf if best is None else float(best),
+            best_step=int(document.get("best_step", 0)),
+            history=list(document.get("history", [])),
+        )

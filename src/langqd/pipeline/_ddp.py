@@ -34,7 +34,7 @@ from langqd.errors import ConfigError
 
 if TYPE_CHECKING:
     from langqd.model import LanguageBDTransformer
-    from langqd.model._train import DistContext
+    from langqd.model._dist import DistContext
     from langqd.pipeline._train import TrainStageConfig
 
 __all__ = [
@@ -58,12 +58,12 @@ def launched_by_torchrun(environ: Mapping[str, str] | None = None) -> bool:
 
 def _checkpoint_processes(run_dir: Path) -> int | None:
     """How many processes wrote the latest resumable checkpoint under ``run_dir`` (None: no checkpoint)."""
-    from langqd.model._train import _STATE_JSON, latest_checkpoint
+    from langqd.model._run_dir import STATE_JSON, latest_checkpoint
 
     found = latest_checkpoint(run_dir)
     if found is None:
         return None
-    document = read_json(found / _STATE_JSON, what="training state")
+    document = read_json(found / STATE_JSON, what="training state")
     return int(document.get("world_size", 1)) if isinstance(document, dict) else None
 
 
@@ -167,7 +167,7 @@ def stage_processes(config: TrainStageConfig) -> DistContext:
     Every rank calls it after checking the stage directory and before rank 0 writes into it,
     so it also waits for every rank (a barrier).
     """
-    from langqd.model._train import barrier, dist_context
+    from langqd.model._dist import barrier, dist_context
 
     ctx = dist_context()
     if ctx.distributed and config.model != "transformer":
