@@ -23,18 +23,9 @@ import torch
 
 from langqd.annotate import Annotator
 from langqd.envs import paper_layout
-from langqd.llm import TemplateBackend, describe
-from langqd.model import (
-    DescribedDataset,
-    KMeansActionCodec,
-    LanguageBDTransformer,
-    TextTokenizer,
-    TrainConfig,
-    Trainer,
-    TransformerConfig,
-    read_metrics,
-)
-from langqd.qd import NoveltySearch, NoveltySearchConfig, run, split_rows
+from langqd.llm import Description, TemplateBackend, describe
+from langqd.model import LanguageBDTransformer, TrainConfig, Trainer, TrainResult, prepare_training, read_metrics
+from langqd.qd import NoveltySearch, NoveltySearchConfig, Repertoire, run
 
 FRACTIONS = (0.8, 0.1, 0.1)  # train / validation / test rows
 SPLIT_SEED = 0
@@ -47,13 +38,19 @@ def main() -> None:
     args = parser.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    layout = paper_layout()
     if args.quick:
         # A tiny model: one thread avoids the threading overhead (and is much faster on a busy machine).
         torch.set_num_threads(1)
+    repertoire, descriptions = make_data(out, quick=args.quick)
+    result = train(repertoire, descriptions, out, quick=args.quick)
+    plot(result, out)
 
+
+def make_data(out: Path, *, quick: bool) -> tuple[Repertoire, list[Description]]:
+    """Stages 2-4 of the pipeline, in a few lines."""
+    layout = paper_layout()
     # Stages 2-4: repertoire, annotations, descriptions (offline grammar, resumable log).
-    generations = 20 if args.quick else 200
+    generations = 20 if quick else 200
     repertoire = run(NoveltySearch(NoveltySearchConfig(), seed=0), generations=generations, progress=False).repertoire
     repertoire.save(out / "repertoire")
     annotations = Annotator(layout=layout).annotate_many(repertoire)
@@ -62,21 +59,23 @@ def main() -> None:
     )
     descriptions = described.descriptions
     print(f"data: {len(repertoire)} trajectories of {repertoire.steps} steps, {len(descriptions)} descriptions")
+    return repertoire, list(descriptions)
 
-    # Split the rows (not the repertoire: descriptions refer to rows), fit text and action codecs on train.
-    train_rows, val_rows, test_rows = split_rows(len(repertoire), FRACTIONS, seed=SPLIT_SEED)
-    train_set = set(train_rows.tolist())
-    tokenizer = TextTokenizer().fit(d.text for d in descriptions if d.trajectory_index in train_set)
-    codec = KMeansActionCodec(mode="per_dim", clusters=(4, 4), seed=0).fit(
-        repertoire.actions[train_rows].reshape(-1, 2)
+
+def train(repertoire: Repertoire, descriptions: list[Description], out: Path, *, quick: bool) -> TrainResult:
+    """Split, tokenizer, codec and datasets (one call), then the transformer; what 06 needs is written."""
+    # Split the rows (not the repertoire: descriptions refer to rows), fit text and action codecs on train,
+    # size the model from them and build the datasets: one call.
+    model_overrides = {"n_embd": 64, "offset_hidden": 128, "window": 16} if quick else {}
+    data = prepare_training(
+        repertoire, descriptions, FRACTIONS, split_seed=SPLIT_SEED, seed=0, transformer=model_overrides
     )
+    tokenizer, codec, model_config = data.tokenizer, data.codec, data.model_config
+    train_rows, val_rows, test_rows = data.rows
     print(f"split: {len(train_rows)} / {len(val_rows)} / {len(test_rows)} rows; vocabulary {tokenizer.vocab_size_}")
     print("action clusters per wheel:", [c.round(2).tolist() for c in codec.centres_])
 
-    if args.quick:
-        model_config = TransformerConfig.cpu(
-            tokenizer.vocab_size_, head_bins=codec.n_bins, n_embd=64, offset_hidden=128, window=16
-        )
+    if quick:
         train_config = TrainConfig.cpu(
             max_steps=80,
             warmup_steps=8,
@@ -87,17 +86,15 @@ def main() -> None:
             num_threads=1,
         )
     else:
-        model_config = TransformerConfig.cpu(tokenizer.vocab_size_, head_bins=codec.n_bins)
         train_config = TrainConfig.cpu()
     window = model_config.window
-    train = DescribedDataset.build(repertoire, descriptions, tokenizer, codec, rows=train_rows, window=window, seed=0)
-    val = DescribedDataset.build(repertoire, descriptions, tokenizer, codec, rows=val_rows)
+    train, val = data.train, data.val
     model = LanguageBDTransformer(model_config, seed=0)
     print(f"model: {model.num_parameters():,} parameters, n_embd {model_config.n_embd}, window {window} steps")
 
     start = time.perf_counter()
     result = Trainer(train_config).fit(
-        model, train, val, out / "run", tokenizer=tokenizer, codec=codec, progress=not args.quick
+        model, train, val, out / "run", tokenizer=tokenizer, codec=codec, progress=not quick
     )
     seconds = time.perf_counter() - start
     resumed = f" (resumed from step {result.resumed_from})" if result.resumed_from else ""
@@ -115,7 +112,11 @@ def main() -> None:
     }
     (out / "05_train.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
     print("for 06:", out / "05_train.json")
+    return result
 
+
+def plot(result: TrainResult, out: Path) -> None:
+    """The loss and learning-rate curves (needs matplotlib)."""
     try:
         import matplotlib
 

@@ -16,7 +16,8 @@
 * :class:`Trainer`, :class:`TrainConfig` (presets ``paper`` and ``cpu``), :class:`TrainResult`,
   :class:`TrainRecord`, :func:`lr_at`, :func:`weight_decay_groups`, :func:`latest_checkpoint`,
   :func:`read_metrics`, :func:`physical_cores`: training with exact resume; :class:`DDPJob`: a job for
-  ``torchrun ... -m langqd.model._ddp`` (data-parallel on CPU).
+  ``torchrun ... -m langqd.model._ddp`` (data-parallel on CPU); :func:`prepare_training`,
+  :class:`TrainingData`: split, tokenizer, codec and datasets from a described repertoire.
 * :func:`save_checkpoint`, :func:`load_checkpoint`, :class:`LoadedCheckpoint`, :class:`CheckpointMeta`:
   checkpoints as safetensors + JSON, never pickle.
 * :func:`load_pretrained`, :func:`pretrained_policy`, :func:`available_pretrained`,
@@ -62,6 +63,7 @@ from langqd.model._goal_dataset import GoalBatch, GoalDataset
 from langqd.model._loss import LossParts, action_loss, focal_loss, validation_criterion
 from langqd.model._optim import weight_decay_groups
 from langqd.model._policy import ConditionedPolicy, TransformerPolicy
+from langqd.model._prepare import TrainingData, prepare_training
 from langqd.model._pretrained import (
     available_pretrained,
     load_policy,
@@ -111,6 +113,7 @@ __all__ = [
     "TrainRecord",
     "TrainResult",
     "Trainer",
+    "TrainingData",
     "TrainingExample",
     "TransformerConfig",
     "TransformerPolicy",
@@ -132,6 +135,7 @@ __all__ = [
     "normalise_bd",
     "normalise_obs",
     "physical_cores",
+    "prepare_training",
     "pretrained_path",
     "pretrained_policy",
     "read_metrics",

@@ -5,8 +5,9 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar, Literal
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import Field, ValidationError, model_validator
@@ -20,7 +21,13 @@ from langqd.pipeline._config import PRESETS, Preset, StageConfig
 from langqd.pipeline._ddp import stage_processes, write_rank_report
 from langqd.pipeline._layout import RunWorld, repertoire_files, same_world
 from langqd.pipeline._manifest import StageInput, StageRun, find_upstream, require_stage
-from langqd.qd import split_rows
+from langqd.qd import Repertoire, split_rows
+
+if TYPE_CHECKING:
+    from langqd.envs import MazeConfig, MazeLayout
+    from langqd.model import GoalDataset, SteeringConfig, TextTokenizer
+    from langqd.model._dist import DistContext
+    from langqd.model._prepare import TrainingData
 
 __all__ = ["TrainStageConfig", "read_split", "run_train"]
 
@@ -204,7 +211,7 @@ def _descriptions(describe_dir: Path, valid_only: bool) -> list[Description]:
 
 
 def _run_summary(
-    model: str, rows: tuple[Any, Any, Any], train_data: Any, val_data: Any, tokenizer: Any
+    model: str, rows: tuple[np.ndarray, np.ndarray, np.ndarray], train_data: Any, val_data: Any, tokenizer: Any
 ) -> dict[str, Any]:
     """The summary fields both models' runs share: the split's sizes, the examples, the vocabulary."""
     train_rows, val_rows, test_rows = rows
@@ -243,18 +250,7 @@ def run_train(
     describe directory (trajectories left undescribed) is refused with a :class:`ConfigError`
     unless ``config.allow_incomplete``.
     """
-    describe_dir = Path(descriptions)
-    described = require_stage(describe_dir, "describe", what="the descriptions input", allow_incomplete=True)
-    if described.incomplete and not config.allow_incomplete:
-        reason = described.summary.get("incomplete") or "some trajectories have no description"
-        raise ConfigError(
-            f"the descriptions input {describe_dir} is an incomplete describe stage ({reason}); run "
-            "`langqd describe ... --resume` with the same settings to ask again for them, or set "
-            "[train] allow_incomplete = true to train on the described ones only"
-        )
-    rep_dir = Path(repertoire) if repertoire is not None else find_upstream(describe_dir, "repertoire")
-    require_stage(rep_dir, "repertoire", what="the repertoire input")
-    world = same_world([describe_dir, rep_dir], what="the descriptions and the repertoire")
+    describe_dir, rep_dir, world = _inputs(config, Path(descriptions), repertoire)
     stage = StageRun.prepare(
         "train",
         config,
@@ -269,6 +265,57 @@ def run_train(
     if stage.done:
         return stage.out
     rep = load_repertoire(rep_dir)
+    maze = _maze_of(config, rep, rep_dir, world)
+    texts = _descriptions(describe_dir, config.valid_only)
+    ctx = stage_processes(config)  # data-parallel: every rank checked `out` above; rank 0 writes, the others read
+    if ctx.is_main:
+        stage.start()
+    data = _Data(rep, texts, world.layout, maze, seed, seed if config.split_seed is None else config.split_seed)
+    if config.model == "steering":
+        outputs, summary = _train_steering(config, data, stage.out, progress)
+        stage.complete(outputs, summary)
+        return stage.out
+    outputs, summary = _train_transformer(config, data, stage.out, progress, ctx)
+    from langqd.model._dist import barrier
+
+    if ctx.is_main:
+        stage.complete(outputs, summary)
+    barrier(ctx)  # every rank returns a complete stage
+    return stage.out
+
+
+@dataclass(frozen=True, slots=True)
+class _Data:
+    """What both models train on: the repertoire, its descriptions, its maze and the seeds."""
+
+    rep: Repertoire
+    texts: list[Description]
+    layout: MazeLayout
+    maze: MazeConfig
+    seed: int
+    split_seed: int
+
+
+def _inputs(
+    config: TrainStageConfig, describe_dir: Path, repertoire: str | os.PathLike[str] | None
+) -> tuple[Path, Path, RunWorld]:
+    """The describe and repertoire stage directories, checked, and the maze they share."""
+    described = require_stage(describe_dir, "describe", what="the descriptions input", allow_incomplete=True)
+    if described.incomplete and not config.allow_incomplete:
+        reason = described.summary.get("incomplete") or "some trajectories have no description"
+        raise ConfigError(
+            f"the descriptions input {describe_dir} is an incomplete describe stage ({reason}); run "
+            "`langqd describe ... --resume` with the same settings to ask again for them, or set "
+            "[train] allow_incomplete = true to train on the described ones only"
+        )
+    rep_dir = Path(repertoire) if repertoire is not None else find_upstream(describe_dir, "repertoire")
+    require_stage(rep_dir, "repertoire", what="the repertoire input")
+    world = same_world([describe_dir, rep_dir], what="the descriptions and the repertoire")
+    return describe_dir, rep_dir, world
+
+
+def _maze_of(config: TrainStageConfig, rep: Repertoire, rep_dir: Path, world: RunWorld) -> MazeConfig:
+    """The recorded maze settings with the repertoire's episode length; refuse data that does not fit them."""
     maze = world.maze.model_copy(update={"episode_steps": rep.steps})
     if maze.obs_dim != rep.obs_dim:
         raise ConfigError(
@@ -281,110 +328,107 @@ def run_train(
             f"[train] transformer.max_steps = {max_steps} is shorter than the repertoire's {rep.steps}-step "
             f"episodes; set transformer.max_steps >= {rep.steps}"
         )
-    texts = _descriptions(describe_dir, config.valid_only)
-    ctx = stage_processes(config)  # data-parallel: every rank checked `out` above; rank 0 writes, the others read
-    if ctx.is_main:
-        stage.start()
+    return maze
 
-    from langqd.model import (
-        DescribedDataset,
-        KMeansActionCodec,
-        LanguageBDTransformer,
-        TextTokenizer,
-        TrainConfig,
-        Trainer,
-        TransformerConfig,
+
+def _write_split(
+    folder: Path, config: TrainStageConfig, data: _Data, rows: tuple[np.ndarray, np.ndarray, np.ndarray]
+) -> None:
+    """``split.json``: the fractions, the seed and the rows of each part."""
+    train_rows, val_rows, test_rows = rows
+    atomic_write_json(
+        folder / "split.json",
+        {
+            "fractions": list(config.split),
+            "seed": data.split_seed,
+            "n_rows": len(data.rep),
+            "train": train_rows.tolist(),
+            "val": val_rows.tolist(),
+            "test": test_rows.tolist(),
+        },
     )
-    from langqd.model._train import barrier
 
-    folder = stage.out
-    split_seed = seed if config.split_seed is None else config.split_seed
-    train_rows, val_rows, test_rows = split_rows(len(rep), config.split, seed=split_seed)
-    if ctx.is_main:
-        atomic_write_json(
-            folder / "split.json",
-            {
-                "fractions": list(config.split),
-                "seed": split_seed,
-                "n_rows": len(rep),
-                "train": train_rows.tolist(),
-                "val": val_rows.tolist(),
-                "test": test_rows.tolist(),
-            },
-        )
-    train_set = {int(r) for r in train_rows}
-    tok_path, codec_path = folder / "tokenizer.json", folder / "codec.json"
+
+def _tokenizer(config: TrainStageConfig, path: Path, ctx: DistContext) -> TextTokenizer:
+    """The stage's tokenizer: loaded if ``path`` exists or on a rank other than 0 (rank 0's file), else unfitted.
+
+    Every rank uses rank 0's files: a tokenizer fitted in each process may break frequency ties differently.
+    """
+    from langqd.model import TextTokenizer
+
+    if path.exists() or not ctx.is_main:
+        return TextTokenizer.load(path)
     max_text = int((config.transformer if config.model == "transformer" else config.steering)["max_text"])
-    if tok_path.exists() or not ctx.is_main:
-        barrier(ctx)  # rank 0's files: a tokenizer fitted in each process may break frequency ties differently
-        tokenizer = TextTokenizer.load(tok_path)
-    else:
-        tokenizer = TextTokenizer(
-            vocab_size=config.vocab_size,
-            min_frequency=config.min_frequency,
-            max_length=max_text,
-            overflow="truncate",
-        ).fit(d.text for d in texts if d.trajectory_index in train_set)
-        tokenizer.save(tok_path)
-        barrier(ctx)
-    if config.model == "steering":
-        outputs, summary = _train_steering(
-            config, rep, texts, tokenizer, (train_rows, val_rows, test_rows), seed, progress, folder, world
-        )
-        stage.complete(outputs, summary)
-        return folder
+    return TextTokenizer(
+        vocab_size=config.vocab_size, min_frequency=config.min_frequency, max_length=max_text, overflow="truncate"
+    )
+
+
+def _prepare(config: TrainStageConfig, data: _Data, folder: Path, ctx: DistContext) -> TrainingData:
+    """Split, tokenizer, codec and datasets (:func:`~langqd.model.prepare_training`); rank 0 writes the files.
+
+    Rank 0 fits what ``folder`` does not hold yet (a resumed stage reloads it) and writes it; the
+    other ranks wait for those files and load them.
+    """
+    from langqd.model import KMeansActionCodec, prepare_training
+    from langqd.model._dist import barrier
+
+    tok_path, codec_path = folder / "tokenizer.json", folder / "codec.json"
+    if not ctx.is_main:
+        barrier(ctx)  # until rank 0 has written split, tokenizer and codec
     if codec_path.exists() or not ctx.is_main:
-        barrier(ctx)
         codec = KMeansActionCodec.load(codec_path)
     else:
         clusters: int | tuple[int, ...] = config.clusters[0] if config.codec_mode == "joint" else config.clusters
-        codec = KMeansActionCodec(mode=config.codec_mode, clusters=clusters, seed=seed).fit(
-            rep.actions[train_rows].reshape(-1, rep.actions.shape[2])
-        )
-        codec.save(codec_path)
-        barrier(ctx)
-    model_config = TransformerConfig(
-        vocab_size=tokenizer.vocab_size_, head_bins=codec.n_bins, obs_dim=rep.obs_dim, **config.transformer
-    )
-    train_data = DescribedDataset.build(
-        rep,
-        texts,
-        tokenizer,
-        codec,
-        rows=train_rows,
-        layout=world.layout,
-        config=maze,
-        window=model_config.window,
-        seed=seed,
+        codec = KMeansActionCodec(mode=config.codec_mode, clusters=clusters, seed=data.seed)
+    prepared = prepare_training(
+        data.rep,
+        data.texts,
+        config.split,
+        seed=data.seed,
+        split_seed=data.split_seed,
+        tokenizer=_tokenizer(config, tok_path, ctx),
+        codec=codec,
+        preset=config.preset,
+        transformer=config.transformer,
+        layout=data.layout,
+        maze=data.maze,
         start_fraction=config.start_fraction,
+        max_val_rows=config.max_val_rows,
     )
-    if len(train_data) == 0:
-        raise ConfigError("no training row has a description: describe the repertoire first")
-    val_part = val_rows if config.max_val_rows is None else val_rows[: config.max_val_rows]
-    val_data = (
-        DescribedDataset.build(rep, texts, tokenizer, codec, rows=val_part, layout=world.layout, config=maze)
-        if len(val_part)
-        else None
-    )
-    if val_data is not None and len(val_data) == 0:
-        val_data = None
-    model = LanguageBDTransformer(model_config, seed=seed)
-    trainer_config = TrainConfig(seed=seed, **config.trainer)
+    if ctx.is_main:
+        _write_split(folder, config, data, prepared.rows)
+        for path, fitted in ((tok_path, prepared.tokenizer), (codec_path, prepared.codec)):
+            if not path.exists():
+                fitted.save(path)
+        barrier(ctx)
+    return prepared
+
+
+def _train_transformer(
+    config: TrainStageConfig, data: _Data, folder: Path, progress: bool, ctx: DistContext
+) -> tuple[dict[str, str], dict[str, Any]]:
+    """The transformer on the training rows (data-parallel under torchrun); the stage's outputs and summary."""
+    from langqd.model import LanguageBDTransformer, TrainConfig, Trainer
+
+    prepared = _prepare(config, data, folder, ctx)
+    model = LanguageBDTransformer(prepared.model_config, seed=data.seed)
+    trainer_config = TrainConfig(seed=data.seed, **config.trainer)
     result = Trainer(trainer_config).fit(
         model,
-        train_data,
-        val_data,
+        prepared.train,
+        prepared.val,
         folder / "run",
-        tokenizer=tokenizer,
-        codec=codec,
+        tokenizer=prepared.tokenizer,
+        codec=prepared.codec,
         progress=progress,
-        layout=world.layout,
-        maze=maze,
+        layout=data.layout,
+        maze=data.maze,
     )
     last = result.history[-1] if result.history else None
     summary = {
-        **_run_summary("transformer", (train_rows, val_rows, test_rows), train_data, val_data, tokenizer),
-        "head_bins": list(codec.n_bins),
+        **_run_summary("transformer", prepared.rows, prepared.train, prepared.val, prepared.tokenizer),
+        "head_bins": list(prepared.codec.n_bins),
         "parameters": model.num_parameters(),
         "steps": trainer_config.max_steps,
         "best_val_loss": None if math.isnan(result.best_val_loss) else result.best_val_loss,
@@ -396,39 +440,68 @@ def run_train(
         digest = write_rank_report(folder, ctx, model, step=trainer_config.max_steps)
         summary.update(processes=ctx.world_size, replica_max_abs_diff=result.replica_max_abs_diff)
         summary["weights_sha256"] = digest
-    outputs = {
-        "split": "split.json",
-        "tokenizer": "tokenizer.json",
-        "codec": "codec.json",
+    outputs = {"split": "split.json", "tokenizer": "tokenizer.json", "codec": "codec.json"}
+    return {**outputs, **_run_outputs(result, folder)}, summary
+
+
+def _run_outputs(result: Any, folder: Path) -> dict[str, str]:
+    """The outputs both models' runs share: the best and final checkpoints and the metrics log."""
+    return {
         "checkpoint": os.path.relpath(result.checkpoint, folder),
         "final_checkpoint": os.path.relpath(result.last_checkpoint, folder),
         "metrics": "run/metrics.jsonl",
     }
-    if ctx.is_main:
-        stage.complete(outputs, summary)
-    barrier(ctx)  # every rank returns a complete stage
-    return folder
 
 
 def _train_steering(
-    config: TrainStageConfig,
-    rep: Any,
-    texts: list[Description],
-    tokenizer: Any,
-    rows: tuple[np.ndarray, np.ndarray, np.ndarray],
-    seed: int,
-    progress: bool,
-    folder: Path,
-    world: RunWorld,
+    config: TrainStageConfig, data: _Data, folder: Path, progress: bool
 ) -> tuple[dict[str, str], dict[str, Any]]:
-    """The steering policy on the training rows; returns the stage's outputs and summary."""
-    from langqd.model import GoalDataset, SteeringConfig, SteeringModel, SteeringTrainConfig, SteeringTrainer
+    """The steering policy on the training rows (one process); returns the stage's outputs and summary."""
+    from langqd.model import SteeringModel, SteeringTrainConfig, SteeringTrainer
+    from langqd.model._dist import DistContext
+    from langqd.model._prepare import fit_tokenizer
 
-    train_rows, val_rows, test_rows = rows
-    layout = world.layout
-    maze = world.maze.model_copy(update={"episode_steps": rep.steps})
-    if maze.obs_dim != rep.obs_dim:
-        raise ConfigError(f"the repertoire has {rep.obs_dim} observation channels, the maze settings {maze.obs_dim}")
+    rows = split_rows(len(data.rep), config.split, seed=data.split_seed)
+    _write_split(folder, config, data, rows)
+    tok_path = folder / "tokenizer.json"
+    tokenizer = fit_tokenizer(_tokenizer(config, tok_path, DistContext()), data.texts, rows[0])
+    if not tok_path.exists():
+        tokenizer.save(tok_path)
+    model_config, train_data, val_data = _steering_data(config, data, tokenizer, rows)
+    model = SteeringModel(model_config, seed=data.seed)
+    trainer_config = SteeringTrainConfig(seed=data.seed, **config.steering_trainer)
+    result = SteeringTrainer(trainer_config).fit(
+        model,
+        train_data,
+        val_data,
+        folder / "run",
+        tokenizer=tokenizer,
+        layout=data.layout,
+        maze=data.maze,
+        progress=progress,
+    )
+    last = result.history[-1] if result.history else {}
+    summary = {
+        **_run_summary("steering", rows, train_data, val_data, tokenizer),
+        "parameters": model.num_parameters(),
+        "steps": trainer_config.max_steps,
+        "best_val_loss": None,
+        "best_val_error": None if math.isnan(result.best_val_error) else result.best_val_error,
+        "best_step": result.best_step,
+        "final_train_loss": last.get("loss"),
+        "resumed_from": result.resumed_from,
+    }
+    return {"split": "split.json", "tokenizer": "tokenizer.json", **_run_outputs(result, folder)}, summary
+
+
+def _steering_data(
+    config: TrainStageConfig, data: _Data, tokenizer: TextTokenizer, rows: tuple[np.ndarray, np.ndarray, np.ndarray]
+) -> tuple[SteeringConfig, GoalDataset, GoalDataset | None]:
+    """The steering model's configuration (sized from the tokenizer and the maze) and its hindsight datasets."""
+    from langqd.model import GoalDataset, SteeringConfig
+
+    train_rows, val_rows, _ = rows
+    rep, layout, maze = data.rep, data.layout, data.maze
     scale = (float(maze.laser_range),) * maze.n_lasers + (1.0, 1.0)
     model_config = SteeringConfig(
         vocab_size=tokenizer.vocab_size_,
@@ -440,13 +513,13 @@ def _train_steering(
     )
     train_data = GoalDataset.build(
         rep,
-        texts,
+        data.texts,
         tokenizer,
         model_config,
         rows=train_rows,
         layout=layout,
         maze=maze,
-        seed=seed,
+        seed=data.seed,
         relabel=config.relabel,
         text_dropout=config.text_dropout,
         relabel_text=config.relabel_text,
@@ -454,34 +527,11 @@ def _train_steering(
     )
     val_part = val_rows if config.max_val_rows is None else val_rows[: config.max_val_rows]
     val_data = None
-    if len(val_part) and any(d.trajectory_index in set(val_part.tolist()) for d in texts):
+    if len(val_part) and any(d.trajectory_index in set(val_part.tolist()) for d in data.texts):
         val_data = GoalDataset.build(
-            rep, texts, tokenizer, model_config, rows=val_part, layout=layout, maze=maze, seed=seed + 1
+            rep, data.texts, tokenizer, model_config, rows=val_part, layout=layout, maze=maze, seed=data.seed + 1
         )
-    model = SteeringModel(model_config, seed=seed)
-    trainer_config = SteeringTrainConfig(seed=seed, **config.steering_trainer)
-    result = SteeringTrainer(trainer_config).fit(
-        model, train_data, val_data, folder / "run", tokenizer=tokenizer, layout=layout, maze=maze, progress=progress
-    )
-    last = result.history[-1] if result.history else {}
-    summary = {
-        **_run_summary("steering", (train_rows, val_rows, test_rows), train_data, val_data, tokenizer),
-        "parameters": model.num_parameters(),
-        "steps": trainer_config.max_steps,
-        "best_val_loss": None,
-        "best_val_error": None if math.isnan(result.best_val_error) else result.best_val_error,
-        "best_step": result.best_step,
-        "final_train_loss": last.get("loss"),
-        "resumed_from": result.resumed_from,
-    }
-    outputs = {
-        "split": "split.json",
-        "tokenizer": "tokenizer.json",
-        "checkpoint": os.path.relpath(result.checkpoint, folder),
-        "final_checkpoint": os.path.relpath(result.last_checkpoint, folder),
-        "metrics": "run/metrics.jsonl",
-    }
-    return outputs, summary
+    return model_config, train_data, val_data
 
 
 def checkpoint_dir(train_dir: str | os.PathLike[str], which: Literal["best", "final"]) -> Path:
