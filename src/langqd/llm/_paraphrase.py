@@ -169,6 +169,90 @@ def _judge(
     return not reasons, tuple(reasons)
 
 
+def _check_items(items: Sequence[Description], by_index: Mapping[int, Annotation]) -> None:
+    """:class:`InputError` unless every item is a :class:`Description` with an annotation."""
+    for d in items:
+        if not isinstance(d, Description):
+            raise InputError(f"descriptions must be langqd.llm.Description records, got {type(d).__name__}")
+        if d.trajectory_index not in by_index:
+            raise InputError(f"no annotation for trajectory {d.trajectory_index}; pass the annotations it describes")
+
+
+def _read_decided(path: Path, log: JsonlLog) -> dict[tuple[int, str], ParaphraseRecord]:
+    """The decisions already in the log at ``path`` (writing its header when it is new)."""
+    records = read_jsonl(path, what="paraphrase log")
+    if not records:
+        log.append({"type": "header", "format": PARAPHRASES_FORMAT, "version": PARAPHRASES_VERSION})
+    elif records[0].get("format") != PARAPHRASES_FORMAT:
+        raise ConfigError(f"{path} is not a langqd paraphrase log; use another log_path")
+    decided: dict[tuple[int, str], ParaphraseRecord] = {}
+    for record in records[1:]:
+        if record.get("type") == "paraphrase":
+            rec = ParaphraseRecord.from_json(record)
+            decided[(rec.trajectory_index, rec.original)] = rec
+    return decided
+
+
+def _decide(
+    original: Description,
+    request: CompletionRequest,
+    result: Completion | LLMError,
+    name: str,
+    annotation: Annotation,
+    validator: Validator,
+) -> ParaphraseRecord:
+    """The decision on one answer: a failed request, or a candidate accepted or refused by :func:`_judge`."""
+    if isinstance(result, LLMError):
+        return ParaphraseRecord(
+            original.trajectory_index,
+            original.text,
+            None,
+            False,
+            (f"error:{type(result).__name__}",),
+            name,
+            "",
+            request.hash(),
+        )
+    candidate = _clean(result.text)
+    ok, reasons = _judge(original, candidate, annotation, validator)
+    return ParaphraseRecord(
+        original.trajectory_index,
+        original.text,
+        candidate,
+        ok,
+        reasons,
+        name,
+        result.model,
+        request.hash(),
+    )
+
+
+def _apply(
+    items: Sequence[Description], decided: Mapping[tuple[int, str], ParaphraseRecord]
+) -> tuple[list[Description], list[ParaphraseRecord]]:
+    """Each item with its accepted rewording (or as it was), and the decision used for it."""
+    out: list[Description] = []
+    used: list[ParaphraseRecord] = []
+    for d in items:
+        rec = decided[(d.trajectory_index, d.text)]
+        used.append(rec)
+        if rec.accepted and rec.candidate is not None:
+            out.append(
+                replace(
+                    d,
+                    text=rec.candidate,
+                    backend=rec.backend,
+                    model=rec.model,
+                    prompt_hash=rec.prompt_hash,
+                    valid=True,
+                    issues=(),
+                )
+            )
+        else:
+            out.append(d)
+    return out, used
+
+
 def paraphrase(
     descriptions: Iterable[Description],
     annotations: Iterable[Annotation],
@@ -196,25 +280,12 @@ def paraphrase(
     validator = Validator(layout)
     by_index = {a.trajectory_index: a for a in annotations}
     items = list(descriptions)
-    for d in items:
-        if not isinstance(d, Description):
-            raise InputError(f"descriptions must be langqd.llm.Description records, got {type(d).__name__}")
-        if d.trajectory_index not in by_index:
-            raise InputError(f"no annotation for trajectory {d.trajectory_index}; pass the annotations it describes")
+    _check_items(items, by_index)
     base = _base_seed(seed)
     path = Path(log_path)
     log = JsonlLog(path, fsync=durability)
     try:
-        records = read_jsonl(path, what="paraphrase log")
-        if not records:
-            log.append({"type": "header", "format": PARAPHRASES_FORMAT, "version": PARAPHRASES_VERSION})
-        elif records[0].get("format") != PARAPHRASES_FORMAT:
-            raise ConfigError(f"{path} is not a langqd paraphrase log; use another log_path")
-        decided: dict[tuple[int, str], ParaphraseRecord] = {}
-        for record in records[1:]:
-            if record.get("type") == "paraphrase":
-                rec = ParaphraseRecord.from_json(record)
-                decided[(rec.trajectory_index, rec.original)] = rec
+        decided = _read_decided(path, log)
         todo = [d for d in items if (d.trajectory_index, d.text) not in decided or _errored(decided, d)]
         requests = [
             paraphrase_request(
@@ -229,31 +300,7 @@ def paraphrase(
 
         def on_result(k: int, result: Completion | LLMError) -> None:
             original = todo[k]
-            request = requests[k]
-            if isinstance(result, LLMError):
-                rec = ParaphraseRecord(
-                    original.trajectory_index,
-                    original.text,
-                    None,
-                    False,
-                    (f"error:{type(result).__name__}",),
-                    name,
-                    "",
-                    request.hash(),
-                )
-            else:
-                candidate = _clean(result.text)
-                ok, reasons = _judge(original, candidate, by_index[original.trajectory_index], validator)
-                rec = ParaphraseRecord(
-                    original.trajectory_index,
-                    original.text,
-                    candidate,
-                    ok,
-                    reasons,
-                    name,
-                    result.model,
-                    request.hash(),
-                )
+            rec = _decide(original, requests[k], result, name, by_index[original.trajectory_index], validator)
             with mutex:
                 log.append({"type": "paraphrase", **rec.to_json()})
                 decided[(rec.trajectory_index, rec.original)] = rec
@@ -263,25 +310,7 @@ def paraphrase(
         )
     finally:
         log.close()
-    out: list[Description] = []
-    used: list[ParaphraseRecord] = []
-    for d in items:
-        rec = decided[(d.trajectory_index, d.text)]
-        used.append(rec)
-        if rec.accepted and rec.candidate is not None:
-            out.append(
-                replace(
-                    d,
-                    text=rec.candidate,
-                    backend=rec.backend,
-                    model=rec.model,
-                    prompt_hash=rec.prompt_hash,
-                    valid=True,
-                    issues=(),
-                )
-            )
-        else:
-            out.append(d)
+    out, used = _apply(items, decided)
     return ParaphraseResult(tuple(out), tuple(used), time.perf_counter() - started)
 
 
