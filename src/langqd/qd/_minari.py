@@ -36,7 +36,7 @@ import numpy as np
 from langqd._core._progress import ProgressBar
 from langqd.envs import BatchSimulator, MazeConfig, MazeLayout, SemanticMazeEnv, paper_layout
 from langqd.errors import ConfigError, FormatError, InputError
-from langqd.qd._repertoire import FORMAT_NAME, FORMAT_VERSION, Repertoire
+from langqd.qd._repertoire import FORMAT_NAME, FORMAT_VERSION, Repertoire, provenance_json, provenance_kwargs
 
 __all__ = ["from_minari", "minari_dataset_exists", "to_minari"]
 
@@ -170,6 +170,102 @@ def minari_dataset_exists(dataset_id: str, *, root: str | os.PathLike[str] | Non
         return _dataset_path(dataset_id).exists()
 
 
+def _check_export(
+    repertoire: Repertoire,
+    descriptions: Sequence[str | None] | None,
+    layout: MazeLayout | None,
+    config: MazeConfig | None,
+) -> tuple[MazeLayout, MazeConfig]:
+    """Validate :func:`to_minari`'s inputs; the layout and config to export with (defaults filled in)."""
+    if not isinstance(repertoire, Repertoire):
+        raise InputError(f"to_minari takes a Repertoire, got {type(repertoire).__name__}")
+    n = len(repertoire)
+    if n == 0:
+        raise InputError("cannot export an empty repertoire: Minari datasets need at least one episode")
+    if descriptions is not None and len(descriptions) != n:
+        raise InputError(f"descriptions must have one entry per elite ({n}), got {len(descriptions)}")
+    if layout is None:
+        layout = paper_layout()
+    if layout.name != repertoire.layout_name:
+        raise ConfigError(
+            f"the repertoire was made on layout {repertoire.layout_name!r} but layout is {layout.name!r}; "
+            "pass the MazeLayout it was made with"
+        )
+    cfg = config if config is not None else MazeConfig(episode_steps=repertoire.steps)
+    if cfg.obs_dim != repertoire.obs_dim:
+        raise ConfigError(f"config has {cfg.obs_dim} observations per step but the repertoire {repertoire.obs_dim}")
+    if cfg.episode_steps != repertoire.steps:
+        raise ConfigError(
+            f"config has episode_steps = {cfg.episode_steps} but the repertoire's episodes have {repertoire.steps} "
+            "steps; pass the MazeConfig the repertoire was made with"
+        )
+    return layout, cfg
+
+
+def _env_spaces(layout: MazeLayout, config: MazeConfig) -> tuple[Any, Any]:
+    """The env's observation and (Box) action spaces: the dataset's, what the simulator really takes."""
+    from gymnasium import spaces
+
+    env = SemanticMazeEnv(layout, config)
+    observation_space, action_space = env.observation_space, env.action_space
+    env.close()
+    if not isinstance(action_space, spaces.Box):  # pragma: no cover - the maze's actions are a Box
+        raise ConfigError(f"the env's action space must be a Box to clip the actions into, got {action_space}")
+    return observation_space, action_space
+
+
+def _episode_buffers(
+    buffers_mod: Any,
+    repertoire: Repertoire,
+    layout: MazeLayout,
+    final_obs: np.ndarray,
+    applied: np.ndarray,
+    bar: ProgressBar,
+) -> Iterator[Any]:
+    """The episodes one by one (Minari writes them as they come: no second copy of the repertoire)."""
+    start = np.array([layout.start.x, layout.start.y, layout.start.theta], dtype=np.float64)
+    t = repertoire.steps
+    rewards = np.zeros(t, dtype=np.float64)
+    terminations = np.zeros(t, dtype=bool)
+    truncations = np.zeros(t, dtype=bool)
+    truncations[-1] = True
+    for i in range(len(repertoire)):
+        yield buffers_mod.EpisodeBuffer(
+            id=i,
+            observations=np.concatenate([repertoire.observations[i], final_obs[i : i + 1]]),
+            actions=applied[i],
+            rewards=rewards,
+            terminations=terminations,
+            truncations=truncations,
+            infos={"pose": np.concatenate([start[None], repertoire.poses[i]])},
+        )
+        bar.update(1)
+
+
+def _episode_metadata(
+    repertoire: Repertoire,
+    descriptions: Sequence[str | None] | None,
+    clipped: np.ndarray,
+    policy_actions: np.ndarray,
+) -> list[dict[str, Any]]:
+    """Per elite: BD, genome, generation, novelty, source, its description and unclipped actions where present."""
+    metadatas = []
+    for i in range(len(repertoire)):
+        meta: dict[str, Any] = {
+            "bd": np.array(repertoire.bds[i]),
+            "genome": np.array(repertoire.genomes[i]),
+            "generation": int(repertoire.generation[i]),
+            "novelty": float(repertoire.novelty[i]),
+            "source": int(repertoire.source[i]),
+        }
+        if descriptions is not None and descriptions[i] is not None:
+            meta["description"] = str(descriptions[i])
+        if clipped[i]:
+            meta[_POLICY_ACTIONS] = np.array(policy_actions[i])
+        metadatas.append(meta)
+    return metadatas
+
+
 def to_minari(
     repertoire: Repertoire,
     dataset_id: str,
@@ -198,70 +294,15 @@ def to_minari(
     """
     minari = _minari()
     buffers_mod = importlib.import_module("minari.data_collector")
-    from gymnasium import spaces
-
-    if not isinstance(repertoire, Repertoire):
-        raise InputError(f"to_minari takes a Repertoire, got {type(repertoire).__name__}")
+    layout, cfg = _check_export(repertoire, descriptions, layout, config)
     n = len(repertoire)
-    if n == 0:
-        raise InputError("cannot export an empty repertoire: Minari datasets need at least one episode")
-    if descriptions is not None and len(descriptions) != n:
-        raise InputError(f"descriptions must have one entry per elite ({n}), got {len(descriptions)}")
-    if layout is None:
-        layout = paper_layout()
-    if layout.name != repertoire.layout_name:
-        raise ConfigError(
-            f"the repertoire was made on layout {repertoire.layout_name!r} but layout is {layout.name!r}; "
-            "pass the MazeLayout it was made with"
-        )
-    cfg = config if config is not None else MazeConfig(episode_steps=repertoire.steps)
-    if cfg.obs_dim != repertoire.obs_dim:
-        raise ConfigError(f"config has {cfg.obs_dim} observations per step but the repertoire {repertoire.obs_dim}")
-    if cfg.episode_steps != repertoire.steps:
-        raise ConfigError(
-            f"config has episode_steps = {cfg.episode_steps} but the repertoire's episodes have {repertoire.steps} "
-            "steps; pass the MazeConfig the repertoire was made with"
-        )
     final_obs = _final_observations(repertoire, layout, cfg)
-    env = SemanticMazeEnv(layout, cfg)  # its spaces are the dataset's: what the simulator really takes
-    observation_space, action_space = env.observation_space, env.action_space
-    env.close()
-    if not isinstance(action_space, spaces.Box):  # pragma: no cover - the maze's actions are a Box
-        raise ConfigError(f"the env's action space must be a Box to clip the actions into, got {action_space}")
+    observation_space, action_space = _env_spaces(layout, cfg)
     policy_actions = np.asarray(repertoire.actions)
     applied = np.clip(policy_actions, action_space.low, action_space.high).astype(action_space.dtype)
     clipped = np.any(applied != policy_actions, axis=(1, 2))
-    env_spec = _env_spec(layout, cfg)
-    start = np.array([layout.start.x, layout.start.y, layout.start.theta], dtype=np.float64)
-    t = repertoire.steps
-    rewards = np.zeros(t, dtype=np.float64)
-    terminations = np.zeros(t, dtype=bool)
-    truncations = np.zeros(t, dtype=bool)
-    truncations[-1] = True
-    provenance = {
-        "format": FORMAT_NAME,
-        "version": FORMAT_VERSION,
-        "layer_sizes": list(repertoire.layer_sizes),
-        "algorithm": repertoire.algorithm,
-        "config_json": repertoire.config_json,
-        "seed": repertoire.seed,
-        "layout_name": repertoire.layout_name,
-    }
-
-    def buffers(bar: ProgressBar) -> Iterator[Any]:
-        """The episodes one by one (Minari writes them as they come: no second copy of the repertoire)."""
-        for i in range(n):
-            yield buffers_mod.EpisodeBuffer(
-                id=i,
-                observations=np.concatenate([repertoire.observations[i], final_obs[i : i + 1]]),
-                actions=applied[i],
-                rewards=rewards,
-                terminations=terminations,
-                truncations=truncations,
-                infos={"pose": np.concatenate([start[None], repertoire.poses[i]])},
-            )
-            bar.update(1)
-
+    env_spec = _env_spec(layout, cfg)  # here, not in a helper: its warning's stacklevel points at our caller
+    provenance = {"format": FORMAT_NAME, "version": FORMAT_VERSION, **provenance_json(repertoire)}
     with _datasets_root(root), warnings.catch_warnings():
         for pattern in _EMPTY_FIELD_WARNINGS:
             warnings.filterwarnings("ignore", message=pattern, category=UserWarning)
@@ -270,7 +311,8 @@ def to_minari(
                 with ProgressBar(total=n, desc="minari", enabled=progress) as bar:
                     dataset = minari.create_dataset_from_buffers(
                         dataset_id=dataset_id,
-                        buffer=buffers(bar),  # Minari only iterates it: episodes are written as they come
+                        # Minari only iterates it: episodes are written as they come
+                        buffer=_episode_buffers(buffers_mod, repertoire, layout, final_obs, applied, bar),
                         env=env_spec,
                         algorithm_name=repertoire.algorithm,
                         author=author,
@@ -285,20 +327,7 @@ def to_minari(
             except ValueError as exc:  # e.g. a malformed id; Minari's message says why
                 raise ConfigError(f"Minari refused to create {dataset_id!r}: {exc}") from exc
             dataset.storage.update_metadata({_METADATA_KEY: json.dumps(provenance, sort_keys=True)})
-            metadatas = []
-            for i in range(n):
-                meta: dict[str, Any] = {
-                    "bd": np.array(repertoire.bds[i]),
-                    "genome": np.array(repertoire.genomes[i]),
-                    "generation": int(repertoire.generation[i]),
-                    "novelty": float(repertoire.novelty[i]),
-                    "source": int(repertoire.source[i]),
-                }
-                if descriptions is not None and descriptions[i] is not None:
-                    meta["description"] = str(descriptions[i])
-                if clipped[i]:
-                    meta[_POLICY_ACTIONS] = np.array(policy_actions[i])
-                metadatas.append(meta)
+            metadatas = _episode_metadata(repertoire, descriptions, clipped, policy_actions)
             dataset.storage.update_episode_metadata(metadatas, range(n))
     return dataset
 
@@ -349,11 +378,7 @@ def from_minari(dataset: Any, *, root: str | os.PathLike[str] | None = None) -> 
             generation=np.array([int(m["generation"]) for m in metas], dtype=np.int64),
             novelty=np.array([float(m["novelty"]) for m in metas], dtype=np.float64),
             source=np.array([int(m["source"]) for m in metas], dtype=np.int64),
-            layer_sizes=tuple(prov["layer_sizes"]),
-            algorithm=prov["algorithm"],
-            config_json=prov["config_json"],
-            seed=prov["seed"],
-            layout_name=prov["layout_name"],
+            **provenance_kwargs(prov),
         )
     except (KeyError, TypeError, ValueError) as exc:
         raise FormatError(f"Minari dataset {dataset.id!r} is not a complete langqd export: {exc}") from exc

@@ -93,6 +93,28 @@ def _check_seed(seed: Any) -> int | None:
     return int(seed)
 
 
+def provenance_json(repertoire: Repertoire) -> dict[str, Any]:
+    """The repertoire's provenance as a JSON-ready dict (the sidecar's and the Minari export's)."""
+    return {
+        "layer_sizes": list(repertoire.layer_sizes),
+        "algorithm": repertoire.algorithm,
+        "config_json": repertoire.config_json,
+        "seed": repertoire.seed,
+        "layout_name": repertoire.layout_name,
+    }
+
+
+def provenance_kwargs(prov: dict[str, Any]) -> dict[str, Any]:
+    """:class:`Repertoire`'s provenance arguments from a :func:`provenance_json` dict (KeyError if one lacks)."""
+    return {
+        "layer_sizes": tuple(prov["layer_sizes"]),
+        "algorithm": prov["algorithm"],
+        "config_json": prov["config_json"],
+        "seed": prov["seed"],
+        "layout_name": prov["layout_name"],
+    }
+
+
 @dataclass(frozen=True, slots=True)
 class RunProvenance:
     """How one QD run was made: the algorithm, its configuration as JSON, and its seed.
@@ -411,13 +433,7 @@ class Repertoire:
             "arrays_bytes": size,
             "n_elites": len(self),
             "arrays": {name: {"shape": list(a.shape), "dtype": a.dtype.name} for name, a in arrays.items()},
-            "provenance": {
-                "layer_sizes": list(self.layer_sizes),
-                "algorithm": self.algorithm,
-                "config_json": self.config_json,
-                "seed": self.seed,
-                "layout_name": self.layout_name,
-            },
+            "provenance": provenance_json(self),
         }
         atomic_write_json(directory / _SIDECAR_FILE, sidecar)
         return directory
@@ -431,61 +447,12 @@ class Repertoire:
         modified), or if an array is missing, extra, of the wrong dtype or shape, or an object array.
         """
         directory = Path(path)
-        sidecar_path = directory / _SIDECAR_FILE
-        header = read_json(sidecar_path, what="repertoire sidecar")
-        if not isinstance(header, dict):
-            raise FormatError(f"{sidecar_path} is not a langqd repertoire sidecar (expected a JSON object)")
-        check_header(header, kind=FORMAT_NAME, versions=(FORMAT_VERSION,), source=sidecar_path)
-        missing = [
-            k for k in ("arrays_file", "arrays_sha256", "arrays_bytes", "arrays", "provenance") if k not in header
-        ]
-        if missing:
-            raise FormatError(f"{sidecar_path} lacks the fields {missing}; re-save the repertoire")
-        specs, prov = header["arrays"], header["provenance"]
-        if not isinstance(specs, dict) or not isinstance(prov, dict):
-            raise FormatError(f"{sidecar_path}: 'arrays' and 'provenance' must be JSON objects")
-        npz_path = directory / str(header["arrays_file"])
-        if not npz_path.is_file():
-            raise FormatError(f"repertoire arrays not found: {npz_path} (copy the whole directory)")
-        digest, size = _sha256(npz_path)
-        if size != header["arrays_bytes"]:
-            raise FormatError(
-                f"{npz_path} is {size} bytes but its sidecar says {header['arrays_bytes']}: the file is truncated "
-                "or was replaced; copy it again or re-save the repertoire"
-            )
-        if digest != header["arrays_sha256"]:
-            raise FormatError(
-                f"{npz_path} does not match the SHA-256 in {sidecar_path}: it was modified or corrupted; "
-                "copy it again or re-save the repertoire"
-            )
+        specs, prov, npz_path = _read_sidecar(directory)
         arrays = read_npz(npz_path, what="repertoire arrays")
-        names = set(REPERTOIRE_COLUMNS)
-        if set(arrays) != names or set(specs) != names:
-            raise FormatError(
-                f"{npz_path} must hold exactly the arrays {sorted(names)}; missing "
-                f"{sorted(names - set(arrays))}, unexpected {sorted(set(arrays) - names)}, "
-                f"sidecar lists {sorted(specs)}"
-            )
-        for name, column in REPERTOIRE_COLUMNS.items():
-            dtype = column.dtype
-            arr, spec = arrays[name], specs[name]
-            if not isinstance(spec, dict) or arr.dtype != dtype or spec.get("dtype") != np.dtype(dtype).name:
-                raise FormatError(
-                    f"array {name!r} of {npz_path} has dtype {arr.dtype}, expected {np.dtype(dtype).name}"
-                )
-            if list(arr.shape) != spec.get("shape"):
-                raise FormatError(
-                    f"array {name!r} of {npz_path} has shape {list(arr.shape)} but the sidecar says {spec.get('shape')}"
-                )
+        _check_arrays(arrays, specs, npz_path)
         try:
-            return cls(
-                **{name: frozen(arrays[name], copy=False) for name in REPERTOIRE_COLUMNS},
-                layer_sizes=tuple(prov["layer_sizes"]),
-                algorithm=prov["algorithm"],
-                config_json=prov["config_json"],
-                seed=prov["seed"],
-                layout_name=prov["layout_name"],
-            )
+            columns: dict[str, Any] = {name: frozen(arrays[name], copy=False) for name in REPERTOIRE_COLUMNS}
+            return cls(**columns, **provenance_kwargs(prov))
         except (InputError, KeyError, TypeError) as exc:
             raise FormatError(f"{directory} holds an inconsistent repertoire: {exc}") from exc
 
@@ -495,6 +462,56 @@ class Repertoire:
             f"genome_size={self.genome_size}, algorithm={self.algorithm!r}, layout={self.layout_name!r}, "
             f"runs={len(self.runs)})"
         )
+
+
+def _read_sidecar(directory: Path) -> tuple[dict[str, Any], dict[str, Any], Path]:
+    """The sidecar's array specs and provenance, and the path of the npz it vouches for (size and SHA-256 checked)."""
+    sidecar_path = directory / _SIDECAR_FILE
+    header = read_json(sidecar_path, what="repertoire sidecar")
+    if not isinstance(header, dict):
+        raise FormatError(f"{sidecar_path} is not a langqd repertoire sidecar (expected a JSON object)")
+    check_header(header, kind=FORMAT_NAME, versions=(FORMAT_VERSION,), source=sidecar_path)
+    missing = [k for k in ("arrays_file", "arrays_sha256", "arrays_bytes", "arrays", "provenance") if k not in header]
+    if missing:
+        raise FormatError(f"{sidecar_path} lacks the fields {missing}; re-save the repertoire")
+    specs, prov = header["arrays"], header["provenance"]
+    if not isinstance(specs, dict) or not isinstance(prov, dict):
+        raise FormatError(f"{sidecar_path}: 'arrays' and 'provenance' must be JSON objects")
+    npz_path = directory / str(header["arrays_file"])
+    if not npz_path.is_file():
+        raise FormatError(f"repertoire arrays not found: {npz_path} (copy the whole directory)")
+    digest, size = _sha256(npz_path)
+    if size != header["arrays_bytes"]:
+        raise FormatError(
+            f"{npz_path} is {size} bytes but its sidecar says {header['arrays_bytes']}: the file is truncated "
+            "or was replaced; copy it again or re-save the repertoire"
+        )
+    if digest != header["arrays_sha256"]:
+        raise FormatError(
+            f"{npz_path} does not match the SHA-256 in {sidecar_path}: it was modified or corrupted; "
+            "copy it again or re-save the repertoire"
+        )
+    return specs, prov, npz_path
+
+
+def _check_arrays(arrays: dict[str, np.ndarray], specs: dict[str, Any], npz_path: Path) -> None:
+    """Raise FormatError unless the npz holds exactly the repertoire's columns, of the sidecar's dtypes and shapes."""
+    names = set(REPERTOIRE_COLUMNS)
+    if set(arrays) != names or set(specs) != names:
+        raise FormatError(
+            f"{npz_path} must hold exactly the arrays {sorted(names)}; missing "
+            f"{sorted(names - set(arrays))}, unexpected {sorted(set(arrays) - names)}, "
+            f"sidecar lists {sorted(specs)}"
+        )
+    for name, column in REPERTOIRE_COLUMNS.items():
+        dtype = column.dtype
+        arr, spec = arrays[name], specs[name]
+        if not isinstance(spec, dict) or arr.dtype != dtype or spec.get("dtype") != np.dtype(dtype).name:
+            raise FormatError(f"array {name!r} of {npz_path} has dtype {arr.dtype}, expected {np.dtype(dtype).name}")
+        if list(arr.shape) != spec.get("shape"):
+            raise FormatError(
+                f"array {name!r} of {npz_path} has shape {list(arr.shape)} but the sidecar says {spec.get('shape')}"
+            )
 
 
 def _sha256(path: Path) -> tuple[str, int]:
@@ -529,25 +546,8 @@ def _dedupe_mask(genomes: np.ndarray, bds: np.ndarray, dedupe: str, bd_tolerance
     return keep
 
 
-def merge(
-    repertoires: Sequence[Repertoire],
-    *,
-    dedupe: Literal["genome", "behaviour", "none"] = "genome",
-    bd_tolerance: float = 0.0,
-) -> Repertoire:
-    """Concatenate repertoires (e.g. five Novelty Search runs) into one, dropping duplicates.
-
-    ``dedupe="genome"`` drops rows whose genome equals an earlier row's exactly;
-    ``"behaviour"`` drops rows whose BD lies within ``bd_tolerance`` (Euclidean, world
-    units, inclusive) of an earlier *kept* row's (a greedy pass in row order; since the maze
-    is deterministic this also removes duplicate genomes); ``"none"`` keeps everything.
-    The first occurrence always wins, so the result is deterministic.
-
-    Every row's ``source`` becomes the index of its run in the result's :attr:`Repertoire.runs`
-    (runs of already merged inputs are carried over, flattened). The repertoires must share
-    ``layer_sizes``, layout, trajectory length and observation size (ConfigError otherwise).
-    """
-    reps = list(repertoires)
+def _check_mergeable(reps: list[Repertoire], dedupe: str, bd_tolerance: float) -> None:
+    """Raise ConfigError unless ``reps`` are repertoires of one architecture, layout and episode length."""
     if not reps or not all(isinstance(r, Repertoire) for r in reps):
         raise ConfigError("merge needs a non-empty sequence of Repertoire objects")
     if dedupe not in ("genome", "behaviour", "none"):
@@ -567,6 +567,29 @@ def merge(
                     f"cannot merge repertoire {j} with repertoire 0: {what} {b!r} differs from {a!r}; "
                     "merge only runs of the same policy architecture, layout and episode length"
                 )
+
+
+def merge(
+    repertoires: Sequence[Repertoire],
+    *,
+    dedupe: Literal["genome", "behaviour", "none"] = "genome",
+    bd_tolerance: float = 0.0,
+) -> Repertoire:
+    """Concatenate repertoires (e.g. five Novelty Search runs) into one, dropping duplicates.
+
+    ``dedupe="genome"`` drops rows whose genome equals an earlier row's exactly;
+    ``"behaviour"`` drops rows whose BD lies within ``bd_tolerance`` (Euclidean, world
+    units, inclusive) of an earlier *kept* row's (a greedy pass in row order; since the maze
+    is deterministic this also removes duplicate genomes); ``"none"`` keeps everything.
+    The first occurrence always wins, so the result is deterministic.
+
+    Every row's ``source`` becomes the index of its run in the result's :attr:`Repertoire.runs`
+    (runs of already merged inputs are carried over, flattened). The repertoires must share
+    ``layer_sizes``, layout, trajectory length and observation size (ConfigError otherwise).
+    """
+    reps = list(repertoires)
+    _check_mergeable(reps, dedupe, bd_tolerance)
+    first = reps[0]
     runs: list[RunProvenance] = []
     sources: list[np.ndarray] = []
     for r in reps:
