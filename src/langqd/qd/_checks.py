@@ -11,6 +11,7 @@ import numpy as np
 from langqd._core._types import FloatArray
 from langqd.envs import MazeConfig, Rollouts
 from langqd.errors import InputError, LangQDError
+from langqd.qd._loop import default_evaluate
 from langqd.qd._protocol import GenerationStats, QDAlgorithm
 from langqd.qd._repertoire import Repertoire
 
@@ -19,20 +20,6 @@ __all__ = ["check_qd_algorithm"]
 
 def _fail(message: str) -> InputError:
     return InputError(f"QDAlgorithm check failed: {message}")
-
-
-def _default_evaluate(algorithm: QDAlgorithm, steps: int) -> Callable[[FloatArray], Rollouts]:
-    from langqd.qd._evaluate import evaluate_genomes
-
-    config = getattr(algorithm, "config", None)
-    layer_sizes = tuple(getattr(config, "layer_sizes", (5, 10, 10, 10, 2)))
-    round_actions = bool(getattr(config, "round_actions", True))
-    maze = MazeConfig(episode_steps=steps)
-
-    def evaluate(genomes: FloatArray) -> Rollouts:
-        return evaluate_genomes(genomes, layer_sizes=layer_sizes, round_actions=round_actions, config=maze)
-
-    return evaluate
 
 
 def _expect_error(action: Callable[[], object], what: str) -> None:
@@ -175,7 +162,7 @@ def check_qd_algorithm(
     first = factory(0)
     if not isinstance(first, QDAlgorithm):
         raise _fail(f"{type(first).__name__} lacks some of ask, tell, repertoire, stats, save, load")
-    run_eval = evaluate if evaluate is not None else _default_evaluate(first, steps)
+    run_eval = evaluate if evaluate is not None else default_evaluate(first, maze=MazeConfig(episode_steps=steps))
     _check_alternation(factory, first, run_eval)
     asked, rep = _check_shapes(first, run_eval, generations)
     _check_repeatable(factory, asked, rep, run_eval)

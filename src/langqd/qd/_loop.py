@@ -13,7 +13,7 @@ from langqd._core._checks import check_int, is_int
 from langqd._core._io import atomic_write_json, check_header, read_json
 from langqd._core._progress import ProgressBar
 from langqd._core._types import FloatArray
-from langqd.envs import Rollouts
+from langqd.envs import MazeConfig, Rollouts
 from langqd.errors import ConfigError, FormatError, InputError
 from langqd.qd._protocol import GenerationStats, QDAlgorithm
 from langqd.qd._repertoire import Repertoire
@@ -57,8 +57,14 @@ class RunResult:
         )
 
 
-def _default_evaluate(algorithm: QDAlgorithm, executor: Executor | None = None) -> Evaluate:
-    """``evaluate_genomes`` with the algorithm's layer sizes and rounding (paper maze, 400 steps), on ``executor``."""
+def default_evaluate(
+    algorithm: QDAlgorithm, executor: Executor | None = None, maze: MazeConfig | None = None
+) -> Evaluate:
+    """``evaluate_genomes`` with the algorithm's layer sizes and rounding, on ``executor``.
+
+    The maze settings are ``maze``'s (default: the paper's, 400 steps); :func:`run` and
+    :func:`~langqd.qd.check_qd_algorithm` evaluate this way unless given an ``evaluate``.
+    """
     from langqd.qd._evaluate import evaluate_genomes
 
     config = getattr(algorithm, "config", None)
@@ -66,7 +72,9 @@ def _default_evaluate(algorithm: QDAlgorithm, executor: Executor | None = None) 
     round_actions = bool(getattr(config, "round_actions", True))
 
     def evaluate(genomes: FloatArray) -> Rollouts:
-        return evaluate_genomes(genomes, layer_sizes=layer_sizes, round_actions=round_actions, executor=executor)
+        return evaluate_genomes(
+            genomes, layer_sizes=layer_sizes, round_actions=round_actions, config=maze, executor=executor
+        )
 
     return evaluate
 
@@ -165,6 +173,27 @@ def run(
     the same repertoire as an uninterrupted one with the same seed. ``progress`` shows a bar
     with the archive size and novelty.
     """
+    generations, directory = _check_run_args(algorithm, generations, checkpoint_every, checkpoint_dir)
+    history: list[GenerationStats] = []
+    resumed_from: int | None = None
+    if directory is not None:
+        found = _read_checkpoint(directory, algorithm)
+        if found is not None:
+            algorithm, history = found
+            resumed_from = algorithm.stats().generation
+    evaluate_fn = _evaluator(algorithm, evaluate, executor)
+    last_saved = _generations(
+        algorithm, evaluate_fn, generations, history, callbacks, directory, checkpoint_every, progress
+    )
+    if directory is not None and (last_saved != algorithm.stats().generation or resumed_from is None):
+        _write_checkpoint(directory, algorithm, history)
+    return RunResult(algorithm.repertoire(), tuple(history), algorithm, resumed_from)
+
+
+def _check_run_args(
+    algorithm: QDAlgorithm, generations: int | None, checkpoint_every: int, checkpoint_dir: str | Path | None
+) -> tuple[int, Path | None]:
+    """Validate :func:`run`'s arguments: the number of generations (default filled in) and the checkpoint folder."""
     if not isinstance(algorithm, QDAlgorithm):
         raise InputError(
             f"{type(algorithm).__name__} is not a QDAlgorithm (it needs ask, tell, repertoire, stats, save, load); "
@@ -182,14 +211,11 @@ def run(
     directory = Path(checkpoint_dir) if checkpoint_dir is not None else None
     if directory is not None and directory.exists() and not directory.is_dir():
         raise InputError(f"checkpoint_dir {directory} is a file; pass a folder path")
+    return generations, directory
 
-    history: list[GenerationStats] = []
-    resumed_from: int | None = None
-    if directory is not None:
-        found = _read_checkpoint(directory, algorithm)
-        if found is not None:
-            algorithm, history = found
-            resumed_from = algorithm.stats().generation
+
+def _evaluator(algorithm: QDAlgorithm, evaluate: Evaluate | None, executor: Executor | Any | None) -> Evaluate:
+    """``evaluate``, or the default evaluation on ``executor`` (passing both raises ConfigError)."""
     if evaluate is not None and executor is not None:
         raise ConfigError(
             "pass executor= or evaluate=, not both: run uses the executor only for its default evaluation; "
@@ -198,8 +224,20 @@ def run(
     from langqd.qd._evaluate import as_executor
 
     pool = as_executor(executor)  # a Dask Client becomes its executor; anything else is refused here
-    evaluate_fn = evaluate if evaluate is not None else _default_evaluate(algorithm, pool)
+    return evaluate if evaluate is not None else default_evaluate(algorithm, pool)
 
+
+def _generations(
+    algorithm: QDAlgorithm,
+    evaluate_fn: Evaluate,
+    generations: int,
+    history: list[GenerationStats],
+    callbacks: Sequence[Callback],
+    directory: Path | None,
+    checkpoint_every: int,
+    progress: bool,
+) -> int:
+    """Ask, evaluate, tell and report until ``generations``, appending to ``history``; the last generation saved."""
     start = algorithm.stats().generation
     last_saved = start
     with ProgressBar(total=generations, initial=min(start, generations), desc="qd", enabled=progress) as bar:
@@ -214,9 +252,7 @@ def run(
             if directory is not None and stats.generation % checkpoint_every == 0:
                 _write_checkpoint(directory, algorithm, history)
                 last_saved = stats.generation
-    if directory is not None and (last_saved != algorithm.stats().generation or resumed_from is None):
-        _write_checkpoint(directory, algorithm, history)
-    return RunResult(algorithm.repertoire(), tuple(history), algorithm, resumed_from)
+    return last_saved
 
 
 def _short(value: float) -> Any:
