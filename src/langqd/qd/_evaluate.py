@@ -99,6 +99,19 @@ def evaluate_genomes(
     are sent to the workers, so they must pickle, as langqd's do); ``chunk_size`` only matters
     with an executor; ``progress`` shows a bar (steps locally, chunks with an executor).
     """
+    arr, sizes = _check_genomes(genomes, layer_sizes)
+    n = int(arr.shape[0])
+    executor = as_executor(executor)
+    if executor is None:
+        policy = MLPPolicy(arr, sizes, round_actions)
+        return rollout(policy, BatchSimulator(layout, config, n=n), progress=progress)
+    size = _chunk_size(chunk_size, n, executor)
+    chunks = [arr[i : i + size] for i in range(0, n, size)]
+    return _evaluate_chunks(executor, chunks, sizes, bool(round_actions), layout, config, progress)
+
+
+def _check_genomes(genomes: FloatArray, layer_sizes: Sequence[int]) -> tuple[np.ndarray, tuple[int, ...]]:
+    """``genomes`` as a float64 (N, G) array checked against ``layer_sizes``, and the sizes as a tuple of ints."""
     arr = np.asarray(genomes, dtype=np.float64)
     sizes = tuple(int(s) for s in layer_sizes)
     g = genome_size(sizes)
@@ -106,20 +119,30 @@ def evaluate_genomes(
         raise InputError(
             f"genomes must be a non-empty (N, {g}) array for layer_sizes {sizes}, got shape {np.shape(genomes)}"
         )
-    n = int(arr.shape[0])
-    executor = as_executor(executor)
-    if executor is None:
-        policy = MLPPolicy(arr, sizes, round_actions)
-        return rollout(policy, BatchSimulator(layout, config, n=n), progress=progress)
+    return arr, sizes
+
+
+def _chunk_size(chunk_size: int | None, n: int, executor: Executor) -> int:
+    """Genomes per task: ``chunk_size``, or by default two tasks per worker of ``executor``."""
     if chunk_size is None:
-        size = max(1, math.ceil(n / (2 * _executor_workers(executor))))
-    elif not is_int(chunk_size, numpy=True) or chunk_size < 1:
+        return max(1, math.ceil(n / (2 * _executor_workers(executor))))
+    if not is_int(chunk_size, numpy=True) or chunk_size < 1:
         raise ConfigError(f"chunk_size must be a positive int (genomes per task), got {chunk_size!r}")
-    else:
-        size = int(chunk_size)
+    return int(chunk_size)
+
+
+def _evaluate_chunks(
+    executor: Executor,
+    chunks: list[np.ndarray],
+    sizes: tuple[int, ...],
+    round_actions: bool,
+    layout: MazeLayout | None,
+    config: MazeConfig | None,
+    progress: bool,
+) -> Rollouts:
+    """One task per chunk on ``executor``, the rollouts concatenated in input order (all cancelled on a failure)."""
     futures: list[Future[_Chunk]] = [
-        executor.submit(_evaluate_chunk, arr[i : i + size], sizes, bool(round_actions), layout, config)
-        for i in range(0, n, size)
+        executor.submit(_evaluate_chunk, chunk, sizes, round_actions, layout, config) for chunk in chunks
     ]
     results: list[_Chunk] = []
     try:
