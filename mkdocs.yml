@@ -46,6 +46,7 @@ nav:
   - Home: index.md
   - Quickstart: quickstart.md
   - CLI: cli.md
+  - Architecture: architecture.md
   - Guides:
       - Semantic maze and simulator: guide/envs.md
       - Generating new mazes: guide/maze-generation.md

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import ast
 import importlib
+import re
 import subprocess
 import sys
+import unicodedata
 from pathlib import Path
 
 import pytest
@@ -94,3 +96,144 @@ def test_import_langqd_is_lazy_and_never_pulls_torch() -> None:
         "import sys, langqd; assert 'langqd.envs' not in sys.modules; langqd.envs; assert 'langqd.envs' in sys.modules"
     )
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
+
+
+# docs/architecture.md is kept true here: every Protocol and public check_* function is named on it, every
+# file and link it names exists, and its stage orders are the code's. Names are found where they are
+# *defined* (by ``ast`` over src/langqd), so moving a re-export between modules never breaks these tests.
+ROOT = SRC.parents[1]
+PAGE = ROOT / "docs" / "architecture.md"
+CODE_SPAN = re.compile(r"`([^`\n]+)`")
+PATH_SPAN = re.compile(r"(?:src|tests|docs|examples)/[\w./-]*")
+
+
+def _page() -> str:
+    return PAGE.read_text(encoding="utf-8")
+
+
+def _named_on_page() -> set[str]:
+    """Every identifier inside a code span of the page (``langqd.envs.rollout`` names ``rollout``, too)."""
+    return {word for span in CODE_SPAN.findall(_page()) for word in re.findall(r"[A-Za-z_]\w*", span)}
+
+
+def _is_public_module(path: Path) -> bool:
+    parts = path.relative_to(SRC).with_suffix("").parts
+    return not any(p.startswith("_") and p != "__init__" for p in parts)
+
+
+def _module_all(tree: ast.Module) -> list[str]:
+    for node in tree.body:
+        target = node.targets[0] if isinstance(node, ast.Assign) and len(node.targets) == 1 else None
+        target = node.target if isinstance(node, ast.AnnAssign) else target
+        if isinstance(target, ast.Name) and target.id == "__all__" and node.value is not None:
+            elts = node.value.elts if isinstance(node.value, ast.List | ast.Tuple) else []
+            return [e.value for e in elts if isinstance(e, ast.Constant) and isinstance(e.value, str)]
+    return []
+
+
+def _base_name(base: ast.expr) -> str:
+    if isinstance(base, ast.Subscript):
+        base = base.value
+    return base.attr if isinstance(base, ast.Attribute) else base.id if isinstance(base, ast.Name) else ""
+
+
+def _definitions() -> tuple[dict[str, str], dict[str, str]]:
+    """``({protocol: defining file}, {public check_* function: defining file})`` over src/langqd.
+
+    A Protocol counts when its name is public (no leading underscore); a ``check_*`` function
+    when a public module (one whose dotted path has no private part) lists it in ``__all__``.
+    """
+    protocols: dict[str, str] = {}
+    checks: dict[str, str] = {}
+    exported: set[str] = set()
+    for path in sorted(SRC.rglob("*.py")):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        rel = path.relative_to(ROOT).as_posix()
+        if _is_public_module(path):
+            exported.update(_module_all(tree))
+        for node in tree.body:
+            if isinstance(node, ast.ClassDef) and not node.name.startswith("_"):
+                if any(_base_name(b) == "Protocol" for b in node.bases):
+                    protocols[node.name] = rel
+            elif isinstance(node, ast.FunctionDef) and node.name.startswith("check_"):
+                checks[node.name] = rel
+    return protocols, {name: rel for name, rel in checks.items() if name in exported}
+
+
+def test_architecture_page_names_every_protocol_and_public_check() -> None:
+    protocols, checks = _definitions()
+    assert {"SemanticLayout", "QDAlgorithm", "LLMBackend", "Judge"} <= set(protocols)  # the scan works
+    assert {"check_semantic_env", "check_qd_algorithm", "check_backend", "check_judge"} <= set(checks)
+    named = _named_on_page()
+    missing = [f"{name} ({where})" for name, where in {**protocols, **checks}.items() if name not in named]
+    assert not missing, f"docs/architecture.md does not name these extension points: {missing}"
+
+
+def test_architecture_page_names_no_stale_protocol_or_check() -> None:
+    protocols, checks = _definitions()
+    text = _page()
+    stale = sorted(set(re.findall(r"`(check_\w+)`", text)) - set(checks))
+    assert not stale, f"docs/architecture.md names check functions that are not public (or gone): {stale}"
+    # the "implement" column of the extension-point table and the "protocol" column of the smaller one
+    cells = [row.split("|")[2] for row in _table_rows(text, "| to write a new ... |")]
+    cells += [row.split("|")[1] for row in _table_rows(text, "| protocol |")]
+    listed = {word for cell in cells for span in CODE_SPAN.findall(cell) for word in [span.split("(")[0]]}
+    listed = {w for w in listed if re.fullmatch(r"[A-Z]\w*", w)}
+    assert listed, "the extension-point tables of docs/architecture.md were not found"
+    assert not listed - set(protocols), f"docs/architecture.md lists Protocols that are gone: {listed - set(protocols)}"
+
+
+def _table_rows(text: str, header: str) -> list[str]:
+    """The body rows of the Markdown table whose header line starts with ``header``."""
+    lines = text.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith(header))
+    rows: list[str] = []
+    for line in lines[start + 2 :]:
+        if not line.startswith("|"):
+            break
+        rows.append(line)
+    return rows
+
+
+def test_architecture_page_names_only_existing_files() -> None:
+    text = _page()
+    paths = {p.rstrip(".") for span in CODE_SPAN.findall(text) for p in PATH_SPAN.findall(span) if "<" not in span}
+    assert len(paths) > 10, "no file paths found on docs/architecture.md"
+    gone = sorted(p for p in paths if not ((ROOT / p).is_dir() if p.endswith("/") else (ROOT / p).is_file()))
+    assert not gone, f"docs/architecture.md names files that do not exist: {gone}"
+    # links to other pages, and their anchors (the heading ids mkdocs' toc gives)
+    for target in re.findall(r"\]\(([^)\s]+)\)", text):
+        if "://" in target:
+            continue
+        page, _, anchor = target.partition("#")
+        linked = (PAGE.parent / page).resolve()
+        assert linked.is_file(), f"docs/architecture.md links to a missing page: {target}"
+        if anchor:
+            ids = {_slug(h) for h in re.findall(r"^#{1,6} (.+)$", linked.read_text(encoding="utf-8"), re.MULTILINE)}
+            assert anchor in ids, f"docs/architecture.md links to a missing heading: {target}"
+
+
+def _slug(heading: str) -> str:
+    """The id Python-Markdown's toc extension gives a heading (its default ``slugify``)."""
+    text = unicodedata.normalize("NFKD", heading).encode("ascii", "ignore").decode("ascii")
+    return re.sub(r"[-\s]+", "-", re.sub(r"[^\w\s-]", "", text).strip().lower())
+
+
+def test_architecture_page_stage_order_is_the_dependency_rule() -> None:
+    text = _page()
+    chain = re.search(r"^`(\w+(?: <- \w+)+)`$", text, re.MULTILINE)
+    assert chain, "docs/architecture.md has no `envs <- qd <- ...` line"
+    assert chain.group(1).split(" <- ") == [*ORDER, "cli"]
+    table = [re.match(r"\| \d+ \| `langqd\.(\w+)` \|", row) for row in _table_rows(text, "| # | package |")]
+    assert [m.group(1) for m in table if m] == [*ORDER, "cli"], "the stage table's order is not ORDER"
+
+
+def test_architecture_page_pipeline_order_is_stages() -> None:
+    from langqd.pipeline import STAGES
+
+    text = _page()
+    flow = re.search(r"^```text\n(.+)$", text, re.MULTILINE)
+    assert flow, "docs/architecture.md has no record-flow diagram"
+    assert re.split(r"\s*─>\s*", flow.group(1).strip()) == list(STAGES)
+    rows = [re.match(r"\| `(\w+)` \| `(\w+)` \|", row) for row in _table_rows(text, "| stage | configuration |")]
+    assert [(m.group(1), m.group(2)) for m in rows if m] == [(s, c.__name__) for s, c in STAGES.items()]
