@@ -675,6 +675,84 @@ def _settled(job: _Job, plans: Sequence[_Plan]) -> int:
     return sum(1 for p in plans if p.index in job.states)
 
 
+def _response_cache(
+    cache: ResponseCache | str | os.PathLike[str] | None, config: DescribeConfig
+) -> ResponseCache | None:
+    """The response cache of ``cache`` (opened when it is a path); :class:`ConfigError` for anything else."""
+    response_cache = ResponseCache(cache, fsync=config.durability) if isinstance(cache, (str, os.PathLike)) else cache
+    if response_cache is not None and not isinstance(response_cache, ResponseCache):
+        raise ConfigError(f"cache must be a ResponseCache, a path or None, got {type(cache).__name__}")
+    return response_cache
+
+
+def _on_failure(
+    job: _Job,
+    task: _Task,
+    result: LLMError,
+    config: DescribeConfig,
+    used: dict[tuple[int, int, int], int],
+    stats: dict[str, Any],
+    later: list[_Todo],
+) -> None:
+    """A failed request: send it again while the attempt budget lasts (wider when truncated), else log a failure."""
+    limit = task.request.max_tokens
+    key = (task.plan.index, task.round, limit)
+    spent = max(1, result.attempts)
+    used[key] = used.get(key, 0) + spent
+    attempts = task.attempts_before + result.attempts
+    wider = min(2 * limit, MAX_TOKENS_CAP)
+    # send again only if another call as long as this one fits in the budget
+    fits = used[key] + spent <= config.max_attempts
+    if result.retryable and not result.out_of_time and fits:
+        later.append(replace(task.todo, attempts_before=attempts))
+    elif isinstance(result, LLMTruncated) and task.todo.max_tokens is None and wider > limit:
+        stats["widened"] += 1
+        later.append(replace(task.todo, attempts_before=attempts, max_tokens=wider))
+    else:
+        note = ""
+        if task.todo.max_tokens is not None:
+            note = f" (asked again with max_tokens={limit} after {config.max_tokens})"
+        _record_failure(job, task, result, attempts, note)
+
+
+def _send_round(
+    job: _Job,
+    todos: Sequence[_Todo],
+    runner: LLMBackend,
+    name: str,
+    config: DescribeConfig,
+    used: dict[tuple[int, int, int], int],
+    stats: dict[str, Any],
+    progress: bool,
+) -> list[_Todo]:
+    """Send one round of requests, chunk by chunk, and record the answers; return what to send again."""
+    later: list[_Todo] = []
+    stats["requests"] += len(todos)
+    with ProgressBar(total=len(todos), desc="describing", enabled=progress) as bar:
+        for start in range(0, len(todos), _CHUNK):  # bounded memory: requests are built per chunk
+            chunk = [_task(job, todo) for todo in todos[start : start + _CHUNK]]
+
+            def on_result(k: int, result: Completion | LLMError, chunk: list[_Task] = chunk) -> None:
+                task = chunk[k]
+                bar.update()
+                if isinstance(result, LLMError):
+                    _on_failure(job, task, result, config, used, stats, later)
+                    return
+                desc = _record_completion(job, task, name, result)
+                if not desc.valid and task.round < config.reask_invalid:
+                    stats["reasked"] += 1
+                    later.append(_todo(task.plan, task.round + 1, job.states[task.plan.index]))
+
+            complete_many(
+                runner,
+                [t.request for t in chunk],
+                concurrency=config.concurrency,
+                progress=False,
+                on_result=on_result,
+            )
+    return later
+
+
 def describe(
     annotations: Iterable[Annotation],
     backend: LLMBackend,
@@ -711,9 +789,7 @@ def describe(
         raise ConfigError(f"config must be a DescribeConfig, got {type(config).__name__}")
     layout = layout_or_paper(layout)
     owned_cache = isinstance(cache, (str, os.PathLike))
-    response_cache = ResponseCache(cache, fsync=config.durability) if isinstance(cache, (str, os.PathLike)) else cache
-    if response_cache is not None and not isinstance(response_cache, ResponseCache):
-        raise ConfigError(f"cache must be a ResponseCache, a path or None, got {type(cache).__name__}")
+    response_cache = _response_cache(cache, config)
     runner: LLMBackend = CachedBackend(backend, response_cache) if response_cache is not None else backend
     hits_before = response_cache.hits if response_cache is not None else 0
     job = _open_job(log_path, config, seed, layout)
@@ -725,49 +801,7 @@ def describe(
         name = backend.name
         used: dict[tuple[int, int, int], int] = {}  # attempts made per request (trajectory, round, max_tokens)
         while todos:
-            later: list[_Todo] = []
-            stats["requests"] += len(todos)
-            with ProgressBar(total=len(todos), desc="describing", enabled=progress) as bar:
-                for start in range(0, len(todos), _CHUNK):  # bounded memory: requests are built per chunk
-                    chunk = [_task(job, todo) for todo in todos[start : start + _CHUNK]]
-
-                    def on_result(
-                        k: int, result: Completion | LLMError, chunk: list[_Task] = chunk, later: list[_Todo] = later
-                    ) -> None:
-                        task = chunk[k]
-                        bar.update()
-                        if isinstance(result, LLMError):
-                            limit = task.request.max_tokens
-                            key = (task.plan.index, task.round, limit)
-                            spent = max(1, result.attempts)
-                            used[key] = used.get(key, 0) + spent
-                            attempts = task.attempts_before + result.attempts
-                            wider = min(2 * limit, MAX_TOKENS_CAP)
-                            # send again only if another call as long as this one fits in the budget
-                            fits = used[key] + spent <= config.max_attempts
-                            if result.retryable and not result.out_of_time and fits:
-                                later.append(replace(task.todo, attempts_before=attempts))
-                            elif isinstance(result, LLMTruncated) and task.todo.max_tokens is None and wider > limit:
-                                stats["widened"] += 1
-                                later.append(replace(task.todo, attempts_before=attempts, max_tokens=wider))
-                            else:
-                                note = ""
-                                if task.todo.max_tokens is not None:
-                                    note = f" (asked again with max_tokens={limit} after {config.max_tokens})"
-                                _record_failure(job, task, result, attempts, note)
-                            return
-                        desc = _record_completion(job, task, name, result)
-                        if not desc.valid and task.round < config.reask_invalid:
-                            stats["reasked"] += 1
-                            later.append(_todo(task.plan, task.round + 1, job.states[task.plan.index]))
-
-                    complete_many(
-                        runner,
-                        [t.request for t in chunk],
-                        concurrency=config.concurrency,
-                        progress=False,
-                        on_result=on_result,
-                    )
+            later = _send_round(job, todos, runner, name, config, used, stats, progress)
             todos = sorted(later, key=lambda t: (t.plan.index, t.round))
         if response_cache is not None:
             stats["cache_hits"] = response_cache.hits - hits_before
