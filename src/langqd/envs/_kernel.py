@@ -88,6 +88,12 @@ def _step(
     inv_cell: float,
     max_range: float,
 ) -> None:
+    """One step of every robot: clipped arc kinematics, pixel collision and bumpers, then the lasers.
+
+    Long on purpose: it is the simulator's compiled hot loop (numba), kept as one loop body over
+    the robots so that no per-robot call or tuple return sits in it; the NumPy path in ``_sim.py``
+    is the readable reference. Results go into ``out_pose``, ``obs``, ``bumpers`` and ``ever``.
+    """
     half_pi = 0.5 * math.pi
     for i in range(pose.shape[0]):
         d_l = min(max(actions[i, 0], -vmax), vmax)
