@@ -145,6 +145,12 @@ def _object_names(objects: int | Sequence[str]) -> list[tuple[str, tuple[str, ..
     return aliases
 
 
+def _default_name(rows: int, cols: int, loops: int, seed: int | np.random.Generator | None) -> str:
+    """``maze-<rows>x<cols>-loops<loops>``, with ``-seed<seed>`` for an integer seed."""
+    suffix = f"-seed{int(seed)}" if isinstance(seed, (int, np.integer)) else ""
+    return f"maze-{rows}x{cols}-loops{loops}{suffix}"
+
+
 def _check_maze_args(
     rows: int,
     cols: int,
@@ -331,11 +337,8 @@ def generate_maze(
     scale = annotation_size / world_size
     placed = _place_objects(grid, cols, rows * cols, names, scale, annotation_size, rng)
     a0, a1 = grid.inner_lo * scale, grid.inner_hi * scale
-    if name is None:
-        suffix = f"-seed{int(seed)}" if isinstance(seed, (int, np.integer)) else ""
-        name = f"maze-{rows}x{cols}-loops{loops}{suffix}"
     return MazeLayout(
-        name=name,
+        name=name if name is not None else _default_name(rows, cols, loops, seed),
         walls=np.array(walls, dtype=np.float64),
         start=Pose(sx, sy, math.pi / 4.0),
         tiles=TileGrid(tuple(tuple(str(c) for c in row) for row in tile_colors), bounds=(a0, a0, a1, a1)),

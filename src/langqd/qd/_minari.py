@@ -242,13 +242,21 @@ def _episode_buffers(
         bar.update(1)
 
 
-def _episode_metadata(
+def _write_metadata(
+    dataset: Any,
     repertoire: Repertoire,
     descriptions: Sequence[str | None] | None,
-    clipped: np.ndarray,
     policy_actions: np.ndarray,
-) -> list[dict[str, Any]]:
-    """Per elite: BD, genome, generation, novelty, source, its description and unclipped actions where present."""
+    applied: np.ndarray,
+) -> None:
+    """Write the repertoire's provenance as dataset metadata, and each elite's as its episode's.
+
+    An episode's metadata: BD, genome, generation, novelty, source, the description (where
+    given) and the policy's unclipped actions (where the simulator clipped them).
+    """
+    provenance = {"format": FORMAT_NAME, "version": FORMAT_VERSION, **provenance_json(repertoire)}
+    dataset.storage.update_metadata({_METADATA_KEY: json.dumps(provenance, sort_keys=True)})
+    clipped = np.any(applied != policy_actions, axis=(1, 2))
     metadatas = []
     for i in range(len(repertoire)):
         meta: dict[str, Any] = {
@@ -263,7 +271,7 @@ def _episode_metadata(
         if clipped[i]:
             meta[_POLICY_ACTIONS] = np.array(policy_actions[i])
         metadatas.append(meta)
-    return metadatas
+    dataset.storage.update_episode_metadata(metadatas, range(len(repertoire)))
 
 
 def to_minari(
@@ -300,9 +308,7 @@ def to_minari(
     observation_space, action_space = _env_spaces(layout, cfg)
     policy_actions = np.asarray(repertoire.actions)
     applied = np.clip(policy_actions, action_space.low, action_space.high).astype(action_space.dtype)
-    clipped = np.any(applied != policy_actions, axis=(1, 2))
     env_spec = _env_spec(layout, cfg)  # here, not in a helper: its warning's stacklevel points at our caller
-    provenance = {"format": FORMAT_NAME, "version": FORMAT_VERSION, **provenance_json(repertoire)}
     with _datasets_root(root), warnings.catch_warnings():
         for pattern in _EMPTY_FIELD_WARNINGS:
             warnings.filterwarnings("ignore", message=pattern, category=UserWarning)
@@ -326,9 +332,7 @@ def to_minari(
                     )
             except ValueError as exc:  # e.g. a malformed id; Minari's message says why
                 raise ConfigError(f"Minari refused to create {dataset_id!r}: {exc}") from exc
-            dataset.storage.update_metadata({_METADATA_KEY: json.dumps(provenance, sort_keys=True)})
-            metadatas = _episode_metadata(repertoire, descriptions, clipped, policy_actions)
-            dataset.storage.update_episode_metadata(metadatas, range(n))
+            _write_metadata(dataset, repertoire, descriptions, policy_actions, applied)
     return dataset
 
 
