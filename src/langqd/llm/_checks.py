@@ -72,34 +72,10 @@ def check_backend(
     Every step but 3 sends ``request`` to the backend, so a networked backend is called
     3 or 4 times.
     """
-    if not isinstance(backend, LLMBackend):
-        raise _fail(f"{type(backend).__name__} lacks a `name` property or a `complete(request)` method")
-    name = backend.name
-    if not isinstance(name, str) or not name:
-        raise _fail(f"name must be a non-empty str, got {name!r}")
-    if request is None:
-        request = CompletionRequest.from_prompt("Answer with the single word OK.", temperature=0.0, max_tokens=64)
-    elif not isinstance(request, CompletionRequest):
-        raise InputError(f"request must be a langqd.llm.CompletionRequest, got {type(request).__name__}")
-
+    request = _check_surface(backend, request)
     first = _call(backend, request, "complete(request)")
-
     if probe_invalid:
-        try:
-            returned = backend.complete(cast(Any, "not a CompletionRequest"))
-        except LLMError:
-            pass
-        except Exception as error:
-            raise _fail(
-                f"complete() of a non-request raised {type(error).__name__}; backends must raise only LLMError "
-                "subclasses (raise LLMBadRequest for a malformed request)"
-            ) from error
-        else:
-            raise _fail(
-                f"complete() of a str instead of a CompletionRequest returned {type(returned).__name__}; "
-                "it must raise LLMBadRequest"
-            )
-
+        _check_invalid_request(backend)
     if deterministic:
         second = _call(backend, request, "a second complete(request)")
         if second.text != first.text:
@@ -107,7 +83,43 @@ def check_backend(
                 f"the same request gave different texts ({first.text[:60]!r} vs {second.text[:60]!r}); "
                 "pass deterministic=False for sampling backends"
             )
+    _check_async(backend, request, first, deterministic)
 
+
+def _check_surface(backend: LLMBackend, request: CompletionRequest | None) -> CompletionRequest:
+    """Step 1: the protocol and ``name``; return the request to send (the default one when None)."""
+    if not isinstance(backend, LLMBackend):
+        raise _fail(f"{type(backend).__name__} lacks a `name` property or a `complete(request)` method")
+    name = backend.name
+    if not isinstance(name, str) or not name:
+        raise _fail(f"name must be a non-empty str, got {name!r}")
+    if request is None:
+        return CompletionRequest.from_prompt("Answer with the single word OK.", temperature=0.0, max_tokens=64)
+    if not isinstance(request, CompletionRequest):
+        raise InputError(f"request must be a langqd.llm.CompletionRequest, got {type(request).__name__}")
+    return request
+
+
+def _check_invalid_request(backend: LLMBackend) -> None:
+    """Step 3: ``complete`` of something that is not a request raises an :class:`LLMError` subclass."""
+    try:
+        returned = backend.complete(cast(Any, "not a CompletionRequest"))
+    except LLMError:
+        pass
+    except Exception as error:
+        raise _fail(
+            f"complete() of a non-request raised {type(error).__name__}; backends must raise only LLMError "
+            "subclasses (raise LLMBadRequest for a malformed request)"
+        ) from error
+    else:
+        raise _fail(
+            f"complete() of a str instead of a CompletionRequest returned {type(returned).__name__}; "
+            "it must raise LLMBadRequest"
+        )
+
+
+def _check_async(backend: LLMBackend, request: CompletionRequest, first: Completion, deterministic: bool) -> None:
+    """Step 5: an ``async def acomplete`` returns a ``Completion`` (the same text with ``deterministic``)."""
     acomplete = getattr(backend, "acomplete", None)
     if acomplete is None:
         return

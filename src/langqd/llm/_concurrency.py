@@ -33,6 +33,42 @@ def _async_method(backend: object, name: str) -> Callable[..., Any] | None:
     return method if method is not None and inspect.iscoroutinefunction(method) else None
 
 
+def _checked_requests(
+    backend: LLMBackend, requests: Iterable[CompletionRequest], concurrency: int
+) -> list[CompletionRequest]:
+    """The requests as a list; :class:`InputError` for a bad concurrency, backend or request."""
+    check_int(concurrency, "concurrency", minimum=1)
+    if not isinstance(backend, LLMBackend):
+        raise InputError(
+            f"backend must be an LLMBackend (a `name` property and a `complete(request)` method), "
+            f"got {type(backend).__name__}"
+        )
+    items = list(requests)
+    for i, request in enumerate(items):
+        if not isinstance(request, CompletionRequest):
+            raise InputError(f"requests[{i}] is a {type(request).__name__}, not a langqd.llm.CompletionRequest")
+    return items
+
+
+def _dispatch(backend: LLMBackend, items: list[CompletionRequest], workers: int, record: OnResult) -> None:
+    """Run the requests, calling ``record`` as each finishes.
+
+    On an event loop for a backend with ``acomplete`` (in a helper thread when a loop is
+    already running), otherwise in a thread pool.
+    """
+    if _async_method(backend, "acomplete") is not None:
+        coroutine = _run_async(backend, items, workers, record)
+        try:
+            asyncio.get_running_loop()
+        except RuntimeError:
+            asyncio.run(coroutine)
+        else:  # already inside an event loop: run ours in a helper thread
+            with cf.ThreadPoolExecutor(max_workers=1, thread_name_prefix="langqd-llm-loop") as pool:
+                pool.submit(asyncio.run, coroutine).result()
+    else:
+        _run_threads(backend, items, workers, record)
+
+
 def complete_many(
     backend: LLMBackend,
     requests: Iterable[CompletionRequest],
@@ -56,16 +92,7 @@ def complete_many(
     tqdm bar. An exception that is not an ``LLMError`` (a bug in the backend or raised by
     ``on_result``) cancels the requests not yet started and propagates.
     """
-    check_int(concurrency, "concurrency", minimum=1)
-    if not isinstance(backend, LLMBackend):
-        raise InputError(
-            f"backend must be an LLMBackend (a `name` property and a `complete(request)` method), "
-            f"got {type(backend).__name__}"
-        )
-    items = list(requests)
-    for i, request in enumerate(items):
-        if not isinstance(request, CompletionRequest):
-            raise InputError(f"requests[{i}] is a {type(request).__name__}, not a langqd.llm.CompletionRequest")
+    items = _checked_requests(backend, requests, concurrency)
     results: list[Result | None] = [None] * len(items)
     if not items:
         return []
@@ -77,18 +104,7 @@ def complete_many(
             if on_result is not None:
                 on_result(index, result)
 
-        workers = min(concurrency, len(items))
-        if _async_method(backend, "acomplete") is not None:
-            coroutine = _run_async(backend, items, workers, record)
-            try:
-                asyncio.get_running_loop()
-            except RuntimeError:
-                asyncio.run(coroutine)
-            else:  # already inside an event loop: run ours in a helper thread
-                with cf.ThreadPoolExecutor(max_workers=1, thread_name_prefix="langqd-llm-loop") as pool:
-                    pool.submit(asyncio.run, coroutine).result()
-        else:
-            _run_threads(backend, items, workers, record)
+        _dispatch(backend, items, min(concurrency, len(items)), record)
     out: list[Completion | LLMError] = []
     for result in results:
         assert result is not None  # every index was recorded
