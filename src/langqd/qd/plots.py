@@ -39,6 +39,18 @@ def _pyplot() -> Any:
     return plt
 
 
+def _repertoire_maze(repertoire: Repertoire, layout: MazeLayout | None, caller: str) -> MazeLayout:
+    """``layout`` (default: the paper's), checked to be ``repertoire``'s; ``caller`` names the function in errors."""
+    if not isinstance(repertoire, Repertoire):
+        raise InputError(f"{caller} takes a Repertoire, got {type(repertoire).__name__}")
+    maze = layout_or_paper(layout)
+    if maze.name != repertoire.layout_name:
+        raise ConfigError(
+            f"the repertoire was made on layout {repertoire.layout_name!r}, not {maze.name!r}; pass its MazeLayout"
+        )
+    return maze
+
+
 def plot_repertoire(
     repertoire: Repertoire,
     layout: MazeLayout | None = None,
@@ -58,13 +70,7 @@ def plot_repertoire(
     _pyplot()
     from langqd.envs.plots import plot_bds
 
-    if not isinstance(repertoire, Repertoire):
-        raise InputError(f"plot_repertoire takes a Repertoire, got {type(repertoire).__name__}")
-    maze = layout_or_paper(layout)
-    if maze.name != repertoire.layout_name:
-        raise ConfigError(
-            f"the repertoire was made on layout {repertoire.layout_name!r}, not {maze.name!r}; pass its MazeLayout"
-        )
+    maze = _repertoire_maze(repertoire, layout, "plot_repertoire")
     if color_by not in ("generation", "novelty", "source", None):
         raise ConfigError(f"color_by must be 'generation', 'novelty', 'source' or None, got {color_by!r}")
     values = None if color_by is None else np.asarray(getattr(repertoire, color_by), dtype=np.float64)
@@ -159,13 +165,7 @@ def plot_repertoire_coverage(
     from langqd.qd._coverage import coverage_history
 
     plt = _pyplot()
-    if not isinstance(repertoire, Repertoire):
-        raise InputError(f"plot_repertoire_coverage takes a Repertoire, got {type(repertoire).__name__}")
-    maze = layout_or_paper(layout)
-    if maze.name != repertoire.layout_name:
-        raise ConfigError(
-            f"the repertoire was made on layout {repertoire.layout_name!r}, not {maze.name!r}; pass its MazeLayout"
-        )
+    maze = _repertoire_maze(repertoire, layout, "plot_repertoire_coverage")
     history = coverage_history(repertoire, maze, cells=cells, robot_radius=robot_radius)
     rows, cols = history.cells
     quantity = f"coverage of reachable {rows}x{cols} cells"
