@@ -301,6 +301,35 @@ def _gallery_items(
     return out
 
 
+def _gallery_panel(
+    ax: Axes,
+    layout: MazeLayout,
+    panel: tuple[Trajectory, str, FloatArray | None, float | None],
+    *,
+    frame: Literal["annotation", "world"],
+    wrap: int,
+    labels: bool,
+) -> None:
+    """One panel of the gallery: the path on the maze, its target, and the prompt (and BD error) as title."""
+    from langqd.envs.plots import mark_target
+
+    trajectory, prompt, target, error = panel
+    plot_layout(layout, trajectory, ax=ax, frame=frame, labels=labels, legend=False, colorbar=False)
+    if labels:  # object names only: the tile colours are plain to see
+        for text in list(ax.texts):
+            if text.get_gid() != "object-name":
+                text.remove()
+    if target is not None:
+        mark_target(ax, layout, target, frame=frame)
+    title = textwrap.fill(prompt, width=wrap)
+    if error is not None:
+        title += f"\nBD error {100.0 * error:.1f} % of the diagonal"
+    ax.set_title(title, fontsize=8)
+    ax.xaxis.label.set_fontsize(8)
+    ax.yaxis.label.set_fontsize(8)
+    ax.tick_params(labelsize=7)
+
+
 def plot_gallery(
     layout: MazeLayout,
     items: Deployment | Sequence[RolloutResult] | Sequence[Trajectory],
@@ -323,7 +352,7 @@ def plot_gallery(
     paths are coloured by time step. One legend (start, target, end) and one colour bar (time
     step) serve all panels. Panels are drawn with :mod:`langqd.envs.plots`.
     """
-    from langqd.envs.plots import add_map_legend, add_time_colorbar, mark_target
+    from langqd.envs.plots import add_map_legend, add_time_colorbar
 
     panels = _gallery_items(items, prompts)
     if not is_int(ncols) or ncols < 1:
@@ -345,25 +374,79 @@ def plot_gallery(
         if k >= len(panels):
             ax.set_axis_off()
             continue
-        trajectory, prompt, target, error = panels[k]
-        plot_layout(layout, trajectory, ax=ax, frame=frame, labels=labels, legend=False, colorbar=False)
-        if labels:  # object names only: the tile colours are plain to see
-            for text in list(ax.texts):
-                if text.get_gid() != "object-name":
-                    text.remove()
-        if target is not None:
-            mark_target(ax, layout, target, frame=frame)
-        title = textwrap.fill(prompt, width=wrap)
-        if error is not None:
-            title += f"\nBD error {100.0 * error:.1f} % of the diagonal"
-        ax.set_title(title, fontsize=8)
-        ax.xaxis.label.set_fontsize(8)
-        ax.yaxis.label.set_fontsize(8)
-        ax.tick_params(labelsize=7)
+        _gallery_panel(ax, layout, panels[k], frame=frame, wrap=wrap, labels=labels)
         drawn.append(ax)
     add_time_colorbar(fig, drawn, n_steps, shrink=0.6 if rows == 1 else 0.5)
     add_map_legend(fig, target=any(p[2] is not None for p in panels), loc="outside lower center", ncol=3, fontsize=9)
     return fig
+
+
+_MetricGroup = tuple["Axes", tuple[str, ...], tuple[str, ...], str]
+
+
+def _check_reports(reports: Mapping[str, Any]) -> None:
+    """:class:`InputError` unless ``reports`` is a non-empty mapping of :class:`AgreementReport` records."""
+    from langqd.evaluate._agreement import AgreementReport
+
+    if not isinstance(reports, Mapping) or not reports:
+        raise InputError("reports must be a non-empty mapping judge name -> AgreementReport")
+    for name, report in reports.items():
+        if not isinstance(report, AgreementReport):
+            raise InputError(f"reports[{name!r}] is a {type(report).__name__}, not an AgreementReport")
+
+
+def _plot_judge(
+    cal: Axes, groups: Sequence[_MetricGroup], name: str, report: Any, color: Any, *, offset: float
+) -> None:
+    """One judge: its calibration curve, and each metric as a point with its interval at ``offset``."""
+    used = [b for b in report.calibration_bins if b.mean_human is not None]
+    cal.plot(
+        [b.value for b in used],
+        [b.mean_human for b in used],
+        "o-",
+        color=color,
+        label=f"{name} ({report.n} pairs)",
+    )
+    for axes, metrics, _, _ in groups:
+        for m, metric in enumerate(metrics):
+            est = report.metric(metric)
+            if est.value is None:
+                continue
+            x = m + offset
+            yerr = None
+            if est.ci_low is not None and est.ci_high is not None:
+                yerr = [[est.value - est.ci_low], [est.ci_high - est.value]]
+            axes.errorbar(
+                [x],
+                [est.value],
+                yerr=yerr,
+                fmt="o",
+                color=color,
+                capsize=4,
+                markersize=6,
+                label=name if m == 0 else None,
+            )
+            axes.annotate(
+                f"{est.value:.2f}",
+                (x, est.value),
+                xytext=(6, 0),
+                textcoords="offset points",
+                fontsize=7,
+                va="center",
+            )
+
+
+def _style_calibration(cal: Axes) -> None:
+    """Limits, ticks, labels, grid and legend of the calibration panel."""
+    cal.set_xlim(-0.05, 1.05)
+    cal.set_ylim(-0.05, 1.05)
+    cal.set_aspect("equal")
+    cal.set_xticks(_LEVELS[::2])
+    cal.set_xlabel("judge score S_judge")
+    cal.set_ylabel("mean human score E[S_human | S_judge]")
+    cal.set_title("Calibration")
+    cal.grid(True, alpha=0.3)
+    cal.legend(fontsize=8, loc="upper left")
 
 
 def plot_agreement(
@@ -379,13 +462,7 @@ def plot_agreement(
     diagonal; MSE and MAE (lower is better); Kendall tau-b, Pearson r and Spearman rho (higher
     is better). Each metric is a point with its bootstrap interval as a bar. Returns the Figure.
     """
-    from langqd.evaluate._agreement import AgreementReport
-
-    if not isinstance(reports, Mapping) or not reports:
-        raise InputError("reports must be a non-empty mapping judge name -> AgreementReport")
-    for name, report in reports.items():
-        if not isinstance(report, AgreementReport):
-            raise InputError(f"reports[{name!r}] is a {type(report).__name__}, not an AgreementReport")
+    _check_reports(reports)
     plt = _pyplot()
     cycle = plt.get_cmap("tab10")
     fig: Figure
@@ -403,53 +480,9 @@ def plot_agreement(
         ),
     )
     n = len(reports)
-    width = 0.7 / n
     for k, (name, report) in enumerate(reports.items()):
-        color = cycle(k % 10)
-        used = [b for b in report.calibration_bins if b.mean_human is not None]
-        cal.plot(
-            [b.value for b in used],
-            [b.mean_human for b in used],
-            "o-",
-            color=color,
-            label=f"{name} ({report.n} pairs)",
-        )
-        for axes, metrics, _, _ in groups:
-            for m, metric in enumerate(metrics):
-                est = report.metric(metric)
-                if est.value is None:
-                    continue
-                x = m + (k - (n - 1) / 2.0) * width
-                yerr = None
-                if est.ci_low is not None and est.ci_high is not None:
-                    yerr = [[est.value - est.ci_low], [est.ci_high - est.value]]
-                axes.errorbar(
-                    [x],
-                    [est.value],
-                    yerr=yerr,
-                    fmt="o",
-                    color=color,
-                    capsize=4,
-                    markersize=6,
-                    label=name if m == 0 else None,
-                )
-                axes.annotate(
-                    f"{est.value:.2f}",
-                    (x, est.value),
-                    xytext=(6, 0),
-                    textcoords="offset points",
-                    fontsize=7,
-                    va="center",
-                )
-    cal.set_xlim(-0.05, 1.05)
-    cal.set_ylim(-0.05, 1.05)
-    cal.set_aspect("equal")
-    cal.set_xticks(_LEVELS[::2])
-    cal.set_xlabel("judge score S_judge")
-    cal.set_ylabel("mean human score E[S_human | S_judge]")
-    cal.set_title("Calibration")
-    cal.grid(True, alpha=0.3)
-    cal.legend(fontsize=8, loc="upper left")
+        _plot_judge(cal, groups, name, report, cycle(k % 10), offset=(k - (n - 1) / 2.0) * (0.7 / n))
+    _style_calibration(cal)
     first = next(iter(reports.values()))
     level = f"{first.confidence:.0%}"
     for axes, metrics, names, ylabel in groups:
