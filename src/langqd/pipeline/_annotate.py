@@ -2,18 +2,17 @@
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 from typing import ClassVar
 
-from langqd._core._io import atomic_write_text
 from langqd._core._jsonl import read_jsonl
 from langqd.annotate import Annotation, Annotator, AnnotatorConfig, event_program
 from langqd.errors import FormatError
 from langqd.pipeline._config import StageConfig
 from langqd.pipeline._layout import repertoire_files, run_world
 from langqd.pipeline._manifest import StageInput, StageRun, require_stage
+from langqd.pipeline._stage import write_annotations
 from langqd.qd import Repertoire
 
 __all__ = ["AnnotateStageConfig", "read_annotations", "run_annotate"]
@@ -81,8 +80,7 @@ def run_annotate(
     rep = load_repertoire(source)
     layout = run_world(source).layout  # the layout the repertoire recorded
     annotations = Annotator(config.annotator(), layout=layout).annotate_many(rep)
-    text = "".join(json.dumps(a.to_dict(), sort_keys=True, separators=(",", ":")) + "\n" for a in annotations)
-    atomic_write_text(stage.out / "annotations.jsonl", text)
+    write_annotations(stage.out / "annotations.jsonl", annotations)
     programs = [event_program(a) for a in annotations]
     idle = sum(1 for p in programs if p.idle)
     objects = sorted({o for p in programs for o in p.objects})

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, ClassVar, Literal
 
@@ -14,6 +16,7 @@ from langqd._core._options import Sampling
 from langqd.errors import ConfigError, FormatError
 from langqd.evaluate import (
     Deployment,
+    EvalCase,
     GenerativePolicy,
     RandomMLPPolicy,
     RetrievalPolicy,
@@ -125,27 +128,59 @@ def run_deploy(
     require_stage(train_dir, "train", what="the train input")
     rep_dir = find_upstream(train_dir, "repertoire")
     describe_dir = find_upstream(train_dir, "describe")
-    train_files = ["split.json"]
-    if config.policy == "transformer":
-        manifest = require_stage(train_dir, "train")
-        train_files.append(manifest.outputs["checkpoint" if config.checkpoint == "best" else "final_checkpoint"])
     stage = StageRun.prepare(
         "deploy",
         config,
         out=out,
         seed=seed,
         resume=resume,
-        inputs={
-            "train": StageInput(train_dir, train_files),
-            "repertoire": StageInput(rep_dir, repertoire_files(rep_dir)),
-            "descriptions": StageInput(describe_dir, ("descriptions.jsonl",)),
-        },
+        inputs=_deploy_inputs(config, train_dir, rep_dir, describe_dir),
     )
     if stage.done:
         return stage.out
     rep = load_repertoire(rep_dir)
     world = run_world(train_dir)  # the maze the repertoire recorded: layout, robot and sensors
     maze = world.maze.model_copy(update={"episode_steps": rep.steps})
+    train_rows, cases = _test_cases(config, train_dir, describe_dir, rep)
+    policy = _policy(config, train_dir, train_rows, seed, rep, world)
+    stage.start()
+    with _torch_threads(config):
+        deployment = deploy(
+            policy,
+            cases,
+            n_rollouts=config.n_rollouts,
+            seed=seed,
+            layout=world.layout,
+            config=maze,
+            batch_size=config.batch_size,
+            progress=progress,
+        )
+    folder = stage.out
+    _write_deployment(folder, config, deployment, seed)
+    summary = {"policy": config.policy, **deployment.summary().to_json_dict()}
+    stage.complete({"cases": "cases.jsonl", "rollouts": "rollouts.npz", "deployment": "deployment.json"}, summary)
+    return folder
+
+
+def _deploy_inputs(
+    config: DeployStageConfig, train_dir: Path, rep_dir: Path, describe_dir: Path
+) -> dict[str, StageInput]:
+    """The deploy stage's manifest inputs: the split (and the checkpoint deployed), repertoire and descriptions."""
+    train_files = ["split.json"]
+    if config.policy == "transformer":
+        manifest = require_stage(train_dir, "train")
+        train_files.append(manifest.outputs["checkpoint" if config.checkpoint == "best" else "final_checkpoint"])
+    return {
+        "train": StageInput(train_dir, train_files),
+        "repertoire": StageInput(rep_dir, repertoire_files(rep_dir)),
+        "descriptions": StageInput(describe_dir, ("descriptions.jsonl",)),
+    }
+
+
+def _test_cases(
+    config: DeployStageConfig, train_dir: Path, describe_dir: Path, rep: Any
+) -> tuple[np.ndarray, tuple[EvalCase, ...]]:
+    """The train rows and the test cases (at most ``max_cases``, evenly spaced) of the train stage's split."""
     train_rows, _, test_rows = read_split(train_dir)
     if len(test_rows) == 0:
         raise ConfigError(f"{train_dir} has no test rows: train with a split whose test fraction is > 0")
@@ -158,8 +193,12 @@ def run_deploy(
         # evenly spaced over the test cases (rows are in archive order: early and late elites alike)
         picks = np.unique(np.linspace(0, len(cases) - 1, config.max_cases).round().astype(np.int64))
         cases = tuple(cases[int(i)] for i in picks)
-    policy = _policy(config, train_dir, train_rows, seed, rep, world)
-    stage.start()
+    return train_rows, cases
+
+
+@contextlib.contextmanager
+def _torch_threads(config: DeployStageConfig) -> Iterator[None]:
+    """Run the block with ``config.num_threads`` torch threads (a torch policy only), then restore them."""
     previous_threads: int | None = None
     if config.policy in ("transformer", "pretrained") and config.num_threads is not None:
         import torch
@@ -167,22 +206,16 @@ def run_deploy(
         previous_threads = torch.get_num_threads()
         torch.set_num_threads(config.num_threads)
     try:
-        deployment = deploy(
-            policy,
-            cases,
-            n_rollouts=config.n_rollouts,
-            seed=seed,
-            layout=world.layout,
-            config=maze,
-            batch_size=config.batch_size,
-            progress=progress,
-        )
+        yield
     finally:
         if previous_threads is not None:
             import torch
 
             torch.set_num_threads(previous_threads)
-    folder = stage.out
+
+
+def _write_deployment(folder: Path, config: DeployStageConfig, deployment: Deployment, seed: int) -> None:
+    """Write ``cases.jsonl``, ``rollouts.npz`` and ``deployment.json`` of a deployment into ``folder``."""
     save_cases(deployment.cases, folder / "cases.jsonl")
     atomic_write_npz(
         folder / "rollouts.npz",
@@ -203,9 +236,6 @@ def run_deploy(
             "reference_rows": [_case_row(c.case_id) for c in deployment.cases],
         },
     )
-    summary = {"policy": config.policy, **deployment.summary().to_json_dict()}
-    stage.complete({"cases": "cases.jsonl", "rollouts": "rollouts.npz", "deployment": "deployment.json"}, summary)
-    return folder
 
 
 def load_deployment(directory: str | os.PathLike[str]) -> Deployment:

@@ -12,6 +12,7 @@ from pydantic import Field, ValidationError, model_validator
 from langqd._core._jsonl import Durability
 from langqd.errors import IncompleteStageError
 from langqd.llm import STYLES, DescribeConfig, RetryPolicy, describe
+from langqd.llm._describer import DescribeResult
 from langqd.llm._offline import Wording
 from langqd.llm._prompts import Style
 from langqd.pipeline._annotate import read_annotations
@@ -19,6 +20,7 @@ from langqd.pipeline._backend import make_backend, probe_backend
 from langqd.pipeline._config import BackendSettings, StageConfig
 from langqd.pipeline._layout import run_world
 from langqd.pipeline._manifest import StageInput, StageRun, require_stage
+from langqd.pipeline._stage import close_backend
 
 __all__ = ["DescribeStageConfig", "run_describe"]
 
@@ -141,16 +143,21 @@ def run_describe(
             retry_failed=True,  # a resumed stage asks again for every trajectory without a description
         )
     finally:
-        close = getattr(backend, "close", None)
-        if callable(close):
-            close()
+        close_backend(backend)
+    summary = _describe_summary(result, backend.name, layout.name)
+    _finish(stage, result, summary)
+    return stage.out
+
+
+def _describe_summary(result: DescribeResult, backend: str, layout: str) -> dict[str, Any]:
+    """The describe stage's manifest summary: counts, styles, rates, examples, undescribed and errors."""
     styles: dict[str, int] = {}
     for d in result.descriptions:
         styles[d.style] = styles.get(d.style, 0) + 1
     report = result.stats.report
     summary: dict[str, Any] = {
-        "backend": backend.name,
-        "layout": layout.name,
+        "backend": backend,
+        "layout": layout,
         "descriptions": len(result.descriptions),
         "valid": result.stats.n_valid,
         "failed": result.stats.n_failed,
@@ -168,10 +175,17 @@ def run_describe(
     errors = dict(sorted(Counter(f.error for f in result.failures).items()))
     summary["undescribed"] = undescribed
     summary["errors"] = errors
+    return summary
+
+
+def _finish(stage: StageRun, result: DescribeResult, summary: dict[str, Any]) -> None:
+    """Write the complete manifest, or the incomplete one and raise :class:`IncompleteStageError`."""
+    stats = result.stats
+    undescribed, errors = summary["undescribed"], summary["errors"]
     outputs = {"descriptions": "descriptions.jsonl"}
     if undescribed == 0:
         stage.complete(outputs, summary)
-        return stage.out
+        return
     kinds = ", ".join(f"{name}: {count}" for name, count in errors.items()) or "no error logged"
     reason = f"{undescribed} of {stats.n_annotations} trajectories have no description ({kinds})"
     stage.incomplete(outputs, summary, reason)

@@ -25,12 +25,14 @@ from langqd.evaluate import (
     build_report,
     write_report,
 )
+from langqd.evaluate._report import EvalReport
 from langqd.pipeline._annotate import load_repertoire
 from langqd.pipeline._backend import make_backend, probe_backend
 from langqd.pipeline._config import BackendSettings, StageConfig
 from langqd.pipeline._deploy import deployment_meta, load_deployment
 from langqd.pipeline._layout import repertoire_files, run_world
 from langqd.pipeline._manifest import StageInput, StageRun, find_upstream, require_stage
+from langqd.pipeline._stage import close_backend, write_annotations
 
 __all__ = ["EvaluateStageConfig", "read_judgements", "run_evaluate"]
 
@@ -154,26 +156,12 @@ def run_evaluate(
     """
     deploy_dir = Path(deployment)
     require_stage(deploy_dir, "deploy", what="the deployment input")
-    inputs = {"deployment": StageInput(deploy_dir, ("cases.jsonl", "rollouts.npz", "deployment.json"))}
-    if "path" in config.judges:
-        rep_dir = find_upstream(deploy_dir, "repertoire")
-        inputs["repertoire"] = StageInput(rep_dir, repertoire_files(rep_dir))
+    inputs = _evaluate_inputs(config, deploy_dir)
     stage = StageRun.prepare("evaluate", config, out=out, seed=seed, resume=resume, inputs=inputs)
     if stage.done:
         return stage.out
     layout = run_world(deploy_dir).layout  # the layout the repertoire recorded
-    llm: LLMJudge | None = None
-    if "llm" in config.judges:
-        backend = make_backend(config, seed=seed, table="evaluate")
-        if config.probe:
-            probe_backend(config, table="evaluate")
-        llm = LLMJudge(
-            backend,
-            layout,
-            prompt_variant=config.llm_prompt_variant,  # type: ignore[arg-type]
-            temperature=config.llm_temperature,
-            seed=seed,
-        )
+    llm = _llm_judge(config, layout, seed)
     dep = load_deployment(deploy_dir)
     stage.start()
     best = dep.best()
@@ -182,14 +170,9 @@ def run_evaluate(
     try:
         judgements = _judge(config, deploy_dir, dep, prompts, annotations, llm, progress, layout)
     finally:
-        close = getattr(llm.backend if llm is not None else None, "close", None)
-        if callable(close):
-            close()
+        close_backend(llm.backend if llm is not None else None)
     folder = stage.out
-    atomic_write_text(
-        folder / "annotations.jsonl",
-        "".join(json.dumps(a.to_dict(), sort_keys=True, separators=(",", ":")) + "\n" for a in annotations),
-    )
+    write_annotations(folder / "annotations.jsonl", annotations)
     lines = [
         json.dumps({"case_id": case.case_id, "judge": name, "judgement": items[i].to_json()}, sort_keys=True)
         for i, case in enumerate(dep.cases)
@@ -198,9 +181,43 @@ def run_evaluate(
     atomic_write_text(folder / "judgements.jsonl", "".join(line + "\n" for line in lines))
     report = build_report(dep, judgements)
     write_report(report, folder, figures=False)
-    summary: dict[str, Any] = {
+    stage.complete(
+        {"judgements": "judgements.jsonl", "annotations": "annotations.jsonl", "report": "report.json"},
+        _evaluate_summary(deploy_dir, layout.name, dep, report),
+    )
+    return folder
+
+
+def _evaluate_inputs(config: EvaluateStageConfig, deploy_dir: Path) -> dict[str, StageInput]:
+    """The evaluate stage's manifest inputs: the deployment, and the repertoire for the path judge."""
+    inputs = {"deployment": StageInput(deploy_dir, ("cases.jsonl", "rollouts.npz", "deployment.json"))}
+    if "path" in config.judges:
+        rep_dir = find_upstream(deploy_dir, "repertoire")
+        inputs["repertoire"] = StageInput(rep_dir, repertoire_files(rep_dir))
+    return inputs
+
+
+def _llm_judge(config: EvaluateStageConfig, layout: MazeLayout, seed: int) -> LLMJudge | None:
+    """The LLM judge of the configured backend (probed first), or None without ``"llm"`` in the judges."""
+    if "llm" not in config.judges:
+        return None
+    backend = make_backend(config, seed=seed, table="evaluate")
+    if config.probe:
+        probe_backend(config, table="evaluate")
+    return LLMJudge(
+        backend,
+        layout,
+        prompt_variant=config.llm_prompt_variant,  # type: ignore[arg-type]
+        temperature=config.llm_temperature,
+        seed=seed,
+    )
+
+
+def _evaluate_summary(deploy_dir: Path, layout: str, dep: Deployment, report: EvalReport) -> dict[str, Any]:
+    """The evaluate stage's manifest summary: the policy, BD errors and each judge's statistics."""
+    return {
         "policy": deployment_meta(deploy_dir).get("policy"),
-        "layout": layout.name,
+        "layout": layout,
         "cases": dep.n_cases,
         "rollouts": dep.n_rollouts,
         "median_best_bd_error": report.bd.median_best,
@@ -216,7 +233,3 @@ def run_evaluate(
             for j in report.judges
         },
     }
-    stage.complete(
-        {"judgements": "judgements.jsonl", "annotations": "annotations.jsonl", "report": "report.json"}, summary
-    )
-    return folder

@@ -225,12 +225,7 @@ def _run_repertoire(
         return folder
     layout = config.layout()
     layout_path = folder / LAYOUT_FILE
-    if layout_path.is_file() and layout_to_json(load_layout(layout_path)) != layout_to_json(layout):
-        raise ConfigError(
-            f"cannot resume {folder}: its episodes were made on the layout in {layout_path} "
-            f"({load_layout(layout_path).name!r}), but [env] layout = {config.env.layout!r} now gives another "
-            f"({layout.name!r}); resume with the same layout or use a new output directory"
-        )
+    _check_resumed_layout(config, folder, layout_path, layout)
     stage.start()
     save_layout(layout, layout_path)
     evaluate = functools.partial(
@@ -241,6 +236,29 @@ def _run_repertoire(
         config=config.maze(),
         executor=executor(),
     )
+    repertoires, records = _run_all(config, folder, seed, evaluate, progress)
+    merged: Repertoire = repertoires[0] if len(repertoires) == 1 else merge(repertoires, dedupe=config.dedupe)
+    merged.save(folder / "repertoire")
+    summary = _repertoire_summary(config, merged, layout, layout_path, repertoires, records)
+    outputs = {"repertoire": "repertoire", "history": "history.json", "runs": "runs", "layout": LAYOUT_FILE}
+    stage.complete(outputs, summary)
+    return folder
+
+
+def _check_resumed_layout(config: RepertoireStageConfig, folder: Path, layout_path: Path, layout: MazeLayout) -> None:
+    """:class:`ConfigError` when a resumed stage's episodes were made on another layout than ``[env]`` gives now."""
+    if layout_path.is_file() and layout_to_json(load_layout(layout_path)) != layout_to_json(layout):
+        raise ConfigError(
+            f"cannot resume {folder}: its episodes were made on the layout in {layout_path} "
+            f"({load_layout(layout_path).name!r}), but [env] layout = {config.env.layout!r} now gives another "
+            f"({layout.name!r}); resume with the same layout or use a new output directory"
+        )
+
+
+def _run_all(
+    config: RepertoireStageConfig, folder: Path, seed: int, evaluate: Callable[..., Any], progress: bool
+) -> tuple[list[Repertoire], list[dict[str, Any]]]:
+    """Run (or resume) every QD run in turn, recording each in ``history.json``; their repertoires and records."""
     history_path = folder / "history.json"
     done: dict[str, Any] = {}
     if history_path.exists():
@@ -266,10 +284,20 @@ def _run_repertoire(
             {"run": index, "seed": run_seed, "fill": [float(s.fill) for s in result.history], "seconds": seconds}
         )
         atomic_write_json(history_path, {"runs": records})
-    merged: Repertoire = repertoires[0] if len(repertoires) == 1 else merge(repertoires, dedupe=config.dedupe)
-    merged.save(folder / "repertoire")
+    return repertoires, records
+
+
+def _repertoire_summary(
+    config: RepertoireStageConfig,
+    merged: Repertoire,
+    layout: MazeLayout,
+    layout_path: Path,
+    repertoires: list[Repertoire],
+    records: list[dict[str, Any]],
+) -> dict[str, Any]:
+    """The repertoire stage's manifest summary: the merged archive, the layout, the runs and their cost."""
     robot_steps_per_run = config.evaluations_per_run() * config.episode_steps
-    summary = {
+    return {
         "algorithm": config.algorithm,
         "elites": len(merged),
         "coverage": float(coverage(merged, layout)),
@@ -284,6 +312,3 @@ def _run_repertoire(
         "robot_steps": config.runs * robot_steps_per_run,
         "search_seconds": round(sum(float(r["seconds"]) for r in records), 3),
     }
-    outputs = {"repertoire": "repertoire", "history": "history.json", "runs": "runs", "layout": LAYOUT_FILE}
-    stage.complete(outputs, summary)
-    return folder

@@ -115,6 +115,47 @@ def _training_curve(metrics: Path) -> tuple[list[int], list[float], list[int], l
     return steps, train, val_steps, [float(by_step[s][key]) for s in val_steps]
 
 
+def _repertoire_figures(rep_manifest: Manifest, layout: Any, figures: Path, seed: int) -> list[str]:
+    """The repertoire's BDs, its archive fill and ``seed``-picked sample trajectories; their file names."""
+    from langqd.envs.plots import plot_layout
+    from langqd.qd.plots import plot_repertoire, plot_repertoire_coverage
+
+    names: list[str] = []
+    rep = load_repertoire(rep_manifest.directory)
+    names.append(_png(plot_repertoire(rep, layout), figures / "repertoire_bds.png"))
+    if len(rep):
+        names.append(_png(plot_repertoire_coverage(rep, layout), figures / "coverage.png"))
+    picks = np.random.default_rng(seed).choice(len(rep), size=min(12, len(rep)), replace=False)
+    fig = plot_layout(layout, rep.select(np.sort(picks)).trajectories(), color_by="trajectory")
+    fig.axes[0].set_title(f"{len(picks)} trajectories of the repertoire (one colour each)")
+    names.append(_png(fig, figures / "trajectories.png"))
+    return names
+
+
+def _training_figure(train_manifest: Manifest, figures: Path) -> str | None:
+    """The training curve (either trainer's, see :func:`_training_curve`); its file name, None without steps."""
+    import matplotlib.pyplot as plt
+
+    steps, train, val_steps, val = _training_curve(train_manifest.output("metrics"))
+    if not steps:
+        return None
+    steering = train_manifest.summary.get("model") == "steering"
+    fig, ax = plt.subplots(figsize=(6.0, 4.0))
+    ax.plot(steps, train, label="training loss")
+    ax.set_xlabel("optimiser step")
+    ax.set_ylabel("action NLL (nats)" if steering else "loss (focal + offset)")
+    ax.set_title("Training")
+    if val and steering:  # another unit: its own axis
+        twin = ax.twinx()
+        twin.plot(val_steps, [100 * v for v in val], "o-", color="C1", label="closed-loop val BD error")
+        twin.set_ylabel("mean BD error of one rollout (% of diagonal)")
+        twin.legend(fontsize=8, loc="upper center")
+    elif val:
+        ax.plot(val_steps, val, "o-", label="validation criterion")
+    ax.legend(fontsize=8)
+    return _png(fig, figures / "training_loss.png")
+
+
 def _figures(
     config: ReportStageConfig,
     out: Path,
@@ -128,44 +169,19 @@ def _figures(
     Every map is in the world frame (that of ``langqd generate --target``: x right, y down,
     world units); the coverage curve is the quantity of the repertoire summary.
     """
-    import matplotlib.pyplot as plt
-
-    from langqd.envs.plots import plot_layout
     from langqd.evaluate.plots import plot_agreement, plot_gallery
-    from langqd.qd.plots import plot_repertoire, plot_repertoire_coverage
 
     figures = out / "figures"
     names: list[str] = []
     layout = same_world(evaluations, what="the evaluations").layout  # the one layout of every input
     rep_manifest = _upstream(evaluations[0], "repertoire")
     if rep_manifest is not None:
-        rep = load_repertoire(rep_manifest.directory)
-        names.append(_png(plot_repertoire(rep, layout), figures / "repertoire_bds.png"))
-        if len(rep):
-            names.append(_png(plot_repertoire_coverage(rep, layout), figures / "coverage.png"))
-        picks = np.random.default_rng(seed).choice(len(rep), size=min(12, len(rep)), replace=False)
-        fig = plot_layout(layout, rep.select(np.sort(picks)).trajectories(), color_by="trajectory")
-        fig.axes[0].set_title(f"{len(picks)} trajectories of the repertoire (one colour each)")
-        names.append(_png(fig, figures / "trajectories.png"))
+        names += _repertoire_figures(rep_manifest, layout, figures, seed)
     train_manifest = _upstream(evaluations[0], "train")
     if train_manifest is not None:
-        steps, train, val_steps, val = _training_curve(train_manifest.output("metrics"))
-        if steps:
-            steering = train_manifest.summary.get("model") == "steering"
-            fig, ax = plt.subplots(figsize=(6.0, 4.0))
-            ax.plot(steps, train, label="training loss")
-            ax.set_xlabel("optimiser step")
-            ax.set_ylabel("action NLL (nats)" if steering else "loss (focal + offset)")
-            ax.set_title("Training")
-            if val and steering:  # another unit: its own axis
-                twin = ax.twinx()
-                twin.plot(val_steps, [100 * v for v in val], "o-", color="C1", label="closed-loop val BD error")
-                twin.set_ylabel("mean BD error of one rollout (% of diagonal)")
-                twin.legend(fontsize=8, loc="upper center")
-            elif val:
-                ax.plot(val_steps, val, "o-", label="validation criterion")
-            ax.legend(fontsize=8)
-            names.append(_png(fig, figures / "training_loss.png"))
+        name = _training_figure(train_manifest, figures)
+        if name is not None:
+            names.append(name)
     if config.gallery:
         for directory, label in zip(evaluations, labels, strict=True):
             dep = load_deployment(find_upstream(directory, "deploy"))
@@ -269,14 +285,8 @@ def run_report(
     for d in dirs:
         require_stage(d, "evaluate", what="the evaluation input")
     world = same_world(dirs, what="the evaluations")  # one maze, or a clear refusal before anything is written
-    inputs = {
-        f"evaluation-{i}" if i else "evaluation": StageInput(d, ("judgements.jsonl", "report.json"))
-        for i, d in enumerate(dirs)
-    }
     scores_file = None if human_scores is None else Path(human_scores)
-    if scores_file is not None:
-        scored_deployment(scores_file)  # a scores file of a `langqd score` directory, before any work
-        inputs["human_scores"] = StageInput(scores_file.parent, (scores_file.name,))
+    inputs = _report_inputs(dirs, scores_file)
     stage = StageRun.prepare("report", config, out=out, seed=seed, resume=resume, inputs=inputs)
     if stage.done:
         return stage.out
@@ -287,31 +297,7 @@ def run_report(
     notes = [] if draw or not config.figures else [NO_MATPLOTLIB]
     if notes:
         logger.warning(NO_MATPLOTLIB)
-    policies: list[dict[str, Any]] = []
-    for directory, label in zip(dirs, labels, strict=True):
-        deploy_dir = find_upstream(directory, "deploy")
-        report = build_report(load_deployment(deploy_dir), read_judgements(directory))
-        write_report(report, folder / label, figures=draw)
-        policies.append(
-            {
-                "label": label,
-                "policy": deployment_meta(deploy_dir).get("policy"),
-                "evaluation": os.path.relpath(directory.resolve(), folder.resolve()),
-                "cases": report.bd.n_cases,
-                "rollouts": report.bd.n_rollouts,
-                "bd": report.bd.to_json_dict(),
-                "judges": {
-                    j.judge: {
-                        "n": j.n,
-                        "median": None if math.isnan(j.median) else j.median,
-                        "mean": None if math.isnan(j.mean) else j.mean,
-                        "unparsed": j.n_unparsed,
-                    }
-                    for j in report.judges
-                },
-                "report": f"{label}/report.md",
-            }
-        )
+    policies = [_policy_report(directory, label, folder, draw) for directory, label in zip(dirs, labels, strict=True)]
     pipeline = {
         stage_name: manifest.summary
         for stage_name in ("repertoire", "annotate", "describe", "train")
@@ -335,6 +321,51 @@ def run_report(
     }
     atomic_write_json(folder / "report.json", data)
     atomic_write_text(folder / "report.md", _markdown(config, data))
+    stage.complete(*_report_manifest(policies, figures, notes, human))
+    return folder
+
+
+def _report_inputs(dirs: Sequence[Path], scores_file: Path | None) -> dict[str, StageInput]:
+    """The report stage's manifest inputs: every evaluation, and the human scores file if any."""
+    inputs = {
+        f"evaluation-{i}" if i else "evaluation": StageInput(d, ("judgements.jsonl", "report.json"))
+        for i, d in enumerate(dirs)
+    }
+    if scores_file is not None:
+        scored_deployment(scores_file)  # a scores file of a `langqd score` directory, before any work
+        inputs["human_scores"] = StageInput(scores_file.parent, (scores_file.name,))
+    return inputs
+
+
+def _policy_report(directory: Path, label: str, folder: Path, draw: bool) -> dict[str, Any]:
+    """Write one evaluation's report into ``folder/label``; return its row of ``report.json``."""
+    deploy_dir = find_upstream(directory, "deploy")
+    report = build_report(load_deployment(deploy_dir), read_judgements(directory))
+    write_report(report, folder / label, figures=draw)
+    return {
+        "label": label,
+        "policy": deployment_meta(deploy_dir).get("policy"),
+        "evaluation": os.path.relpath(directory.resolve(), folder.resolve()),
+        "cases": report.bd.n_cases,
+        "rollouts": report.bd.n_rollouts,
+        "bd": report.bd.to_json_dict(),
+        "judges": {
+            j.judge: {
+                "n": j.n,
+                "median": None if math.isnan(j.median) else j.median,
+                "mean": None if math.isnan(j.mean) else j.mean,
+                "unparsed": j.n_unparsed,
+            }
+            for j in report.judges
+        },
+        "report": f"{label}/report.md",
+    }
+
+
+def _report_manifest(
+    policies: Sequence[dict[str, Any]], figures: Sequence[str], notes: Sequence[str], human: _HumanAgreement | None
+) -> tuple[dict[str, str], dict[str, Any]]:
+    """The report stage's manifest outputs and summary."""
     summary: dict[str, Any] = {
         "policies": [p["label"] for p in policies],
         "median_best_bd_error": {p["label"]: p["bd"]["median_best"] for p in policies},
@@ -346,13 +377,11 @@ def run_report(
         summary["human_scored_cases"] = human.n_items
         summary["kendall_tau_b"] = {j: r.kendall_tau_b.value for j, r in human.reports.items()}
         outputs["agreement"] = "agreement.json"
-    stage.complete(outputs, summary)
-    return folder
+    return outputs, summary
 
 
-def _markdown(config: ReportStageConfig, data: dict[str, Any]) -> str:
-    lines = [f"# {config.title}", ""]
-    pipe = data["pipeline"]
+def _pipeline_rows(pipe: dict[str, Any]) -> list[tuple[str, str]]:
+    """The rows (quantity, value) of the report's pipeline table, from the upstream stage summaries."""
     rows: list[tuple[str, str]] = []
     if "repertoire" in pipe:
         r = pipe["repertoire"]
@@ -385,21 +414,35 @@ def _markdown(config: ReportStageConfig, data: dict[str, Any]) -> str:
             rows.append(("best closed-loop validation BD error", best))
         else:
             rows.append(("best validation criterion", _fmt_num(t["best_val_loss"]) + f" (step {t['best_step']})"))
-    if rows:
-        lines += ["## Pipeline", "", "| quantity | value |", "|---|---|"]
-        lines += [f"| {k} | {v} |" for k, v in rows]
-        lines.append("")
-    judges = sorted({name for p in data["policies"] for name in p["judges"]})
+    return rows
+
+
+def _policies_markdown(policies: list[dict[str, Any]]) -> list[str]:
+    """The report's policies section: one row per policy, with each judge's median."""
+    judges = sorted({name for p in policies for name in p["judges"]})
     header = "| policy | cases x rollouts | median BD error (best) | mean BD error (all) |"
     header += "".join(f" median {j} |" for j in judges)
-    lines += ["## Policies", "", header, "|---" * (4 + len(judges)) + "|"]
-    for p in data["policies"]:
+    lines = ["## Policies", "", header, "|---" * (4 + len(judges)) + "|"]
+    for p in policies:
         row = (
             f"| [{p['label']}]({p['report']}) | {p['cases']} x {p['rollouts']} | {_fmt_pct(p['bd']['median_best'])} "
             f"| {_fmt_pct(p['bd']['mean_all'])} |"
         )
         row += "".join(f" {_fmt_num(p['judges'].get(j, {}).get('median'))} |" for j in judges)
         lines.append(row)
+    return lines
+
+
+def _markdown(config: ReportStageConfig, data: dict[str, Any]) -> str:
+    """The top-level ``report.md``: pipeline, policies, examples, agreement, figures and notes."""
+    lines = [f"# {config.title}", ""]
+    pipe = data["pipeline"]
+    rows = _pipeline_rows(pipe)
+    if rows:
+        lines += ["## Pipeline", "", "| quantity | value |", "|---|---|"]
+        lines += [f"| {k} | {v} |" for k, v in rows]
+        lines.append("")
+    lines += _policies_markdown(data["policies"])
     lines += ["", "The paper: median BD error of the best of 5 about 7 %, median judge score about 0.74.", ""]
     if "describe" in pipe and pipe["describe"].get("examples"):
         lines += ["## Example descriptions", ""]
