@@ -312,6 +312,65 @@ def _correlation(name: str, judge: np.ndarray, human: np.ndarray) -> tuple[float
     return float(np.clip(value, -1.0, 1.0)), None
 
 
+def _calibration(j: np.ndarray, h: np.ndarray) -> list[CalibrationBin]:
+    """One bin per score level: how many pairs the judge put there and their mean human score."""
+    bins = _bins(j)
+    calibration = []
+    for v, level in enumerate(SCORES):
+        members = h[bins == v]
+        calibration.append(CalibrationBin(level, int(members.size), float(members.mean()) if members.size else None))
+    return calibration
+
+
+def _point_estimates(
+    j: np.ndarray, h: np.ndarray, calibration: Sequence[CalibrationBin]
+) -> dict[str, tuple[float | None, str | None]]:
+    """Each metric's value on the complete pairs (or None and the reason it is undefined)."""
+    points: dict[str, tuple[float | None, str | None]] = {}
+    if len(j) == 0:
+        return dict.fromkeys(_METRICS, (None, "no pair with both scores"))
+    points["mse"] = (float(np.mean((j - h) ** 2)), None)
+    points["mae"] = (float(np.mean(np.abs(j - h))), None)
+    gaps = [abs(b.mean_human - b.value) for b in calibration if b.mean_human is not None]
+    points["calibration_error"] = (float(np.mean(gaps)), None)
+    for name in ("kendall_tau_b", "spearman", "pearson"):
+        points[name] = _correlation(name, j, h)
+    return points
+
+
+def _with_intervals(
+    points: dict[str, tuple[float | None, str | None]],
+    j: np.ndarray,
+    h: np.ndarray,
+    *,
+    n_boot: int,
+    seed: int,
+    confidence: float,
+) -> dict[str, Estimate]:
+    """Each metric's :class:`Estimate`: its value with a bootstrap percentile interval over ``n_boot`` resamples."""
+    n = len(j)
+    estimates: dict[str, Estimate] = {}
+    boot: dict[str, np.ndarray] = {}
+    if n_boot > 0 and n >= 1:
+        rng = np.random.default_rng(seed)
+        idx = rng.integers(0, n, size=(n_boot, n))
+        jb, hb = j[idx], h[idx]
+        boot = {name: kernel(jb, hb) for name, kernel in _ROW_KERNELS.items()}
+    tail = (1.0 - float(confidence)) / 2.0
+    for name in _METRICS:
+        value, reason = points[name]
+        low: float | None = None
+        high: float | None = None
+        used_count = 0
+        if value is not None and name in boot:
+            finite = boot[name][np.isfinite(boot[name])]
+            used_count = int(finite.size)
+            if used_count >= 2:
+                low, high = (float(q) for q in np.quantile(finite, [tail, 1.0 - tail]))
+        estimates[name] = Estimate(value, low, high, reason, used_count)
+    return estimates
+
+
 def agreement(
     judge_scores: Sequence[Any],
     human_scores: Sequence[Any],
@@ -342,44 +401,9 @@ def agreement(
     keep = ~(miss_j | miss_h)
     j, h = judge[keep], human[keep]
     n = int(keep.sum())
-
-    bins = _bins(j)
-    calibration = []
-    for v, level in enumerate(SCORES):
-        members = h[bins == v]
-        calibration.append(CalibrationBin(level, int(members.size), float(members.mean()) if members.size else None))
-
-    points: dict[str, tuple[float | None, str | None]] = {}
-    if n == 0:
-        points = dict.fromkeys(_METRICS, (None, "no pair with both scores"))
-    else:
-        points["mse"] = (float(np.mean((j - h) ** 2)), None)
-        points["mae"] = (float(np.mean(np.abs(j - h))), None)
-        gaps = [abs(b.mean_human - b.value) for b in calibration if b.mean_human is not None]
-        points["calibration_error"] = (float(np.mean(gaps)), None)
-        for name in ("kendall_tau_b", "spearman", "pearson"):
-            points[name] = _correlation(name, j, h)
-
-    estimates: dict[str, Estimate] = {}
-    boot: dict[str, np.ndarray] = {}
-    if n_boot > 0 and n >= 1:
-        rng = np.random.default_rng(seed)
-        idx = rng.integers(0, n, size=(n_boot, n))
-        jb, hb = j[idx], h[idx]
-        boot = {name: kernel(jb, hb) for name, kernel in _ROW_KERNELS.items()}
-    tail = (1.0 - float(confidence)) / 2.0
-    for name in _METRICS:
-        value, reason = points[name]
-        low: float | None = None
-        high: float | None = None
-        used_count = 0
-        if value is not None and name in boot:
-            finite = boot[name][np.isfinite(boot[name])]
-            used_count = int(finite.size)
-            if used_count >= 2:
-                low, high = (float(q) for q in np.quantile(finite, [tail, 1.0 - tail]))
-        estimates[name] = Estimate(value, low, high, reason, used_count)
-
+    calibration = _calibration(j, h)
+    points = _point_estimates(j, h, calibration)
+    estimates = _with_intervals(points, j, h, n_boot=n_boot, seed=seed, confidence=confidence)
     return AgreementReport(
         n=n,
         n_missing=int(len(judge) - n),
