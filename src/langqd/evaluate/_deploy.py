@@ -283,6 +283,69 @@ def _check_count(value: Any, name: str) -> int:
     return int(value)
 
 
+def _checked_inputs(policy: GenerativePolicy, cases: Sequence[EvalCase]) -> tuple[EvalCase, ...]:
+    """The cases as a tuple; :class:`InputError` for a policy without ``condition``, no cases or duplicate ids."""
+    if not isinstance(policy, GenerativePolicy):
+        raise InputError(
+            f"policy must have a condition(prompts, target_bds) -> Policy method, got {type(policy).__name__}; "
+            "wrap your model or use RetrievalPolicy / RandomMLPPolicy"
+        )
+    items = tuple(cases)
+    if not items or not all(isinstance(c, EvalCase) for c in items):
+        raise InputError("cases must be a non-empty sequence of EvalCase (see load_cases / cases_from_split)")
+    check_unique_ids(items)
+    return items
+
+
+def _condition(
+    policy: GenerativePolicy, prompts: Sequence[str], targets: FloatArray, seed: int, seeded: bool
+) -> Policy:
+    """``policy.condition`` of one chunk (with its seed when it takes one); :class:`InputError` if not a Policy."""
+    if seeded:
+        conditioned = policy.condition(prompts, targets, seed=seed)  # type: ignore[call-arg]
+    else:
+        conditioned = policy.condition(prompts, targets)
+    if not isinstance(conditioned, Policy):
+        raise InputError(
+            f"{type(policy).__name__}.condition returned {type(conditioned).__name__}, which is not a "
+            "langqd.envs.Policy (it needs reset(n) and act(observations))"
+        )
+    return conditioned
+
+
+def _roll_out_chunks(
+    policy: GenerativePolicy,
+    maze: MazeLayout,
+    settings: MazeConfig,
+    prompts: Sequence[str],
+    targets: FloatArray,
+    *,
+    size: int,
+    chunk_seeds: Sequence[int],
+    seeded: bool,
+    progress: bool,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Condition and roll out every chunk of ``size`` robots; the (robots, T, ...) observations, actions, poses."""
+    total = len(prompts)
+    starts = range(0, total, size)
+    horizon, obs_dim = settings.episode_steps, settings.obs_dim
+    obs = np.empty((total, horizon, obs_dim), dtype=np.float32)
+    act = np.empty((total, horizon, 2), dtype=np.float32)
+    poses = np.empty((total, horizon, 3), dtype=np.float64)
+    with ProgressBar(total=total, desc="deploy", enabled=progress and len(starts) > 1) as bar:
+        for start, chunk_seed in zip(starts, chunk_seeds, strict=True):
+            stop = min(start + size, total)
+            conditioned = _condition(policy, prompts[start:stop], targets[start:stop].copy(), chunk_seed, seeded)
+            out = rollout(
+                conditioned,
+                BatchSimulator(maze, settings, n=stop - start),
+                progress=progress and len(starts) == 1,
+            )
+            obs[start:stop], act[start:stop], poses[start:stop] = out.observations, out.actions, out.poses
+            bar.update(stop - start)
+    return obs, act, poses
+
+
 def deploy(
     policy: GenerativePolicy,
     cases: Sequence[EvalCase],
@@ -308,15 +371,7 @@ def deploy(
     Raises :class:`~langqd.errors.InputError` for an empty test set, duplicate case ids or a
     target outside the maze, and when ``condition`` does not return a Policy.
     """
-    if not isinstance(policy, GenerativePolicy):
-        raise InputError(
-            f"policy must have a condition(prompts, target_bds) -> Policy method, got {type(policy).__name__}; "
-            "wrap your model or use RetrievalPolicy / RandomMLPPolicy"
-        )
-    items = tuple(cases)
-    if not items or not all(isinstance(c, EvalCase) for c in items):
-        raise InputError("cases must be a non-empty sequence of EvalCase (see load_cases / cases_from_split)")
-    check_unique_ids(items)
+    items = _checked_inputs(policy, cases)
     reps = _check_count(n_rollouts, "n_rollouts")
     maze = layout_or_paper(layout)
     settings = config if config is not None else MazeConfig()
@@ -329,30 +384,10 @@ def deploy(
     seeded = _accepts_seed(policy)
     prompts = [case.prompt for case in items for _ in range(reps)]
     targets = np.repeat(np.stack([case.target_bd for case in items]), reps, axis=0)
+    obs, act, poses = _roll_out_chunks(
+        policy, maze, settings, prompts, targets, size=size, chunk_seeds=chunk_seeds, seeded=seeded, progress=progress
+    )
     horizon, obs_dim = settings.episode_steps, settings.obs_dim
-    obs = np.empty((total, horizon, obs_dim), dtype=np.float32)
-    act = np.empty((total, horizon, 2), dtype=np.float32)
-    poses = np.empty((total, horizon, 3), dtype=np.float64)
-    with ProgressBar(total=total, desc="deploy", enabled=progress and len(starts) > 1) as bar:
-        for start, chunk_seed in zip(starts, chunk_seeds, strict=True):
-            stop = min(start + size, total)
-            chunk_prompts, chunk_targets = prompts[start:stop], targets[start:stop].copy()
-            if seeded:
-                conditioned = policy.condition(chunk_prompts, chunk_targets, seed=chunk_seed)  # type: ignore[call-arg]
-            else:
-                conditioned = policy.condition(chunk_prompts, chunk_targets)
-            if not isinstance(conditioned, Policy):
-                raise InputError(
-                    f"{type(policy).__name__}.condition returned {type(conditioned).__name__}, which is not a "
-                    "langqd.envs.Policy (it needs reset(n) and act(observations))"
-                )
-            out = rollout(
-                conditioned,
-                BatchSimulator(maze, settings, n=stop - start),
-                progress=progress and len(starts) == 1,
-            )
-            obs[start:stop], act[start:stop], poses[start:stop] = out.observations, out.actions, out.poses
-            bar.update(stop - start)
     c = len(items)
     for buffer in (obs, act, poses):
         buffer.setflags(write=False)  # frozen before reshaping, so the Deployment shares them
