@@ -58,7 +58,7 @@ from langqd.model import (
     TransformerPolicy,
     action_loss,
 )
-from langqd.model._train import TrainConfig, lr_at, physical_cores, weight_decay_groups
+from langqd.model.training import TrainConfig, lr_at, physical_cores, weight_decay_groups
 
 VOCAB = 1500
 TEXT_TOKENS = 40  # a typical description ([CLS] + ~38 pieces + [SEP]); batches are padded to their longest text

@@ -14,7 +14,7 @@ import argparse
 from pathlib import Path
 
 from langqd.envs import paper_layout
-from langqd.qd import NoveltySearch, NoveltySearchConfig, Repertoire, coverage, merge, run, split
+from langqd.qd import NoveltySearch, NoveltySearchConfig, Repertoire, coverage, merge, run, split_rows
 
 
 def main() -> None:
@@ -42,7 +42,7 @@ def main() -> None:
         repertoires.append(Repertoire.load(out / f"seed{seed}" / "repertoire"))
 
     merged = merge(repertoires, dedupe="genome")
-    train, val, test = split(merged, (0.9, 0.05, 0.05), seed=0)
+    train, val, test = (merged.select(rows) for rows in split_rows(len(merged), (0.9, 0.05, 0.05), seed=0))
     print(f"merged: {len(merged)} elites from {len(merged.runs)} runs; split {len(train)}/{len(val)}/{len(test)}")
 
     try:

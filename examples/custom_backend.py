@@ -19,16 +19,8 @@ from pathlib import Path
 
 from langqd.annotate import Annotator, event_program
 from langqd.envs import paper_layout
-from langqd.llm import (
-    Completion,
-    CompletionRequest,
-    LLMBackend,
-    LLMBadRequest,
-    LLMResponseError,
-    build_request,
-    check_backend,
-    describe,
-)
+from langqd.llm import Completion, CompletionRequest, LLMBackend, build_request, check_backend, describe
+from langqd.llm.errors import LLMBadRequest, LLMResponseError
 from langqd.qd import NoveltySearch, NoveltySearchConfig, run
 
 

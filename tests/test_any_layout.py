@@ -27,8 +27,10 @@ from langqd.envs import (
     generate_maze,
     paper_layout,
 )
-from langqd.evaluate import EventJudge, LLMJudge, PathJudge, parse_prompt
-from langqd.llm import STYLES, TemplateBackend, Validator, build_request, realise, system_prompt
+from langqd.evaluate import EventJudge, LLMJudge, PathJudge
+from langqd.evaluate.judges import parse_prompt
+from langqd.llm import STYLES, TemplateBackend, Validator, build_request, system_prompt
+from langqd.llm.offline import realise
 from langqd.qd import coverage
 
 OBJECTS = ["lamp", "piano", "aquarium", "bookshelf"]

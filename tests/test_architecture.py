@@ -85,6 +85,53 @@ def _is_submodule(value: object, stage: str) -> bool:
     return type(value).__name__ == "module"
 
 
+#: The public submodules that hold what a stage's top level leaves out (``plots`` need the extra ``plot``).
+SUBMODULES = [
+    "langqd.evaluate.human",
+    "langqd.evaluate.judges",
+    "langqd.evaluate.report",
+    "langqd.evaluate.selection",
+    "langqd.llm.describer",
+    "langqd.llm.errors",
+    "langqd.llm.offline",
+    "langqd.llm.prompts",
+    "langqd.llm.validation",
+    "langqd.model.training",
+]
+
+
+@pytest.mark.parametrize("stage", ["evaluate", "llm"])
+def test_the_top_level_is_the_users_vocabulary(stage: str) -> None:
+    """At most 25 names at the top of a stage; the rest lives in its public submodules."""
+    module = importlib.import_module(f"langqd.{stage}")
+    assert len(module.__all__) <= 25, f"langqd.{stage} exports {len(module.__all__)} names"
+    assert len(set(module.__all__)) == len(module.__all__)
+
+
+def test_every_public_submodule_is_listed() -> None:
+    found = {
+        f"langqd.{p.parent.name}.{p.stem}"
+        for stage in ORDER
+        for p in (SRC / stage).glob("*.py")
+        if not p.stem.startswith("_") and p.stem != "plots"
+    }
+    assert found == set(SUBMODULES)
+
+
+@pytest.mark.parametrize("name", SUBMODULES)
+def test_a_submodules_all_is_importable_and_documented(name: str) -> None:
+    module = importlib.import_module(name)
+    assert module.__doc__, f"{name} has no docstring"
+    public = {n for n, v in vars(module).items() if not n.startswith("_") and not _is_submodule(v, name)}
+    assert set(module.__all__) == public
+    assert len(set(module.__all__)) == len(module.__all__)
+    for attr in module.__all__:
+        assert getattr(module, attr).__doc__, f"{name}.{attr} has no docstring"
+    stage = importlib.import_module(name.rsplit(".", 1)[0])
+    for attr in set(module.__all__) & set(stage.__all__):
+        assert getattr(module, attr) is getattr(stage, attr), f"{name}.{attr} is not {stage.__name__}.{attr}"
+
+
 def test_import_langqd_is_lazy_and_never_pulls_torch() -> None:
     code = (
         "import sys, langqd, langqd.envs, langqd.pipeline, langqd.cli; langqd.cli.build_parser(); "

@@ -21,9 +21,19 @@ API_NAMES = {
     "envs": ["BatchSimulator", "MazeConfig", "MazeLayout", "rollout", "SemanticMazeEnv", "plots.plot_layout"],
     "qd": ["Repertoire", "NoveltySearch", "MapElites", "MLPPolicy", "run", "plots.plot_repertoire"],
     "annotate": ["Annotator", "Annotation", "event_program"],
-    "llm": ["TemplateBackend", "OpenAICompatibleBackend", "describe", "LLMBackend"],
-    "model": ["TransformerPolicy", "Trainer", "TransformerConfig", "KMeansActionCodec"],
-    "evaluate": ["deploy", "bd_error", "EventJudge", "LLMJudge", "plots.plot_judge_scores"],
+    "llm": [
+        "TemplateBackend",
+        "OpenAICompatibleBackend",
+        "describe",
+        "LLMBackend",
+        "errors.LLMBadRequest",
+        "offline.PHRASES",
+    ],
+    "model": ["TransformerPolicy", "Trainer", "TransformerConfig", "KMeansActionCodec", "training.lr_at"],
+    "evaluate": [
+        *("deploy", "bd_error", "EventJudge", "LLMJudge", "plots.plot_judge_scores", "judges.example_pair"),
+        *("selection.AgreementReport", "report.CaseRow", "human.serve_scoring"),
+    ],
     "errors": ["LangQDError", "ConfigError", "FormatError"],
 }
 

@@ -9,8 +9,10 @@ import pytest
 import scipy.stats
 
 from langqd.errors import ConfigError, InputError
-from langqd.evaluate import SCORES, AgreementReport, Judgement, agreement
+from langqd.evaluate import Judgement, agreement
 from langqd.evaluate._agreement import _calibration_rows, _kendall_rows, _pearson_rows, _spearman_rows
+from langqd.evaluate.judges import SCORES
+from langqd.evaluate.selection import AgreementReport
 
 
 def _pairs(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:

@@ -10,15 +10,8 @@ import pytest
 from langqd.annotate import Annotation
 from langqd.envs import Trajectory
 from langqd.errors import InputError
-from langqd.evaluate import (
-    CHECK_PROMPTS,
-    EventJudge,
-    Judge,
-    Judgement,
-    PathJudge,
-    check_judge,
-    example_pair,
-)
+from langqd.evaluate import EventJudge, Judge, Judgement, PathJudge, check_judge
+from langqd.evaluate.judges import CHECK_PROMPTS, example_pair
 
 
 class LengthJudge:

@@ -10,7 +10,6 @@ import pytest
 from langqd.envs import MazeConfig, Policy, Rollouts
 from langqd.errors import ConfigError, InputError
 from langqd.evaluate import (
-    SUCCESS_RADIUS,
     BDErrorSummary,
     Deployment,
     EvalCase,
@@ -21,6 +20,7 @@ from langqd.evaluate import (
     RolloutResult,
     deploy,
 )
+from langqd.evaluate.report import SUCCESS_RADIUS
 from langqd.qd import MLPPolicy, Repertoire, evaluate_genomes, genome_size, uniform_genomes
 
 CONFIG = MazeConfig(episode_steps=50, backend="numpy")

@@ -10,9 +10,11 @@ import pytest
 from langqd.annotate import Annotator, event_program
 from langqd.envs import Trajectory, paper_layout
 from langqd.errors import ConfigError, InputError
-from langqd.evaluate import EventJudge, Judgement, ParsedPrompt, Place, check_judge, parse_prompt, route_places
-from langqd.llm import DESCRIPTOR, STYLES, WORDINGS, realise
+from langqd.evaluate import EventJudge, Judgement, check_judge
+from langqd.evaluate.judges import ParsedPrompt, Place, parse_prompt, route_places
+from langqd.llm import STYLES
 from langqd.llm._prompts import object_aliases
+from langqd.llm.offline import DESCRIPTOR, WORDINGS, realise
 
 
 def path_through(waypoints: list[tuple[float, float]], steps: int = 400) -> Trajectory:

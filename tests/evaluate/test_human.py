@@ -18,7 +18,8 @@ import pytest
 
 from langqd.envs import Trajectory, paper_layout
 from langqd.errors import ConfigError, FormatError, InputError
-from langqd.evaluate import (
+from langqd.evaluate._scoring_server import _page_html
+from langqd.evaluate.human import (
     HUMAN_SCORES_FORMAT,
     HumanScores,
     ScoringItem,
@@ -29,7 +30,6 @@ from langqd.evaluate import (
     render_trajectory,
     serve_scoring,
 )
-from langqd.evaluate._scoring_server import _page_html
 
 SCALE = 0.5  # 300 x 300 pictures: fast to draw and encode
 _PAGE = _page_html()  # the page as served (scoring_page.html, package data)

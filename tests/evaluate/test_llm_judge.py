@@ -11,21 +11,10 @@ from typing import Any
 import pytest
 
 from langqd.errors import ConfigError, InputError
-from langqd.evaluate import (
-    JUDGE_RESPONSE_SCHEMA,
-    PROMPT_VARIANTS,
-    LLMJudge,
-    check_judge,
-    example_pair,
-)
-from langqd.llm import (
-    Completion,
-    CompletionRequest,
-    LLMBadRequest,
-    OllamaBackend,
-    OpenAICompatibleBackend,
-    RetryPolicy,
-)
+from langqd.evaluate import LLMJudge, check_judge
+from langqd.evaluate.judges import JUDGE_RESPONSE_SCHEMA, PROMPT_VARIANTS, example_pair
+from langqd.llm import Completion, CompletionRequest, OllamaBackend, OpenAICompatibleBackend, RetryPolicy
+from langqd.llm.errors import LLMBadRequest
 from tests.llm.conftest import OLLAMA_PATH, OPENAI_PATH, LLMServer, Reply, _Server
 
 

@@ -11,7 +11,8 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from langqd.errors import ConfigError, InputError
-from langqd.evaluate import PathJudge, check_judge, cls_score, dtw, example_pair, ndtw, path_scores, sdtw
+from langqd.evaluate import PathJudge, check_judge
+from langqd.evaluate.judges import cls_score, dtw, example_pair, ndtw, path_scores, sdtw
 
 
 def _dtw_reference(r: np.ndarray, q: np.ndarray) -> float:

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from langqd.errors import InputError
-from langqd.evaluate import REPORT_FORMAT, Deployment, EvalCase, EvalReport, build_report, write_report
+from langqd.evaluate import Deployment, EvalCase, EvalReport, build_report, write_report
+from langqd.evaluate.report import REPORT_FORMAT
 
 matplotlib = pytest.importorskip("matplotlib")
 matplotlib.use("Agg")

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from langqd.evaluate import SCORES, is_score, parse_score, quantise_score, read_score_value
+from langqd.evaluate.judges import SCORES, is_score, parse_score, quantise_score, read_score_value
 
 
 @pytest.mark.parametrize(

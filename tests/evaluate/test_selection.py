@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from langqd.errors import ConfigError, InputError
-from langqd.evaluate import CRITERIA, SelectionTable, agreement, compare_judges
+from langqd.evaluate import agreement, compare_judges
+from langqd.evaluate.selection import CRITERIA, SelectionTable
 
 
 def _human(n: int = 120) -> np.ndarray:

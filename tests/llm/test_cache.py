@@ -14,13 +14,13 @@ from langqd.llm import (
     Completion,
     CompletionRequest,
     DescribeConfig,
-    LLMServerError,
     OpenAICompatibleBackend,
     ResponseCache,
     check_backend,
     describe,
 )
 from langqd.llm._cache import JsonlLog, read_jsonl
+from langqd.llm.errors import LLMServerError
 from tests.llm.conftest import TEST_KEY, TEST_KEY_ENV, LLMServer
 from tests.llm.test_offline import synthetic_annotations
 

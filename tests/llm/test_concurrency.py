@@ -11,13 +11,13 @@ from langqd.errors import ConfigError, InputError
 from langqd.llm import (
     Completion,
     CompletionRequest,
-    LLMBadRequest,
     LLMError,
     OllamaBackend,
     OpenAICompatibleBackend,
     RetryPolicy,
     complete_many,
 )
+from langqd.llm.errors import LLMBadRequest
 from tests.llm.conftest import LLMServer, Reply
 
 FAST = RetryPolicy(max_attempts=3, base_delay_s=0.001, max_delay_s=0.005, seed=0)

@@ -25,13 +25,12 @@ from langqd.llm import (
     CompletionRequest,
     DescribeConfig,
     Description,
-    LLMBadRequest,
-    LLMServerError,
     TemplateBackend,
     describe,
     read_descriptions,
 )
 from langqd.llm._cache import read_jsonl
+from langqd.llm.errors import LLMBadRequest, LLMServerError
 from tests.llm.test_offline import synthetic_annotations
 
 ROOT = Path(__file__).resolve().parents[2]

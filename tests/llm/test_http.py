@@ -14,11 +14,17 @@ from langqd.llm import (
     ChatMessage,
     Completion,
     CompletionRequest,
-    LLMAuthError,
     LLMBackend,
+    LLMError,
+    OllamaBackend,
+    OpenAICompatibleBackend,
+    RetryPolicy,
+    check_backend,
+)
+from langqd.llm.errors import (
+    LLMAuthError,
     LLMBadRequest,
     LLMConnectionError,
-    LLMError,
     LLMMalformedResponse,
     LLMQuotaExceeded,
     LLMRateLimited,
@@ -26,10 +32,6 @@ from langqd.llm import (
     LLMServerError,
     LLMTimeout,
     LLMTruncated,
-    OllamaBackend,
-    OpenAICompatibleBackend,
-    RetryPolicy,
-    check_backend,
 )
 from tests.llm.conftest import OLLAMA_PATH, OPENAI_PATH, TEST_KEY_ENV, LLMServer, Reply
 

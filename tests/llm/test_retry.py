@@ -9,20 +9,19 @@ from email.utils import format_datetime
 import pytest
 from pydantic import ValidationError
 
-from langqd.llm import (
+from langqd.llm import LLMError, RetryPolicy
+from langqd.llm._retry import aretry_call, parse_retry_after, retry_call
+from langqd.llm.errors import (
     LLMAuthError,
     LLMBadRequest,
     LLMConnectionError,
-    LLMError,
     LLMQuotaExceeded,
     LLMRateLimited,
     LLMResponseError,
     LLMServerError,
     LLMTimeout,
     LLMTruncated,
-    RetryPolicy,
 )
-from langqd.llm._retry import aretry_call, parse_retry_after, retry_call
 
 
 class _Clock:

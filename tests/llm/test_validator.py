@@ -13,8 +13,9 @@ from hypothesis import strategies as st
 from langqd.annotate import AnnotatedPoint, Annotation
 from langqd.envs import SemanticObject, paper_layout
 from langqd.errors import InputError
-from langqd.llm import HallucinationReport, Validator
+from langqd.llm import Validator
 from langqd.llm._validator import ValidationIssue, result_from_issues, summarise
+from langqd.llm.validation import HallucinationReport
 
 LAYOUT = paper_layout()
 NAMES = [o.name for o in LAYOUT.objects]

@@ -22,9 +22,9 @@ from langqd.model import (
     denormalise_bd,
     normalise_bd,
     normalise_obs,
-    split_rows,
 )
-from langqd.qd import Repertoire, split
+from langqd.qd import Repertoire, split_rows
+from langqd.qd._repertoire import split  # deprecated as langqd.qd.split
 
 N, T = 5, 8
 LAYERS = (5, 2)  # 12 genes: a tiny MLP keeps the hand-made repertoire small

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from langqd.errors import ConfigError, FormatError, InputError
-from langqd.llm import DESCRIPTOR
+from langqd.llm.offline import DESCRIPTOR
 from langqd.model import TextTokenizer
 
 CORPUS = [

@@ -26,11 +26,9 @@ from langqd.model import (
     TransformerConfig,
     latest_checkpoint,
     load_checkpoint,
-    lr_at,
-    physical_cores,
     read_metrics,
-    weight_decay_groups,
 )
+from langqd.model.training import lr_at, physical_cores, weight_decay_groups
 from langqd.qd import Repertoire
 
 STEPS = 12  # trajectory length of the synthetic data

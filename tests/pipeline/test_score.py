@@ -14,7 +14,7 @@ import pytest
 
 from langqd.cli import main
 from langqd.errors import ConfigError
-from langqd.evaluate import read_scores
+from langqd.evaluate.human import read_scores
 from langqd.pipeline import ReportStageConfig, load_deployment, read_manifest, run_report
 from tests.pipeline.conftest import Chain
 

@@ -10,8 +10,8 @@ import pytest
 
 from langqd.envs import Rollouts, Trajectory
 from langqd.errors import ConfigError, FormatError, InputError
-from langqd.qd import Elite, Repertoire, RunProvenance, genome_size, merge, split
-from langqd.qd._repertoire import FORMAT_NAME, FORMAT_VERSION
+from langqd.qd import Elite, Repertoire, RunProvenance, genome_size, merge
+from langqd.qd._repertoire import FORMAT_NAME, FORMAT_VERSION, split  # split: deprecated as langqd.qd.split
 
 COLUMNS = ("genomes", "observations", "actions", "poses", "generation", "novelty", "source")
 

@@ -1,39 +1,32 @@
 """Evaluation of generative policies (stage 6): test cases, deployment, BD error, judges and reports.
 
-* :class:`EvalCase`, :func:`cases_from_split`, :func:`load_cases`, :func:`save_cases`: test sets
-  of (prompt, target BD) pairs, from held-out repertoire rows or JSON Lines files.
-* :func:`bd_error`: distance to the target as a fraction of the maze diagonal.
-* :class:`GenerativePolicy`, :func:`deploy`, :class:`Deployment`, :class:`RolloutResult`,
-  :class:`BDErrorSummary`: every case x rollout in one batched simulator, best of n kept;
-  :class:`RetrievalPolicy`, :class:`RandomElitePolicy` and :class:`RandomMLPPolicy` are prompt-blind
-  baselines.
-* :func:`build_report`, :func:`write_report`, :class:`EvalReport` (:class:`JudgeSummary`,
-  :class:`StyleSummary`, :class:`CaseRow`): headline tables as JSON and Markdown.
-* :class:`ScoringSession`, :func:`serve_scoring`, :func:`read_scores`, :class:`HumanScores`: human
-  0..10 scores of trajectory/prompt pairs in a local web page, for judge calibration;
-  :func:`render_trajectory` and :func:`encode_png` draw a path on the maze as PNG (all of them
-  also in :mod:`langqd.evaluate.human`).
-* Judges: the :class:`Judge` protocol, :class:`Judgement` records on the eleven-value scale
-  :data:`SCORES` (a missing score is ``parsed=False``, ``nan``) and :func:`check_judge`;
-  :class:`EventJudge` (prompt places against the event program, :func:`parse_prompt`),
-  :class:`PathJudge` (nDTW against a reference; :func:`dtw`, :func:`ndtw`, :func:`sdtw`,
-  :func:`cls_score`) and :class:`LLMJudge` (our SPEC section 7 prompt; :func:`parse_score`).
-* :func:`agreement` (:class:`AgreementReport`) and :func:`compare_judges`
-  (:class:`SelectionTable`, criteria f_0..f_5): judges against human scores, with bootstrap
-  intervals.
+The names here are what an evaluation script writes; the building blocks behind them live in
+public submodules:
+
+* :mod:`langqd.evaluate.judges`: the judge toolkit (the score scale :data:`~langqd.evaluate.judges.SCORES`,
+  :func:`~langqd.evaluate.judges.example_pair`, the event-program parser, the path metrics
+  ``dtw`` / ``ndtw`` / ``sdtw`` / ``cls_score``, the LLM judge's prompt variants and score parser).
+* :mod:`langqd.evaluate.selection`: the records of :func:`agreement` and :func:`compare_judges`
+  (:class:`~langqd.evaluate.selection.AgreementReport`, criteria f_0..f_5).
+* :mod:`langqd.evaluate.report`: the report's row and summary records and its constants.
+* :mod:`langqd.evaluate.human`: the human study (a scoring page on a loopback address, the
+  scores file read back, PNG rendering of a path on the maze).
 * :mod:`langqd.evaluate.plots` (extra ``plot``): score and BD-error histograms, judge
   calibration and trajectory galleries.
 
 This stage evaluates *any* policy with ``condition(prompts, target_bds)``: it never imports
-``langqd.model``.
+``langqd.model``. Names that moved to a submodule still resolve here for one release, with a
+:class:`DeprecationWarning`.
 """
 
-from langqd.evaluate._agreement import AgreementReport, CalibrationBin, Estimate, agreement, as_scores
+import typing as _typing
+
+from langqd._core._deprecation import moved_attribute as _moved_attribute
+from langqd.evaluate._agreement import agreement
 from langqd.evaluate._bd_error import bd_error
 from langqd.evaluate._cases import EvalCase, cases_from_split, load_cases, save_cases
-from langqd.evaluate._checks import CHECK_PROMPTS, check_judge, example_pair
+from langqd.evaluate._checks import check_judge
 from langqd.evaluate._deploy import (
-    SUCCESS_RADIUS,
     BDErrorSummary,
     Deployment,
     GenerativePolicy,
@@ -43,99 +36,103 @@ from langqd.evaluate._deploy import (
     RolloutResult,
     deploy,
 )
-from langqd.evaluate._event_judge import EventJudge, ParsedPrompt, Place, parse_prompt, route_places
-from langqd.evaluate._judges import SCORES, Judge, Judgement, is_score, quantise_score
-from langqd.evaluate._llm_judge import JUDGE_PROMPT_VERSION, JUDGE_RESPONSE_SCHEMA, PROMPT_VARIANTS, LLMJudge
-from langqd.evaluate._path_metrics import PathJudge, PathScores, cls_score, dtw, ndtw, path_scores, sdtw
-from langqd.evaluate._report import (
-    REPORT_FORMAT,
-    CaseRow,
-    EvalReport,
-    JudgeSummary,
-    StyleSummary,
-    build_report,
-    write_report,
-)
-from langqd.evaluate._score_parse import parse_score, read_score_value
-from langqd.evaluate._selection import CRITERIA, Criterion, SelectionTable, compare_judges
-from langqd.evaluate.human import (
-    HUMAN_SCORES_FORMAT,
-    HumanScores,
-    ScoreRecord,
-    ScoringItem,
-    ScoringServer,
-    ScoringSession,
-    encode_png,
-    read_scores,
-    render_trajectory,
-    serve_scoring,
-)
+from langqd.evaluate._event_judge import EventJudge
+from langqd.evaluate._judges import Judge, Judgement
+from langqd.evaluate._llm_judge import LLMJudge
+from langqd.evaluate._path_metrics import PathJudge
+from langqd.evaluate._report import EvalReport, build_report, write_report
+from langqd.evaluate._selection import compare_judges
 
-__all__ = [
-    "CHECK_PROMPTS",
-    "CRITERIA",
-    "HUMAN_SCORES_FORMAT",
-    "JUDGE_PROMPT_VERSION",
-    "JUDGE_RESPONSE_SCHEMA",
-    "PROMPT_VARIANTS",
-    "REPORT_FORMAT",
-    "SCORES",
-    "SUCCESS_RADIUS",
-    "AgreementReport",
-    "BDErrorSummary",
-    "CalibrationBin",
-    "CaseRow",
-    "Criterion",
-    "Deployment",
-    "Estimate",
+__all__ = [  # noqa: RUF022 - grouped by topic (the groups are the docs), not sorted
+    # Test cases: (prompt, target BD) pairs from held-out repertoire rows or JSON Lines files
     "EvalCase",
-    "EvalReport",
-    "EventJudge",
+    "cases_from_split",
+    "load_cases",
+    "save_cases",
+    # Deployment: every case x rollout in one batched simulator, best of n kept; BD error is the
+    # distance to the target as a fraction of the maze diagonal
     "GenerativePolicy",
-    "HumanScores",
-    "Judge",
-    "JudgeSummary",
-    "Judgement",
-    "LLMJudge",
-    "ParsedPrompt",
-    "PathJudge",
-    "PathScores",
-    "Place",
+    "deploy",
+    "Deployment",
+    "RolloutResult",
+    "BDErrorSummary",
+    "bd_error",
+    # Prompt-blind baselines: policies to compare against
+    "RetrievalPolicy",
     "RandomElitePolicy",
     "RandomMLPPolicy",
-    "RetrievalPolicy",
-    "RolloutResult",
-    "ScoreRecord",
-    "ScoringItem",
-    "ScoringServer",
-    "ScoringSession",
-    "SelectionTable",
-    "StyleSummary",
-    "agreement",
-    "as_scores",
-    "bd_error",
-    "build_report",
-    "cases_from_split",
+    # Judges: the protocol and its record, the conformance check and the three judges
+    "Judge",
+    "Judgement",
     "check_judge",
-    "cls_score",
+    "EventJudge",
+    "PathJudge",
+    "LLMJudge",
+    # Judge selection: judges against human scores, with bootstrap intervals
+    "agreement",
     "compare_judges",
-    "deploy",
-    "dtw",
-    "encode_png",
-    "example_pair",
-    "is_score",
-    "load_cases",
-    "ndtw",
-    "parse_prompt",
-    "parse_score",
-    "path_scores",
-    "quantise_score",
-    "read_score_value",
-    "read_scores",
-    "render_trajectory",
-    "route_places",
-    "save_cases",
-    "sdtw",
-    "serve_scoring",
+    # Reports: headline tables as JSON and Markdown
+    "EvalReport",
+    "build_report",
     "write_report",
 ]
+
+#: Names that moved to a submodule in 0.1, by their new home: still importable from here, with a
+#: DeprecationWarning, until the next release.
+_MOVED: dict[str, str] = {
+    **dict.fromkeys(
+        (
+            "SCORES",
+            "is_score",
+            "quantise_score",
+            "CHECK_PROMPTS",
+            "example_pair",
+            "ParsedPrompt",
+            "Place",
+            "parse_prompt",
+            "route_places",
+            "JUDGE_PROMPT_VERSION",
+            "JUDGE_RESPONSE_SCHEMA",
+            "PROMPT_VARIANTS",
+            "parse_score",
+            "read_score_value",
+            "PathScores",
+            "path_scores",
+            "dtw",
+            "ndtw",
+            "sdtw",
+            "cls_score",
+        ),
+        "langqd.evaluate.judges",
+    ),
+    **dict.fromkeys(
+        ("AgreementReport", "CalibrationBin", "Estimate", "as_scores", "SelectionTable", "Criterion", "CRITERIA"),
+        "langqd.evaluate.selection",
+    ),
+    **dict.fromkeys(
+        ("REPORT_FORMAT", "SUCCESS_RADIUS", "CaseRow", "JudgeSummary", "StyleSummary"),
+        "langqd.evaluate.report",
+    ),
+    **dict.fromkeys(
+        (
+            "HUMAN_SCORES_FORMAT",
+            "HumanScores",
+            "ScoreRecord",
+            "ScoringItem",
+            "ScoringServer",
+            "ScoringSession",
+            "encode_png",
+            "read_scores",
+            "render_trajectory",
+            "serve_scoring",
+        ),
+        "langqd.evaluate.human",
+    ),
+}
+
+
+if not _typing.TYPE_CHECKING:  # type checkers see only the new homes
+
+    def __getattr__(name: str) -> object:
+        """Resolve a name that moved to a submodule, with a :class:`DeprecationWarning` (one release)."""
+        return _moved_attribute(__name__, name, _MOVED)

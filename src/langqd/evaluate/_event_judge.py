@@ -29,7 +29,8 @@ from langqd.annotate import Annotation, EventProgram, event_program, parse_seman
 from langqd.envs import SemanticLayout, Trajectory, layout_or_paper
 from langqd.errors import ConfigError, InputError
 from langqd.evaluate._judges import Judgement, quantise_score
-from langqd.llm import DESCRIPTOR, PHRASES, unambiguous_aliases
+from langqd.llm.offline import DESCRIPTOR, PHRASES
+from langqd.llm.prompts import unambiguous_aliases
 
 __all__ = ["EventJudge", "ParsedPrompt", "Place", "parse_prompt", "route_places"]
 

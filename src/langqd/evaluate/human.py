@@ -13,7 +13,8 @@ Everything for a human study, in one place:
 * :func:`render_trajectory` and :func:`encode_png`: the maze with a path drawn on it, as an
   array and as PNG bytes.
 
-The same names are importable from :mod:`langqd.evaluate`.
+These names moved here from :mod:`langqd.evaluate`, where they still resolve for one release
+with a :class:`DeprecationWarning`.
 """
 
 from langqd.envs._render_paths import render_trajectory

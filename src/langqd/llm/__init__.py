@@ -1,127 +1,115 @@
 """LLM backends and describer jobs (stage 4).
 
-* :class:`ChatMessage`, :class:`CompletionRequest`, :class:`Completion`: the records backends
-  exchange; :meth:`CompletionRequest.hash` is the cache key.
-* :class:`LLMBackend` (and :class:`AsyncLLMBackend`): the extension point for backends.
-* :class:`LLMError` and its subclasses: how a completion can fail, each saying how to fix it.
-* :class:`OpenAICompatibleBackend` (OpenAI, vLLM, llama.cpp server, LM Studio) and
-  :class:`OllamaBackend` (Ollama's native API): HTTP backends, retried per a :class:`RetryPolicy`.
-* :func:`complete_many`: many requests concurrently, results in input order.
-* :func:`check_backend`: the conformance check for new backends.
-* :class:`TemplateBackend`: an offline, seeded grammar backend (no network, no key) with a
-  held-out wording split (:func:`grammar`, :data:`PHRASES`, :func:`realise`).
-* :func:`build_request`, :func:`system_prompt`, :data:`STYLES`: our prompts, one per style.
-* :func:`describe`, :class:`DescribeConfig`, :class:`Description`: resumable describer jobs
-  over an append-only results log; :func:`read_descriptions` reads one back.
-* :class:`ResponseCache`, :class:`CachedBackend`: a request-hash cache (no request sent twice).
-* :func:`export_batch`, :func:`import_batch`: jobs as OpenAI Batch API / ``vllm run-batch`` files.
-* :class:`Validator`, :class:`HallucinationReport`: digits, data references, hallucinated places.
-* :func:`paraphrase`: an optional LLM rewording pass, accepted only when it keeps the places in order.
+The names here are what a script that describes a repertoire writes; the rest lives in public
+submodules:
+
+* :mod:`langqd.llm.errors`: :class:`LLMError` and its subclasses, one per way a completion can
+  fail, each saying how to fix it (what a new backend raises).
+* :mod:`langqd.llm.offline`: the seeded grammar behind :class:`TemplateBackend` (its phrases,
+  slots and held-out wording split).
+* :mod:`langqd.llm.prompts`: our prompts, one per style, and their version.
+* :mod:`langqd.llm.describer`: the records of a describer job (results, failures, statistics),
+  batch files and paraphrasing.
+* :mod:`langqd.llm.validation`: what :class:`Validator` reports (digits, data references,
+  hallucinated places).
+
+Names that moved to a submodule still resolve here for one release, with a
+:class:`DeprecationWarning`.
 """
 
-from langqd.llm._batch import BatchExport, export_batch, import_batch
+import typing as _typing
+
+from langqd._core._deprecation import moved_attribute as _moved_attribute
+from langqd.llm._batch import export_batch, import_batch
 from langqd.llm._cache import CachedBackend, ResponseCache
 from langqd.llm._checks import check_backend
 from langqd.llm._concurrency import complete_many
-from langqd.llm._describer import (
-    MAX_TOKENS_CAP,
-    DescribeConfig,
-    DescribeFailure,
-    DescribeResult,
-    DescribeStats,
-    Description,
-    describe,
-    read_descriptions,
-)
-from langqd.llm._errors import (
-    LLMAuthError,
-    LLMBadRequest,
-    LLMConnectionError,
-    LLMError,
-    LLMMalformedResponse,
-    LLMQuotaExceeded,
-    LLMRateLimited,
-    LLMResponseError,
-    LLMServerError,
-    LLMTimeout,
-    LLMTruncated,
-)
+from langqd.llm._describer import DescribeConfig, Description, describe, read_descriptions
+from langqd.llm._errors import LLMError
 from langqd.llm._http import OllamaBackend, OpenAICompatibleBackend
-from langqd.llm._offline import (
-    DESCRIPTOR,
-    PHRASES,
-    SLOTS,
-    WORDINGS,
-    Grammar,
-    Phrase,
-    Realisation,
-    TemplateBackend,
-    grammar,
-    realise,
-)
-from langqd.llm._paraphrase import ParaphraseRecord, ParaphraseResult, paraphrase
-from langqd.llm._prompts import PROMPT_VERSION, STYLES, build_request, system_prompt, unambiguous_aliases
+from langqd.llm._offline import TemplateBackend
+from langqd.llm._paraphrase import paraphrase
+from langqd.llm._prompts import STYLES, build_request, system_prompt
 from langqd.llm._protocol import AsyncLLMBackend, LLMBackend
 from langqd.llm._records import ChatMessage, Completion, CompletionRequest
 from langqd.llm._retry import RetryPolicy
-from langqd.llm._validator import OTHER_OBJECTS, HallucinationReport, Mention, ValidationResult, Validator
+from langqd.llm._validator import Validator
 
-__all__ = [
-    "DESCRIPTOR",
-    "MAX_TOKENS_CAP",
-    "OTHER_OBJECTS",
-    "PHRASES",
-    "PROMPT_VERSION",
-    "SLOTS",
-    "STYLES",
-    "WORDINGS",
-    "AsyncLLMBackend",
-    "BatchExport",
-    "CachedBackend",
+__all__ = [  # noqa: RUF022 - grouped by topic (the groups are the docs), not sorted
+    # Records: what backends exchange; CompletionRequest.hash() is the cache key
     "ChatMessage",
-    "Completion",
     "CompletionRequest",
-    "DescribeConfig",
-    "DescribeFailure",
-    "DescribeResult",
-    "DescribeStats",
-    "Description",
-    "Grammar",
-    "HallucinationReport",
-    "LLMAuthError",
+    "Completion",
+    # Backends: the extension point, the HTTP backends (retried per a RetryPolicy), the offline
+    # grammar backend, a request-hash cache, the conformance check and concurrent completion
     "LLMBackend",
-    "LLMBadRequest",
-    "LLMConnectionError",
-    "LLMError",
-    "LLMMalformedResponse",
-    "LLMQuotaExceeded",
-    "LLMRateLimited",
-    "LLMResponseError",
-    "LLMServerError",
-    "LLMTimeout",
-    "LLMTruncated",
-    "Mention",
-    "OllamaBackend",
+    "AsyncLLMBackend",
     "OpenAICompatibleBackend",
-    "ParaphraseRecord",
-    "ParaphraseResult",
-    "Phrase",
-    "Realisation",
-    "ResponseCache",
+    "OllamaBackend",
     "RetryPolicy",
     "TemplateBackend",
-    "ValidationResult",
-    "Validator",
-    "build_request",
+    "CachedBackend",
+    "ResponseCache",
     "check_backend",
     "complete_many",
+    # Failures: the base class of every backend error (the subclasses are in langqd.llm.errors)
+    "LLMError",
+    # Prompts: one per description style
+    "STYLES",
+    "build_request",
+    "system_prompt",
+    # Describer jobs: resumable, over an append-only results log; as Batch API files; paraphrasing
     "describe",
+    "DescribeConfig",
+    "Description",
+    "read_descriptions",
     "export_batch",
-    "grammar",
     "import_batch",
     "paraphrase",
-    "read_descriptions",
-    "realise",
-    "system_prompt",
-    "unambiguous_aliases",
+    # Validation: digits, data references and hallucinated places in a description
+    "Validator",
 ]
+
+#: Names that moved to a submodule in 0.1, by their new home: still importable from here, with a
+#: DeprecationWarning, until the next release.
+_MOVED: dict[str, str] = {
+    **dict.fromkeys(
+        (
+            "LLMAuthError",
+            "LLMBadRequest",
+            "LLMConnectionError",
+            "LLMMalformedResponse",
+            "LLMQuotaExceeded",
+            "LLMRateLimited",
+            "LLMResponseError",
+            "LLMServerError",
+            "LLMTimeout",
+            "LLMTruncated",
+        ),
+        "langqd.llm.errors",
+    ),
+    **dict.fromkeys(
+        ("DESCRIPTOR", "PHRASES", "SLOTS", "WORDINGS", "Grammar", "Phrase", "Realisation", "grammar", "realise"),
+        "langqd.llm.offline",
+    ),
+    **dict.fromkeys(("PROMPT_VERSION", "unambiguous_aliases"), "langqd.llm.prompts"),
+    **dict.fromkeys(
+        (
+            "DescribeResult",
+            "DescribeFailure",
+            "DescribeStats",
+            "MAX_TOKENS_CAP",
+            "BatchExport",
+            "ParaphraseRecord",
+            "ParaphraseResult",
+        ),
+        "langqd.llm.describer",
+    ),
+    **dict.fromkeys(("ValidationResult", "HallucinationReport", "Mention", "OTHER_OBJECTS"), "langqd.llm.validation"),
+}
+
+if not _typing.TYPE_CHECKING:  # type checkers see only the new homes
+
+    def __getattr__(name: str) -> object:
+        """Resolve a name that moved to a submodule, with a :class:`DeprecationWarning` (one release)."""
+        return _moved_attribute(__name__, name, _MOVED)

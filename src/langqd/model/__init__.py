@@ -2,8 +2,8 @@
 
 * :class:`TextTokenizer`: a WordPiece tokenizer trained on the descriptions, ``<DESCRIPTOR>`` kept whole.
 * :class:`KMeansActionCodec`: actions as k-means cluster ids plus offsets (per dimension or joint).
-* :class:`DescribedDataset`, :class:`TrainingExample`, :func:`collate`, :func:`split_rows`: the
-  (description, trajectory) pairs as a torch dataset; :class:`Normalisation` and
+* :class:`DescribedDataset`, :class:`TrainingExample`, :func:`collate`: the (description,
+  trajectory) pairs as a torch dataset (split the rows with :func:`langqd.qd.split_rows`); :class:`Normalisation` and
   :data:`NORMALISATION`, :func:`normalise_obs`, :func:`normalise_bd`, :func:`denormalise_bd`: the
   input scaling the policy must repeat.
 * :class:`TransformerConfig` (presets ``paper`` and ``cpu``), :class:`LanguageBDTransformer`,
@@ -14,8 +14,8 @@
 * :class:`TransformerPolicy`, :class:`ConditionedPolicy`: the trained model as an
   :class:`langqd.envs.Policy` for a batch of robots, with a KV cache.
 * :class:`Trainer`, :class:`TrainConfig` (presets ``paper`` and ``cpu``), :class:`TrainResult`,
-  :class:`TrainRecord`, :func:`lr_at`, :func:`weight_decay_groups`, :func:`latest_checkpoint`,
-  :func:`read_metrics`, :func:`physical_cores`: training with exact resume; :class:`DDPJob`: a job for
+  :class:`TrainRecord`, :func:`latest_checkpoint`, :func:`read_metrics`: training with exact
+  resume; :class:`DDPJob`: a job for
   ``torchrun ... -m langqd.model._ddp`` (data-parallel on CPU); :func:`prepare_training`,
   :class:`TrainingData`: split, tokenizer, codec and datasets from a described repertoire.
 * :func:`save_checkpoint`, :func:`load_checkpoint`, :class:`LoadedCheckpoint`, :class:`CheckpointMeta`:
@@ -32,8 +32,15 @@
   :class:`SteeringTrainer`, :class:`SteeringTrainConfig`, :class:`SteeringTrainResult`,
   :class:`SteeringPolicy`, :class:`SteeringConditioned`, :func:`save_steering_checkpoint`,
   :func:`load_steering_checkpoint`, :class:`LoadedSteering`, :class:`SteeringMeta`.
+
+:mod:`langqd.model.training` holds the training plumbing besides (the learning-rate schedule
+:func:`~langqd.model.training.lr_at`, the optimiser's parameter groups, the physical core count).
+Names that moved still resolve here for one release, with a :class:`DeprecationWarning`.
 """
 
+import typing as _typing
+
+from langqd._core._deprecation import moved_attribute as _moved_attribute
 from langqd.model._action_codec import KMeansActionCodec
 from langqd.model._checkpoint import (
     CheckpointMeta,
@@ -47,7 +54,6 @@ from langqd.model._checkpoint import (
     save_checkpoint,
     save_steering_checkpoint,
 )
-from langqd.model._cpu import physical_cores
 from langqd.model._dataset import (
     NORMALISATION,
     DescribedDataset,
@@ -57,11 +63,9 @@ from langqd.model._dataset import (
     denormalise_bd,
     normalise_bd,
     normalise_obs,
-    split_rows,
 )
 from langqd.model._goal_dataset import GoalBatch, GoalDataset
 from langqd.model._loss import LossParts, action_loss, focal_loss, validation_criterion
-from langqd.model._optim import weight_decay_groups
 from langqd.model._policy import ConditionedPolicy, TransformerPolicy
 from langqd.model._prepare import TrainingData, prepare_training
 from langqd.model._pretrained import (
@@ -72,7 +76,6 @@ from langqd.model._pretrained import (
     pretrained_policy,
 )
 from langqd.model._run_dir import latest_checkpoint, read_metrics
-from langqd.model._schedule import lr_at
 from langqd.model._steering import ActionGrid, PromptMemory, SteeringConfig, SteeringModel, goal_features
 from langqd.model._steering_policy import SteeringConditioned, SteeringPolicy
 from langqd.model._steering_train import SteeringTrainConfig, SteeringTrainer, SteeringTrainResult
@@ -131,17 +134,28 @@ __all__ = [
     "load_pretrained",
     "load_steering_checkpoint",
     "lookup_centres",
-    "lr_at",
     "normalise_bd",
     "normalise_obs",
-    "physical_cores",
     "prepare_training",
     "pretrained_path",
     "pretrained_policy",
     "read_metrics",
     "save_checkpoint",
     "save_steering_checkpoint",
-    "split_rows",
     "validation_criterion",
-    "weight_decay_groups",
 ]
+
+#: Names that moved in 0.1, by their new home: still importable from here, with a
+#: DeprecationWarning, until the next release.
+_MOVED: dict[str, str] = {
+    "lr_at": "langqd.model.training",
+    "physical_cores": "langqd.model.training",
+    "weight_decay_groups": "langqd.model.training",
+    "split_rows": "langqd.qd",
+}
+
+if not _typing.TYPE_CHECKING:  # type checkers see only the new homes
+
+    def __getattr__(name: str) -> object:
+        """Resolve a name that moved, with a :class:`DeprecationWarning` (one release)."""
+        return _moved_attribute(__name__, name, _MOVED)

@@ -8,9 +8,9 @@ slices them. Trajectories without a description are skipped and counted
 (:attr:`DescribedDataset.n_missing`); a trajectory with several descriptions (paraphrases)
 gives one example per description, sharing its trajectory arrays.
 
-Splitting: descriptions refer to the rows of the repertoire they were written for, and
-:func:`langqd.qd.split` renumbers rows, so split the *rows* instead: :func:`split_rows` gives
-the same train / validation / test rows as ``qd.split`` with the same seed, and
+Splitting: descriptions refer to the rows of the repertoire they were written for, and a
+repertoire cut with ``select`` renumbers its rows, so split the *rows* instead:
+:func:`langqd.qd.split_rows` gives the train / validation / test rows, and
 ``build(..., rows=...)`` keeps one part. Fit the tokenizer and the codec on the training
 part only.
 """
@@ -35,7 +35,7 @@ from langqd.errors import ConfigError, InputError
 from langqd.llm import Description
 from langqd.model._action_codec import KMeansActionCodec
 from langqd.model._tokenizer import TextTokenizer
-from langqd.qd import Repertoire, split_rows
+from langqd.qd import Repertoire
 
 __all__ = [
     "NORMALISATION",
@@ -46,7 +46,6 @@ __all__ = [
     "denormalise_bd",
     "normalise_bd",
     "normalise_obs",
-    "split_rows",
 ]
 
 logger = logging.getLogger(__name__)
@@ -344,7 +343,7 @@ class DescribedDataset(Dataset[dict[str, torch.Tensor]]):
         ``descriptions``: :class:`~langqd.llm.Description` records (e.g. from
         :func:`~langqd.llm.read_descriptions`) or a mapping row -> text; their index is the
         repertoire row. ``rows`` restricts the dataset to those rows (e.g. a part of
-        :func:`split_rows`; default all); descriptions of other rows are ignored, rows
+        :func:`langqd.qd.split_rows`; default all); descriptions of other rows are ignored, rows
         without a description are skipped and counted in :attr:`n_missing` (and logged).
         ``tokenizer`` and ``codec`` must be fitted. ``layout`` / ``config`` give the
         normalisation (default: the paper maze and :class:`~langqd.envs.MazeConfig`).

@@ -32,7 +32,7 @@ from langqd import __version__
 from langqd._core._checks import check_int
 from langqd._core._io import atomic_write_json, check_header, read_json
 from langqd.errors import ConfigError, FormatError, InputError
-from langqd.llm import DESCRIPTOR
+from langqd.llm.offline import DESCRIPTOR
 
 __all__ = ["TOKENIZER_FORMAT", "TOKENIZER_VERSION", "TextTokenizer"]
 

@@ -16,7 +16,6 @@ from langqd.annotate import Annotation, Annotator
 from langqd.envs import MazeLayout, Trajectory
 from langqd.errors import FormatError
 from langqd.evaluate import (
-    PROMPT_VARIANTS,
     Deployment,
     EventJudge,
     Judgement,
@@ -26,6 +25,7 @@ from langqd.evaluate import (
     write_report,
 )
 from langqd.evaluate._report import EvalReport
+from langqd.evaluate.judges import PROMPT_VARIANTS
 from langqd.pipeline._annotate import load_repertoire
 from langqd.pipeline._backend import make_backend, probe_backend
 from langqd.pipeline._config import BackendSettings, StageConfig

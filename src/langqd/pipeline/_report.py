@@ -15,7 +15,9 @@ from pydantic import Field
 from langqd._core._io import atomic_write_json, atomic_write_text
 from langqd._core._jsonl import read_jsonl
 from langqd.errors import ConfigError
-from langqd.evaluate import AgreementReport, agreement, build_report, read_scores, write_report
+from langqd.evaluate import agreement, build_report, write_report
+from langqd.evaluate.human import read_scores
+from langqd.evaluate.selection import AgreementReport
 from langqd.pipeline._annotate import load_repertoire
 from langqd.pipeline._config import StageConfig
 from langqd.pipeline._deploy import deployment_meta, load_deployment

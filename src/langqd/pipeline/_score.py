@@ -19,7 +19,8 @@ from typing import Any, ClassVar
 from pydantic import Field
 
 from langqd.errors import ConfigError, FormatError
-from langqd.evaluate import Deployment, ScoringItem, ScoringServer, ScoringSession, serve_scoring
+from langqd.evaluate import Deployment
+from langqd.evaluate.human import ScoringItem, ScoringServer, ScoringSession, serve_scoring
 from langqd.pipeline._config import StageConfig
 from langqd.pipeline._deploy import deployment_meta, load_deployment
 from langqd.pipeline._layout import run_world

@@ -1,7 +1,8 @@
 """Quality-Diversity search and repertoires (stage 2).
 
 * :class:`Repertoire`, :class:`Elite`, :class:`RunProvenance`: the elites of QD runs with their
-  trajectories, column-wise; ``save``/``load`` (``docs/formats.md``), :func:`merge`, :func:`split`.
+  trajectories, column-wise; ``save``/``load`` (``docs/formats.md``), :func:`merge`; :func:`split_rows` gives seeded
+  train / validation / test rows (``repertoire.select(rows)`` cuts one part).
 * :func:`evaluate_genomes`: roll out MLP genomes in one batch, or over any executor's workers
   (a Dask ``Client`` too: :func:`as_executor`).
 * :func:`coverage`, :func:`coverage_grid`, :class:`CoverageGrid`: how much of the reachable maze
@@ -14,8 +15,14 @@
   :func:`polynomial_bounded_mutation`, :func:`uniform_genomes`: the building blocks.
 * :mod:`langqd.qd.plots` (extra ``plot``) and :func:`to_minari` / :func:`from_minari` /
   :func:`minari_dataset_exists` (extra ``minari``) load their optional dependencies only when called.
+
+``langqd.qd.split`` (the three parts as repertoires) still resolves for one release, with a
+:class:`DeprecationWarning`: use :func:`split_rows` and ``Repertoire.select``.
 """
 
+import typing as _typing
+
+from langqd._core._deprecation import moved_attribute as _moved_attribute
 from langqd.qd._checks import check_qd_algorithm
 from langqd.qd._config import MapElitesConfig, NoveltySearchConfig
 from langqd.qd._coverage import CoverageGrid, coverage, coverage_grid
@@ -28,7 +35,7 @@ from langqd.qd._novelty import novelty
 from langqd.qd._novelty_search import NoveltySearch
 from langqd.qd._operators import polynomial_bounded_mutation, uniform_genomes
 from langqd.qd._protocol import GenerationStats, QDAlgorithm
-from langqd.qd._repertoire import Elite, Repertoire, RunProvenance, merge, split, split_rows
+from langqd.qd._repertoire import Elite, Repertoire, RunProvenance, merge, split_rows
 
 __all__ = [
     "DEFAULT_LAYER_SIZES",
@@ -56,8 +63,19 @@ __all__ = [
     "novelty",
     "polynomial_bounded_mutation",
     "run",
-    "split",
     "split_rows",
     "to_minari",
     "uniform_genomes",
 ]
+
+#: Names deprecated in 0.1, by where they still live (until the next release), and what to use instead.
+_MOVED: dict[str, str] = {"split": "langqd.qd._repertoire"}
+_ADVICE: dict[str, str] = {
+    "split": "use split_rows(len(repertoire), fractions, seed=...) and repertoire.select(rows) for each part"
+}
+
+if not _typing.TYPE_CHECKING:  # type checkers see only the current names
+
+    def __getattr__(name: str) -> object:
+        """Resolve a deprecated name, with a :class:`DeprecationWarning` (one release)."""
+        return _moved_attribute(__name__, name, _MOVED, _ADVICE)

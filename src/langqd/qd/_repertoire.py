@@ -645,8 +645,9 @@ def split_rows(
 
     ``fractions`` are three floats summing to 1 (sizes rounded by the largest-remainder
     rule) or three ints summing to ``n_rows``; the same ``seed`` gives the same rows.
-    :func:`split` cuts a repertoire with exactly these rows; use the rows directly when
-    other records (descriptions) are indexed by the repertoire's rows.
+    ``repertoire.select(rows)`` cuts one part; keep the rows themselves when other records
+    (descriptions) are indexed by the repertoire's rows. The one split function of
+    :mod:`langqd.qd` (the pipeline's ``split.json`` holds these rows).
     """
     n = check_int(n_rows, "n_rows", minimum=0, numpy=True)
     a, b, _ = _split_counts(n, fractions)
@@ -665,6 +666,9 @@ def split(
     ``fractions`` are three floats summing to 1 (sizes rounded by the largest-remainder
     rule) or three ints summing to ``len(repertoire)``. The same ``seed`` gives the same
     split; within each part rows keep their original order (see :func:`split_rows`).
+
+    Deprecated as ``langqd.qd.split`` (one release): use :func:`split_rows` and
+    :meth:`Repertoire.select`.
     """
     train, val, test = (repertoire.select(rows) for rows in split_rows(len(repertoire), fractions, seed=seed))
     return train, val, test
