@@ -53,6 +53,32 @@ class GenerateResult:
         }
 
 
+def _checked_request(prompt: str, target: Any, rollouts: int) -> np.ndarray:
+    """The target as a (2,) float array; :class:`InputError` for an empty prompt, a bad target or rollouts."""
+    if not isinstance(prompt, str) or not prompt.strip():
+        raise InputError(f"the prompt must be a non-empty string, got {prompt!r}")
+    xy = np.asarray(target, dtype=np.float64)
+    if xy.shape != (2,) or not np.isfinite(xy).all():
+        raise InputError(f"the target must be two finite numbers X Y (world frame), got {target!r}")
+    if not is_int(rollouts) or rollouts < 1:
+        raise InputError(f"rollouts must be a positive int, got {rollouts!r}")
+    return xy
+
+
+def _figure(maze_layout: MazeLayout, deployment: Any, rollouts: int, score: float, path: Path) -> Path | None:
+    """Draw the ``rollouts`` rollouts of the deployment's one case to ``path``; its path, or None without matplotlib."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        from langqd.evaluate.plots import plot_gallery, save_png
+    except ImportError:
+        return None
+    fig = plot_gallery(maze_layout, list(deployment.rollouts[0]), ncols=min(rollouts, 5), max_items=None)
+    fig.suptitle(f"best rollout {int(deployment.best_index[0]) + 1}: event-judge score {score:.2f}")
+    return save_png(fig, path, dpi=110, tight=False)
+
+
 def generate(
     prompt: str,
     target: tuple[float, float] | list[float] | np.ndarray,
@@ -80,13 +106,7 @@ def generate(
     from langqd.evaluate import EvalCase, EventJudge, deploy
     from langqd.model import checkpoint_world, load_policy, pretrained_path
 
-    if not isinstance(prompt, str) or not prompt.strip():
-        raise InputError(f"the prompt must be a non-empty string, got {prompt!r}")
-    xy = np.asarray(target, dtype=np.float64)
-    if xy.shape != (2,) or not np.isfinite(xy).all():
-        raise InputError(f"the target must be two finite numbers X Y (world frame), got {target!r}")
-    if not is_int(rollouts) or rollouts < 1:
-        raise InputError(f"rollouts must be a positive int, got {rollouts!r}")
+    xy = _checked_request(prompt, target, rollouts)
     directory = checkpoint if checkpoint is not None else pretrained_path(pretrained)
     recorded, maze = checkpoint_world(directory)
     maze_layout = _deploy_layout(directory, recorded, layout)
@@ -97,19 +117,7 @@ def generate(
     judgement = EventJudge(maze_layout).judge(prompt, Annotator(layout=maze_layout).annotate(best.trajectory))
     directory = Path(out)
     directory.mkdir(parents=True, exist_ok=True)
-    png: Path | None = None
-    if figure:
-        try:
-            import matplotlib
-
-            matplotlib.use("Agg")
-            from langqd.evaluate.plots import plot_gallery, save_png
-        except ImportError:
-            png = None
-        else:
-            fig = plot_gallery(maze_layout, list(deployment.rollouts[0]), ncols=min(rollouts, 5), max_items=None)
-            fig.suptitle(f"best rollout {int(deployment.best_index[0]) + 1}: event-judge score {judgement.score:.2f}")
-            png = save_png(fig, directory / "generate.png", dpi=110, tight=False)
+    png = _figure(maze_layout, deployment, rollouts, judgement.score, directory / "generate.png") if figure else None
     final = best.trajectory.positions[-1]
     result = GenerateResult(
         prompt=prompt,
