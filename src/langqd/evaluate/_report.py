@@ -225,21 +225,10 @@ def _json_float(value: float) -> float | None:
     return None if math.isnan(value) else value
 
 
-def build_report(
-    deployment: Deployment,
-    judgements: Mapping[str, Sequence[_Scored]] | None = None,
-) -> EvalReport:
-    """Summarise ``deployment`` (and the judges' ``judgements``) into an :class:`EvalReport`.
-
-    ``judgements`` maps a judge name to one judgement per case, in case order, scoring the
-    case's **best** rollout (``deployment.best()``, the paper's protocol). A judgement is
-    anything with a ``score`` attribute in [0, 1] (duck typing: the judges' ``Judgement``
-    records, or your own); one whose ``parsed`` attribute is False or whose score is NaN is a
-    missing score, counted in ``n_unparsed`` and left out of the statistics.
-    """
-    if not isinstance(deployment, Deployment):
-        raise InputError(f"build_report needs a Deployment (from deploy), got {type(deployment).__name__}")
-    n = deployment.n_cases
+def _judge_summaries(
+    judgements: Mapping[str, Sequence[_Scored]] | None, n: int
+) -> tuple[dict[str, np.ndarray], list[JudgeSummary]]:
+    """Each judge's scores (NaN: missing) and its :class:`JudgeSummary`, in the order given."""
     judged: dict[str, np.ndarray] = {}
     judges: list[JudgeSummary] = []
     for name, items in (judgements or {}).items():
@@ -258,6 +247,11 @@ def build_report(
                 n_unparsed=missing,
             )
         )
+    return judged, judges
+
+
+def _style_summaries(deployment: Deployment, judged: Mapping[str, np.ndarray]) -> list[StyleSummary]:
+    """One :class:`StyleSummary` per description style (sorted), with the judges' statistics on it."""
     best = deployment.best_bd_errors
     styles = np.array([case.style if case.style is not None else _NO_STYLE for case in deployment.cases])
     by_style: list[StyleSummary] = []
@@ -274,6 +268,26 @@ def build_report(
                 judge_means=tuple((name, _stat(v[mask], "mean")) for name, v in judged.items()),
             )
         )
+    return by_style
+
+
+def build_report(
+    deployment: Deployment,
+    judgements: Mapping[str, Sequence[_Scored]] | None = None,
+) -> EvalReport:
+    """Summarise ``deployment`` (and the judges' ``judgements``) into an :class:`EvalReport`.
+
+    ``judgements`` maps a judge name to one judgement per case, in case order, scoring the
+    case's **best** rollout (``deployment.best()``, the paper's protocol). A judgement is
+    anything with a ``score`` attribute in [0, 1] (duck typing: the judges' ``Judgement``
+    records, or your own); one whose ``parsed`` attribute is False or whose score is NaN is a
+    missing score, counted in ``n_unparsed`` and left out of the statistics.
+    """
+    if not isinstance(deployment, Deployment):
+        raise InputError(f"build_report needs a Deployment (from deploy), got {type(deployment).__name__}")
+    judged, judges = _judge_summaries(judgements, deployment.n_cases)
+    best = deployment.best_bd_errors
+    by_style = _style_summaries(deployment, judged)
     rows = tuple(
         CaseRow(
             case_id=case.case_id,
