@@ -149,24 +149,56 @@ class _Rule:
     bare: bool  # a bare colour (free text only)
 
 
+def _object_names(layout: SemanticLayout) -> tuple[dict[str, str], dict[str, tuple[str, ...]]]:
+    """``{surface: object}`` of the names and unambiguous aliases, and ``{alias: owners}`` of the ambiguous ones."""
+    aliases = unambiguous_aliases({o.name: o.aliases for o in layout.objects})
+    surfaces: dict[str, str] = {}
+    for obj in layout.objects:
+        for surface in (obj.name, *aliases.get(obj.name, ())):
+            surfaces.setdefault(surface.lower(), obj.name)
+    # aliases that name several objects ("cabinet"): never read as a place
+    ambiguous: dict[str, tuple[str, ...]] = {}
+    for obj in layout.objects:
+        for alias in obj.aliases:
+            low = alias.lower()
+            if low not in surfaces:
+                owners = [o.name for o in layout.objects if low in (a.lower() for a in (o.name, *o.aliases))]
+                owners += [o.name for o in layout.objects if re.search(rf"\b{re.escape(low)}\b", o.name.lower())]
+                ambiguous[low] = tuple(dict.fromkeys(owners))
+    return surfaces, ambiguous
+
+
+def _templates() -> list[tuple[str, Literal["object", "tile"], Literal["dir", "on"] | None]]:
+    """(text, kind, relation) of every place phrasing of the grammar, the longest (fixed words) first."""
+    templates: list[tuple[str, Literal["object", "tile"], Literal["dir", "on"] | None]] = []
+    tile_texts = [p.text for p in PHRASES if p.slot == "tile"]
+    for phrase in PHRASES:
+        rule = _PLACE_SLOTS.get(phrase.slot)
+        if rule is not None:
+            templates.append((phrase.text, "object", None if phrase.text == "{obj}" else rule))
+        elif phrase.slot == "tile":
+            templates.append((phrase.text, "tile", None))
+        elif phrase.slot == "on_tile":
+            templates += [(phrase.text.replace("{tile}", t), "tile", None) for t in tile_texts]
+    templates = list(dict.fromkeys(templates))
+    templates.sort(key=lambda t: len(re.sub(r"\{\w+\}", "", t[0])), reverse=True)
+    return templates
+
+
+def _vocabulary() -> frozenset[str]:
+    """Every word the grammar writes outside its slots (and "from", "to", "the", "and")."""
+    words: set[str] = {"from", "to", "the", "and"}
+    for phrase in PHRASES:
+        for form in (phrase.text, phrase.third or ""):
+            words.update(_WORD_RE.findall(re.sub(r"\{\w+\}", " ", form.lower())))
+    return frozenset(words)
+
+
 class _Lexicon:
     """Regular expressions and vocabulary for one layout's names and the grammar's phrasings."""
 
     def __init__(self, layout: SemanticLayout) -> None:
-        aliases = unambiguous_aliases({o.name: o.aliases for o in layout.objects})
-        self.surfaces: dict[str, str] = {}
-        for obj in layout.objects:
-            for surface in (obj.name, *aliases.get(obj.name, ())):
-                self.surfaces.setdefault(surface.lower(), obj.name)
-        # aliases that name several objects ("cabinet"): never read as a place
-        self.ambiguous: dict[str, tuple[str, ...]] = {}
-        for obj in layout.objects:
-            for alias in obj.aliases:
-                low = alias.lower()
-                if low not in self.surfaces:
-                    owners = [o.name for o in layout.objects if low in (a.lower() for a in (o.name, *o.aliases))]
-                    owners += [o.name for o in layout.objects if re.search(rf"\b{re.escape(low)}\b", o.name.lower())]
-                    self.ambiguous[low] = tuple(dict.fromkeys(owners))
+        self.surfaces, self.ambiguous = _object_names(layout)
         palette = layout.tiles.palette
         self.colors: dict[str, str] = {c.lower(): c for c in palette}
         self.colors.update({k: v for k, v in _COLOR_SYNONYMS.items() if v in palette})
@@ -174,18 +206,7 @@ class _Lexicon:
         obj_re = r"(?:the\s+)?(?P<o{i}>" + (_alternation(list(self.surfaces)) or "(?!)") + r")\b"
         dir_re = r"(?P<d{i}>" + "|".join(d.replace(" ", r"[\s-]?") for d in _DIRECTIONS) + r")"
         color_re = r"(?P<c{i}>" + _alternation(list(self.colors)) + r")"
-        templates: list[tuple[str, Literal["object", "tile"], Literal["dir", "on"] | None]] = []
-        tile_texts = [p.text for p in PHRASES if p.slot == "tile"]
-        for phrase in PHRASES:
-            rule = _PLACE_SLOTS.get(phrase.slot)
-            if rule is not None:
-                templates.append((phrase.text, "object", None if phrase.text == "{obj}" else rule))
-            elif phrase.slot == "tile":
-                templates.append((phrase.text, "tile", None))
-            elif phrase.slot == "on_tile":
-                templates += [(phrase.text.replace("{tile}", t), "tile", None) for t in tile_texts]
-        templates = list(dict.fromkeys(templates))
-        templates.sort(key=lambda t: len(re.sub(r"\{\w+\}", "", t[0])), reverse=True)
+        templates = _templates()
         parts: list[str] = []
         self.rules: dict[str, _Rule] = {}
         for i, (text, kind, relation) in enumerate(templates):
@@ -207,11 +228,7 @@ class _Lexicon:
         parts.append(f"(?P<t{n + 1}>(?:the\\s+)?" + color_re.format(i=n + 1) + r"\b)")
         self.rules[f"t{n + 1}"] = _Rule(f"{n + 1}", "tile", None, bare=True)
         self.place_re = re.compile(r"(?<![a-z])(?:" + "|".join(parts) + ")")
-        words: set[str] = {"from", "to", "the", "and"}
-        for phrase in PHRASES:
-            for form in (phrase.text, phrase.third or ""):
-                words.update(_WORD_RE.findall(re.sub(r"\{\w+\}", " ", form.lower())))
-        self.vocabulary = frozenset(words)
+        self.vocabulary = _vocabulary()
 
 
 _cached_lexicon = functools.lru_cache(maxsize=16)(_Lexicon)
