@@ -22,7 +22,7 @@ from langqd.pipeline._annotate import load_repertoire
 from langqd.pipeline._config import StageConfig
 from langqd.pipeline._deploy import deployment_meta, load_deployment
 from langqd.pipeline._evaluate import read_judgements
-from langqd.pipeline._layout import same_world
+from langqd.pipeline._layout import RunWorld, same_world
 from langqd.pipeline._manifest import Manifest, StageInput, StageRun, find_upstream, read_manifest, require_stage
 from langqd.pipeline._score import scored_deployment
 
@@ -281,12 +281,7 @@ def run_report(
     MSE, MAE, Kendall tau-b, Pearson r and Spearman rho with bootstrap intervals in the report,
     and ``figures/agreement.png``.
     """
-    dirs = [Path(d) for d in evaluations]
-    if not dirs:
-        raise ConfigError("the report needs at least one evaluate stage directory")
-    for d in dirs:
-        require_stage(d, "evaluate", what="the evaluation input")
-    world = same_world(dirs, what="the evaluations")  # one maze, or a clear refusal before anything is written
+    dirs, world = _checked_evaluations(evaluations)
     scores_file = None if human_scores is None else Path(human_scores)
     inputs = _report_inputs(dirs, scores_file)
     stage = StageRun.prepare("report", config, out=out, seed=seed, resume=resume, inputs=inputs)
@@ -295,16 +290,8 @@ def run_report(
     labels = _labels(dirs)
     stage.start()
     folder = stage.out
-    draw = config.figures and _has_matplotlib()
-    notes = [] if draw or not config.figures else [NO_MATPLOTLIB]
-    if notes:
-        logger.warning(NO_MATPLOTLIB)
+    draw, notes = _drawing(config)
     policies = [_policy_report(directory, label, folder, draw) for directory, label in zip(dirs, labels, strict=True)]
-    pipeline = {
-        stage_name: manifest.summary
-        for stage_name in ("repertoire", "annotate", "describe", "train")
-        if (manifest := _upstream(dirs[0], stage_name)) is not None
-    }
     human = None if scores_file is None else _human_agreement(config, scores_file, dirs, labels, seed)
     scores_rel = "" if scores_file is None else os.path.relpath(scores_file.resolve(), folder.resolve())
     if human is not None:
@@ -315,7 +302,7 @@ def run_report(
         "version": _VERSION,
         "title": config.title,
         "layout": {"name": world.layout.name, "objects": [o.name for o in world.layout.objects]},
-        "pipeline": pipeline,
+        "pipeline": _pipeline_summaries(dirs[0]),
         "policies": policies,
         "figures": [f"figures/{f}" for f in figures],
         "notes": notes,
@@ -325,6 +312,35 @@ def run_report(
     atomic_write_text(folder / "report.md", _markdown(config, data))
     stage.complete(*_report_manifest(policies, figures, notes, human))
     return folder
+
+
+def _drawing(config: ReportStageConfig) -> tuple[bool, list[str]]:
+    """Whether to draw the figures, and the report's notes (a warning, logged too, when matplotlib is missing)."""
+    draw = config.figures and _has_matplotlib()
+    notes = [] if draw or not config.figures else [NO_MATPLOTLIB]
+    if notes:
+        logger.warning(NO_MATPLOTLIB)
+    return draw, notes
+
+
+def _checked_evaluations(evaluations: Sequence[str | os.PathLike[str]]) -> tuple[list[Path], RunWorld]:
+    """The evaluate stage directories and their one maze; :class:`ConfigError` (nothing written) if not."""
+    dirs = [Path(d) for d in evaluations]
+    if not dirs:
+        raise ConfigError("the report needs at least one evaluate stage directory")
+    for d in dirs:
+        require_stage(d, "evaluate", what="the evaluation input")
+    world = same_world(dirs, what="the evaluations")  # one maze, or a clear refusal before anything is written
+    return dirs, world
+
+
+def _pipeline_summaries(evaluation: Path) -> dict[str, Any]:
+    """The summaries of the upstream stages (repertoire, annotate, describe, train) that an evaluation has."""
+    return {
+        stage_name: manifest.summary
+        for stage_name in ("repertoire", "annotate", "describe", "train")
+        if (manifest := _upstream(evaluation, stage_name)) is not None
+    }
 
 
 def _report_inputs(dirs: Sequence[Path], scores_file: Path | None) -> dict[str, StageInput]:
