@@ -467,8 +467,8 @@ def _add_stage_command(sub: _Subparsers, command: StageCommand) -> None:
             type=int,
             default=1,
             metavar="N",
-            help="train the transformer with N data-parallel processes on this machine (DDP over gloo, "
-            "launched by torchrun; default 1: this process)",
+            help="train the policy (transformer or steering) with N data-parallel processes on this machine "
+            "(DDP over gloo, launched by torchrun; default 1: this process)",
         )
     p.set_defaults(func=lambda args, c=command: _cmd_stage(c, args))
 

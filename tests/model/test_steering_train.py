@@ -17,7 +17,7 @@ import pytest
 import torch
 
 from langqd.envs import BatchSimulator, Rollouts, rollout, wrap_angle
-from langqd.errors import ConfigError
+from langqd.errors import ConfigError, InputError
 from langqd.model import (
     GoalDataset,
     SteeringConditioned,
@@ -174,6 +174,30 @@ def test_resume_refuses_changed_settings(
     _fit(data, tmp_path / "c", **quick)
     with pytest.raises(ConfigError, match="lr"):
         _fit(data, tmp_path / "c", **{**quick, "max_steps": 6, "lr": 1e-2})
+
+
+def test_shards_of_a_batch_are_the_batch(data: tuple[Repertoire, TextTokenizer, SteeringConfig]) -> None:
+    """``shard=(r, n)``: slots r, r + n, ... of the one-process batch, every draw (goal noise too) included."""
+    repertoire, tokenizer, config = data
+    texts = {i: PROMPT for i in range(len(repertoire))}
+    dataset = GoalDataset.build(
+        repertoire, texts, tokenizer, config, rows=range(250), relabel=0.5, text_dropout=0.3, goal_noise=2.0, seed=1
+    )
+    whole = dataset.batch(7, 12, 3)
+    for rank in range(3):
+        part = dataset.batch(7, 12, 3, shard=(rank, 3))
+        keep = np.arange(rank, 12, 3)
+        steps = (keep[:, None] * 3 + np.arange(3)).reshape(-1)
+        for name in ("observations", "poses", "goals", "steps_left", "actions", "relabelled"):
+            assert torch.equal(getattr(part, name), getattr(whole, name)[steps]), name
+        width = part.text_ids.shape[1]
+        assert torch.equal(part.text_ids, whole.text_ids[keep, :width])
+        assert torch.equal(part.text_mask, whole.text_mask[keep, :width]) and not whole.text_mask[keep, width:].any()
+        assert torch.equal(part.rows, torch.arange(4).repeat_interleave(3))
+    with pytest.raises(InputError, match="evenly"):
+        dataset.batch(0, 10, 2, shard=(0, 3))
+    with pytest.raises(InputError, match="rank"):
+        dataset.batch(0, 12, 2, shard=(3, 3))
 
 
 def test_train_config_validates() -> None:

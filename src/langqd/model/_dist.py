@@ -20,6 +20,7 @@ __all__ = [
     "all_gather_bytes",
     "all_reduce_sum",
     "barrier",
+    "broadcast_from_main",
     "dist_context",
     "replica_max_abs_diff",
 ]
@@ -67,6 +68,13 @@ def all_gather_bytes(payload: torch.Tensor, ctx: DistContext) -> list[torch.Tens
     out = [torch.empty_like(payload) for _ in range(ctx.world_size)]
     dist.all_gather(out, payload.contiguous())
     return out
+
+
+def broadcast_from_main(values: torch.Tensor, ctx: DistContext) -> torch.Tensor:
+    """Rank 0's ``values`` on every rank (in place; the same shape and dtype on each); the identity in one process."""
+    if ctx.distributed:
+        dist.broadcast(values, src=0)
+    return values
 
 
 def barrier(ctx: DistContext) -> None:

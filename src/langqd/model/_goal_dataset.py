@@ -34,7 +34,7 @@ from langqd._core._rng import as_generator
 from langqd.envs import MazeConfig, MazeLayout, dead_reckon
 from langqd.errors import ConfigError, InputError
 from langqd.llm import Description
-from langqd.model._dataset import check_repertoire_and_tokenizer, described_rows, encode_described
+from langqd.model._dataset import described_rows
 from langqd.model._steering import ActionGrid, SteeringConfig
 from langqd.model._tokenizer import TextTokenizer
 from langqd.qd import Repertoire
@@ -142,7 +142,10 @@ class GoalDataset:
             raise ConfigError(f"goal_noise must be a number >= 0 (world units), got {goal_noise!r}")
         if relabel_text not in ("drop", "keep"):
             raise ConfigError(f"relabel_text must be 'drop' or 'keep', got {relabel_text!r}")
-        check_repertoire_and_tokenizer(repertoire, tokenizer)
+        if not isinstance(repertoire, Repertoire):
+            raise InputError(f"repertoire must be a langqd.qd.Repertoire, got {type(repertoire).__name__}")
+        if not isinstance(tokenizer, TextTokenizer) or not tokenizer.fitted:
+            raise InputError("tokenizer must be a fitted TextTokenizer: call TextTokenizer().fit(texts) first")
         for name, value in (("relabel", relabel), ("text_dropout", text_dropout)):
             if not is_number(value) or not 0.0 <= value <= 1.0:
                 raise ConfigError(f"{name} must be a number in [0, 1], got {value!r}")
@@ -157,15 +160,16 @@ class GoalDataset:
         used = np.asarray(described, dtype=np.int64)
         if used.size == 0:
             raise InputError("no trajectory of the rows asked for has a description; describe them first")
+        row_of = {int(r): k for k, r in enumerate(used)}
         obs = np.ascontiguousarray(repertoire.observations[used], dtype=np.float32)
         raw_actions = repertoire.actions[used]
         poses = dead_reckon(raw_actions, obs, layout=layout, config=maze, walls=config.walls).astype(np.float32)
         positions = np.ascontiguousarray(repertoire.poses[used, :, :2], dtype=np.float32)
         grid = ActionGrid(config.max_speed, config.grid_step).encode(raw_actions).astype(np.int16)
-        texts = encode_described(pairs, used, tokenizer)
-        if texts.text_ids.shape[1] > config.max_text:
+        text_ids, mask = tokenizer.encode_batch([text for _, text, _ in pairs])
+        if text_ids.shape[1] > config.max_text:
             raise InputError(
-                f"descriptions of up to {texts.text_ids.shape[1]} tokens exceed the model's max_text={config.max_text}"
+                f"descriptions of up to {text_ids.shape[1]} tokens exceed the model's max_text={config.max_text}"
             )
         empty, _ = tokenizer.encode_batch([""])
         return cls(
@@ -173,10 +177,10 @@ class GoalDataset:
             poses=poses,
             positions=positions,
             actions=grid,
-            text_ids=texts.text_ids,
-            text_lengths=texts.text_lengths,
-            example_rows=texts.example_rows,
-            trajectory_index=texts.trajectory_index,
+            text_ids=text_ids,
+            text_lengths=mask.sum(axis=1).astype(np.int64),
+            example_rows=np.asarray([row_of[p[0]] for p in pairs], dtype=np.int64),
+            trajectory_index=np.asarray([p[0] for p in pairs], dtype=np.int64),
             empty_text=empty[0, : int(_.sum())].astype(np.int64),
             pad_id=tokenizer.pad_id,
             seed=int(as_generator(seed).integers(0, 2**63 - 1)),
@@ -210,12 +214,16 @@ class GoalDataset:
         relabel: float | None = None,
         text_dropout: float | None = None,
         examples: np.ndarray | None = None,
+        shard: tuple[int, int] | None = None,
     ) -> GoalBatch:
         """The batch of optimiser step ``step``: a pure function of ``(seed, step)`` and the arguments.
 
         ``examples`` fixes the descriptions used (e.g. a validation set's); ``relabel`` and
         ``text_dropout`` override the dataset's shares (0 and 0 give the deployment's setting:
-        final goal, prompt kept).
+        final goal, prompt kept). ``shard=(r, n)`` keeps only the slots ``r, r + n, r + 2n, ...``
+        of that batch (rank ``r`` of ``n`` data-parallel processes, the way a
+        ``DistributedSampler`` deals out a batch): the ``n`` shards together are the whole
+        batch, slot for slot and step for step.
         """
         rng = np.random.default_rng([self.seed, int(step)])
         relabel = self.relabel if relabel is None else relabel
@@ -230,6 +238,15 @@ class GoalDataset:
         t = rng.integers(0, horizon, (b, k))
         t_goal = np.where(hindsight[:, None], t + (rng.random((b, k)) * (horizon - t)).astype(np.int64), horizon - 1)
         t_goal = np.minimum(t_goal, horizon - 1)
+        # the last draw, taken for the whole batch so that a shard gets its slots' share of it
+        noise = rng.normal(0.0, self.goal_noise, (b * k, self.positions.shape[-1])) if self.goal_noise > 0 else None
+        if shard is not None:
+            keep = _shard_slots(b, shard)
+            ex, traj, hindsight, dropped = ex[keep], traj[keep], hindsight[keep], dropped[keep]
+            t, t_goal = t[keep], t_goal[keep]
+            if noise is not None:
+                noise = noise.reshape(b, k, -1)[keep].reshape(keep.size * k, -1)
+            b = keep.size
         rows_flat = np.repeat(np.arange(b), k)
         traj_flat = traj[rows_flat]
         t_flat = t.reshape(-1)
@@ -244,9 +261,9 @@ class GoalDataset:
             ids[i, : src.size] = src
             mask[i, : src.size] = True
         goals = self.positions[traj_flat, tg_flat]
-        if self.goal_noise > 0:
+        if noise is not None:
             noisy = np.repeat(~empty & ~hindsight, k)
-            goals = goals + (noisy[:, None] * rng.normal(0.0, self.goal_noise, goals.shape)).astype(np.float32)
+            goals = goals + (noisy[:, None] * noise).astype(np.float32)
         return GoalBatch(
             text_ids=torch.from_numpy(ids),
             text_mask=torch.from_numpy(mask),
@@ -264,3 +281,13 @@ class GoalDataset:
             f"GoalDataset(descriptions={len(self)}, trajectories={self.n_trajectories}, steps={self.steps}, "
             f"relabel={self.relabel}, text_dropout={self.text_dropout}, missing={self.n_missing})"
         )
+
+
+def _shard_slots(n_slots: int, shard: tuple[int, int]) -> np.ndarray:
+    """The slots ``r, r + n, ...`` of a batch of ``n_slots`` that shard ``(r, n)`` keeps (checked)."""
+    rank, processes = (int(v) for v in shard)
+    if processes < 1 or not 0 <= rank < processes:
+        raise InputError(f"shard must be (rank, processes) with 0 <= rank < processes, got {tuple(shard)}")
+    if n_slots % processes:
+        raise InputError(f"a batch of {n_slots} slots cannot be split evenly over {processes} processes")
+    return np.arange(rank, n_slots, processes)

@@ -14,6 +14,16 @@ kept in ``out_dir/best``. The action NLL on validation steps is logged beside it
 Files under ``out_dir``: ``metrics.jsonl`` (one JSON record per line), ``best/`` and ``final/``
 (loadable with :func:`~langqd.model.load_steering_checkpoint`) and
 ``checkpoints/step-XXXXXXXX/`` (the model plus the optimiser state, safetensors + JSON).
+
+Under an initialised ``torch.distributed`` process group (``langqd train --nproc N``, see
+:mod:`langqd.pipeline._ddp`) training is data-parallel, as the transformer's
+:class:`~langqd.model.Trainer` is: the loss is computed under ``DistributedDataParallel``
+(rank 0's initial weights are broadcast, the gradients averaged); rank ``r`` of ``N`` takes
+the slots ``r, r + N, ...`` of every batch (``n_traj / N`` each: :meth:`GoalDataset.batch`
+with ``shard``), so the ranks together train on the one-process batches; the closed-loop
+validation runs on rank 0 and its numbers are broadcast, so every rank takes the same
+best-checkpoint decision; rank 0 alone writes metrics and checkpoints (every rank's RNG
+state is gathered into the resumable ones, and a resume needs the same number of processes).
 """
 
 from __future__ import annotations
@@ -28,6 +38,7 @@ from typing import Any
 import numpy as np
 import torch
 from pydantic import BaseModel, ConfigDict, Field, model_validator
+from torch import nn
 
 from langqd._core._io import atomic_write_json, read_json
 from langqd._core._progress import ProgressBar
@@ -35,6 +46,15 @@ from langqd.envs import BatchSimulator, MazeConfig, MazeLayout, layout_or_paper,
 from langqd.errors import ConfigError, FormatError
 from langqd.model._checkpoint import save_steering_checkpoint, save_tensors
 from langqd.model._cpu import torch_threads
+from langqd.model._dist import (
+    DistContext,
+    all_gather_bytes,
+    all_reduce_sum,
+    barrier,
+    broadcast_from_main,
+    dist_context,
+    replica_max_abs_diff,
+)
 from langqd.model._goal_dataset import GoalBatch, GoalDataset
 from langqd.model._optim import adamw, optimizer_step, optimizer_to_files, restore_optimizer
 from langqd.model._run_dir import (
@@ -58,6 +78,8 @@ __all__ = ["SteeringTrainConfig", "SteeringTrainResult", "SteeringTrainer", "clo
 
 _OPTIM = "optimizer.safetensors"
 _STATE_FORMAT = "langqd.steering_train_state"
+#: The closed-loop validation's numbers, in the order rank 0 broadcasts them.
+_VAL_KEYS = ("val_nll", "val_mean_error", "val_median_error", "val_success")
 _RESUMABLE = frozenset({"eval_every", "checkpoint_every", "log_every", "keep_checkpoints", "num_threads", "val_cases"})
 
 
@@ -100,6 +122,7 @@ class SteeringTrainResult:
     best_val_error: float
     history: tuple[dict[str, Any], ...]
     resumed_from: int | None = None
+    replica_max_abs_diff: float = 0.0  # largest |w_rank - w_0| at the end (0.0 in one process)
 
 
 def closed_loop_errors(
@@ -127,6 +150,19 @@ def _batch_loss(model: SteeringModel, batch: GoalBatch, bf16: bool) -> torch.Ten
     return loss
 
 
+class _BatchLoss(nn.Module):
+    """The training loss of one batch as one module call, so that ``DistributedDataParallel`` wraps the whole step."""
+
+    def __init__(self, model: SteeringModel, bf16: bool) -> None:
+        super().__init__()
+        self.model = model
+        self.bf16 = bf16
+
+    def forward(self, batch: GoalBatch) -> torch.Tensor:
+        """The mean action NLL of ``batch``."""
+        return _batch_loss(self.model, batch, self.bf16)
+
+
 @dataclass(slots=True)
 class _Progress:
     """What a resumable checkpoint saves: steps done, the best closed-loop error so far, the history."""
@@ -142,12 +178,14 @@ class _Run:
     """One call of :meth:`SteeringTrainer.fit`: what its phases share, and the progress they move."""
 
     model: SteeringModel
+    net: nn.Module  # the batch loss of the model, or its DistributedDataParallel wrapper
     train: GoalDataset
     val: GoalDataset | None
     examples: np.ndarray | None  # the validation cases driven at each evaluation
     saving: _Saver
     optimizer: torch.optim.Optimizer
     state: _Progress
+    ctx: DistContext
     resumed_from: int | None = None
     started: float = 0.0
 
@@ -176,8 +214,16 @@ class SteeringTrainer:
         ``layout`` / ``maze``: the maze of the data (default: the paper's), recorded in every
         checkpoint and used by the closed-loop validation. An ``out_dir`` with checkpoints is
         resumed (``resume=False`` refuses to); the model and training settings must match.
+        Under an initialised process group training is data-parallel (see the module
+        docstring); ``n_traj`` must then be divisible by the number of processes.
         """
         cfg = self.config
+        ctx = dist_context()
+        if cfg.n_traj % ctx.world_size:
+            raise ConfigError(
+                f"n_traj {cfg.n_traj} is not divisible by the {ctx.world_size} processes; every process takes "
+                "n_traj / processes slots of each batch: pick an n_traj that is a multiple of the process count"
+            )
         layout = layout_or_paper(layout)
         maze = maze if maze is not None else MazeConfig(episode_steps=train.steps)
         if not tokenizer.fitted or tokenizer.vocab_size_ > model.config.vocab_size:
@@ -185,30 +231,40 @@ class SteeringTrainer:
                 "the tokenizer is unfitted or larger than the model's vocabulary; build the model from it"
             )
         out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        with torch_threads(cfg.num_threads):
-            run = self._start(model, train, val, _Saver(out, model, tokenizer, layout, maze, cfg), resume)
+        if ctx.is_main:
+            out.mkdir(parents=True, exist_ok=True)
+        barrier(ctx)
+        with torch_threads(cfg.num_threads, processes=ctx.local_world_size):
+            saving = _Saver(out, model, tokenizer, layout, maze, cfg)
+            run = self._start(model, train, val, saving, resume, ctx)
             self._loop(run, progress)
             return self._finish(run)
 
     # -- the phases ------------------------------------------------------------------------------------------
     def _start(
-        self, model: SteeringModel, train: GoalDataset, val: GoalDataset | None, saving: _Saver, resume: bool
+        self,
+        model: SteeringModel,
+        train: GoalDataset,
+        val: GoalDataset | None,
+        saving: _Saver,
+        resume: bool,
+        ctx: DistContext,
     ) -> _Run:
-        """The optimiser; the state of the latest checkpoint when resuming; the first metrics line."""
+        """The optimiser; the state of the latest checkpoint when resuming; the first metrics line; the DDP wrap."""
         cfg, out = self.config, saving.out
         optimizer, _ = adamw(model, lr=lr_at(cfg, 0), betas=cfg.betas, weight_decay=cfg.weight_decay)
-        run = _Run(model, train, val, None, saving, optimizer, _Progress())
+        run = _Run(model, _BatchLoss(model, cfg.bf16), train, val, None, saving, optimizer, _Progress(), ctx)
         found = latest_checkpoint(out)
         if found is not None:
             if not resume:
                 raise ConfigError(
                     f"{out} already holds checkpoints ({found.name}); pass resume=True or a fresh out_dir"
                 )
-            run.state = saving.restore(found, optimizer)
+            run.state = saving.restore(found, optimizer, ctx)
             run.resumed_from = run.state.step
-            append_metrics(out, {"event": "resume", "step": run.resumed_from})
-        else:
+            if ctx.is_main:
+                append_metrics(out, {"event": "resume", "step": run.resumed_from})
+        elif ctx.is_main:
             append_metrics(
                 out,
                 {
@@ -217,8 +273,12 @@ class SteeringTrainer:
                     "model_config": model.config.model_dump(mode="json"),
                     "parameters": model.num_parameters(),
                     "threads": torch.get_num_threads(),
+                    "world_size": ctx.world_size,
                 },
             )
+        if ctx.distributed:  # the independent head leaves the left-wheel embedding out of the graph
+            unused = model.config.head != "autoregressive"
+            run.net = nn.parallel.DistributedDataParallel(run.net, find_unused_parameters=unused)
         if val is not None:
             run.examples = np.random.default_rng(cfg.seed).permutation(len(val))[: cfg.val_cases]
         model.train()
@@ -227,12 +287,15 @@ class SteeringTrainer:
 
     def _loop(self, run: _Run, progress: bool) -> None:
         """Optimiser steps up to ``max_steps``; a record, a validation and a checkpoint when each is due."""
-        cfg, state = self.config, run.state
+        cfg, state, ctx = self.config, run.state, run.ctx
+        shard = (ctx.rank, ctx.world_size) if ctx.distributed else None
         losses: list[float] = []
-        with ProgressBar(total=cfg.max_steps, initial=state.step, desc="train", enabled=progress) as bar:
+        enabled = progress and ctx.is_main
+        with ProgressBar(total=cfg.max_steps, initial=state.step, desc="train", enabled=enabled) as bar:
             while state.step < cfg.max_steps:
                 lr = set_lr(run.optimizer, cfg, state.step)
-                loss = _batch_loss(run.model, run.train.batch(state.step, cfg.n_traj, cfg.steps_per_traj), cfg.bf16)
+                batch = run.train.batch(state.step, cfg.n_traj, cfg.steps_per_traj, shard=shard)
+                loss = run.net(batch)
                 optimizer_step(run.optimizer, run.model, loss, cfg.grad_clip)
                 state.step += 1
                 losses.append(float(loss.item()))
@@ -243,11 +306,17 @@ class SteeringTrainer:
                     self._record(run, lr, float(np.mean(losses)), evaluate)
                     losses = []
                 if state.step % cfg.checkpoint_every == 0 or done:
-                    run.saving.resumable(run.optimizer, state)
+                    run.saving.resumable(run.optimizer, state, ctx)
 
     def _record(self, run: _Run, lr: float, loss: float, evaluate: bool) -> None:
-        """Close a metrics record (validating first if ``evaluate``); keep the model in ``best/`` if it improved."""
-        state = run.state
+        """Close a metrics record (validating first if ``evaluate``); keep the model in ``best/`` if it improved.
+
+        With several processes the loss is the mean over the ranks' shares and the validation
+        runs on rank 0, which broadcasts its numbers: every rank keeps the same record.
+        """
+        state, ctx = run.state, run.ctx
+        if ctx.distributed:
+            loss = float(all_reduce_sum(torch.tensor([loss], dtype=torch.float64), ctx)[0]) / ctx.world_size
         record: dict[str, Any] = {
             "step": state.step,
             "lr": lr,
@@ -255,17 +324,28 @@ class SteeringTrainer:
             "elapsed_s": time.perf_counter() - run.started,
         }
         if evaluate and run.val is not None and run.examples is not None:
-            record.update(self._validate(run.model, run.saving, run.val, run.examples))
+            values = torch.zeros(len(_VAL_KEYS), dtype=torch.float64)
+            if ctx.is_main:
+                found = self._validate(run.model, run.saving, run.val, run.examples)
+                values = torch.tensor([found[k] for k in _VAL_KEYS], dtype=torch.float64)
+            broadcast_from_main(values, ctx)
+            record.update(zip(_VAL_KEYS, values.tolist(), strict=True))
             if record["val_mean_error"] < state.best_val:
                 state.best_val, state.best_step = record["val_mean_error"], state.step
-                run.saving.model(BEST_DIR, state, kind="best")
+                if ctx.is_main:
+                    run.saving.model(BEST_DIR, state, kind="best")
+                barrier(ctx)
         state.history.append(record)
-        append_metrics(run.saving.out, record)
+        if ctx.is_main:
+            append_metrics(run.saving.out, record)
 
     def _finish(self, run: _Run) -> SteeringTrainResult:
-        """Write ``final/`` and say where the best checkpoint is."""
+        """Write ``final/``, check the replicas agree, and say where the best checkpoint is."""
         state, out = run.state, run.saving.out
-        run.saving.model(FINAL_DIR, state, kind="final")
+        if run.ctx.is_main:
+            run.saving.model(FINAL_DIR, state, kind="final")
+        barrier(run.ctx)
+        diff = replica_max_abs_diff(run.model, run.ctx)
         best = out / BEST_DIR if math.isfinite(state.best_val) else out / FINAL_DIR
         return SteeringTrainResult(
             checkpoint=best,
@@ -274,6 +354,7 @@ class SteeringTrainer:
             best_val_error=state.best_val if math.isfinite(state.best_val) else math.nan,
             history=tuple(state.history),
             resumed_from=run.resumed_from,
+            replica_max_abs_diff=diff,
         )
 
     def _validate(
@@ -328,11 +409,17 @@ class _Saver:
         }
         replace_dir(self.out / name, lambda tmp: self._write_model(tmp, extra))
 
-    def resumable(self, optimizer: torch.optim.Optimizer, state: _Progress) -> None:
+    def resumable(self, optimizer: torch.optim.Optimizer, state: _Progress, ctx: DistContext) -> None:
+        """Write the resumable checkpoint of ``state`` (rank 0; every rank's RNG state in it); every rank waits."""
+        rng = all_gather_bytes(torch.get_rng_state(), ctx)
+
         def write(tmp: Path) -> None:
             self._write_model(tmp, {"kind": "resumable", "step": state.step})
             tensors, optim_meta = optimizer_to_files(optimizer)
-            tensors["rng"] = torch.get_rng_state()
+            if ctx.distributed:
+                tensors.update({f"rng.rank{r}": t for r, t in enumerate(rng)})
+            else:
+                tensors["rng"] = rng[0]
             sha = save_tensors(tmp / _OPTIM, tensors)
             best = state.best_val
             document = {
@@ -346,13 +433,17 @@ class _Saver:
                 "history": state.history,
                 "optimizer": optim_meta,
                 "tensors_sha256": sha,
+                "world_size": ctx.world_size,
             }
             atomic_write_json(tmp / STATE_JSON, document)  # last: marks a complete checkpoint
 
-        replace_dir(step_dir(self.out, state.step), write)
-        prune_checkpoints(self.out, self.config.keep_checkpoints)
+        if ctx.is_main:
+            replace_dir(step_dir(self.out, state.step), write)
+            prune_checkpoints(self.out, self.config.keep_checkpoints)
+        barrier(ctx)
 
-    def restore(self, directory: Path, optimizer: torch.optim.Optimizer) -> _Progress:
+    def restore(self, directory: Path, optimizer: torch.optim.Optimizer, ctx: DistContext) -> _Progress:
+        """The progress saved in ``directory``, with the weights, optimiser and this rank's RNG state loaded."""
         document = read_json(directory / STATE_JSON, what="training state")
         if not isinstance(document, dict) or document.get("format") != _STATE_FORMAT:
             raise FormatError(f"{directory / STATE_JSON} is not a steering training state; remove {directory}")
@@ -363,8 +454,15 @@ class _Saver:
             )
         saved = dict(document.get("train_config", {}))
         changed_settings(directory, saved, self.config.model_dump(mode="json"), _RESUMABLE, "use a fresh out_dir")
+        written = int(document.get("world_size", 1))
+        if written != ctx.world_size:
+            raise ConfigError(
+                f"{directory} was written by a run with {written} processes, this one has {ctx.world_size}; "
+                "resume with the same number of processes or use a fresh out_dir"
+            )
         load_weights(self.net, directory)
-        restore_optimizer(optimizer, directory / _OPTIM, document, rng_key="rng", source=directory)
+        rng_key = f"rng.rank{ctx.rank}" if ctx.distributed else "rng"
+        restore_optimizer(optimizer, directory / _OPTIM, document, rng_key=rng_key, source=directory)
         best = document.get("best_val")
         return _Progress(
             step=int(document["step"]),

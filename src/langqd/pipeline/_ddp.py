@@ -11,7 +11,8 @@ Two halves:
   :func:`~langqd.pipeline.run_train` as usual, which is rank-aware: rank 0 prepares the stage
   directory, fits and saves the tokenizer and the action codec, the others wait and load
   them, every rank trains its share of each global batch (the
-  :class:`~langqd.model.Trainer` under ``DistributedDataParallel``), rank 0 writes the
+  :class:`~langqd.model.Trainer` or, for ``model = "steering"``, the
+  :class:`~langqd.model.SteeringTrainer` under ``DistributedDataParallel``), rank 0 writes the
   checkpoints and the manifest, and every rank records the digest of its final weights in
   ``ranks/rank-R.json``.
 
@@ -33,7 +34,7 @@ from langqd._core._io import read_json
 from langqd.errors import ConfigError
 
 if TYPE_CHECKING:
-    from langqd.model import LanguageBDTransformer
+    from langqd.model import LanguageBDTransformer, SteeringModel
     from langqd.model._dist import DistContext
     from langqd.pipeline._train import TrainStageConfig
 
@@ -81,25 +82,25 @@ def _complete(out: Path) -> bool:
 def check_processes(config: TrainStageConfig, nproc: int, *, out: Path, resume: bool) -> None:
     """Refuse, before any work, a ``--nproc`` the train stage cannot run with (:class:`ConfigError`).
 
-    ``nproc`` must be >= 1; more than one process needs ``model = "transformer"`` (the steering
-    policy trains in one process) and a ``batch_size`` the processes divide; ``--resume`` of an
-    unfinished training that has checkpoints needs the number of processes that wrote them.
+    ``nproc`` must be >= 1; more than one process needs a global batch the processes divide
+    (``[train.trainer] batch_size`` for the transformer, ``[train.steering_trainer] n_traj`` for
+    the steering policy); ``--resume`` of an unfinished training that has checkpoints needs the
+    number of processes that wrote them.
     """
     if isinstance(nproc, bool) or not isinstance(nproc, int) or nproc < 1:
         raise ConfigError(f"--nproc must be an integer >= 1 (the number of training processes), got {nproc!r}")
     if nproc > 1:
-        if config.model != "transformer":
-            raise ConfigError(
-                f'--nproc {nproc}: [train] model = "{config.model}" trains in one process only (the steering policy '
-                'has no data-parallel trainer; it is the cpu preset\'s default); set [train] model = "transformer" '
-                "to train the transformer over several processes, or leave --nproc out"
-            )
-        batch = int(config.trainer["batch_size"])
+        if config.model == "steering":
+            table, field, what = "steering_trainer", "n_traj", "(description, trajectory) slots"
+            batch = int(config.steering_trainer["n_traj"])
+        else:
+            table, field, what = "trainer", "batch_size", "trajectories"
+            batch = int(config.trainer["batch_size"])
         if batch % nproc:
             raise ConfigError(
-                f"--nproc {nproc}: [train.trainer] batch_size = {batch} is not divisible by {nproc}; every process "
-                f"takes batch_size / nproc trajectories of each global batch (choose --nproc among the divisors "
-                f"of {batch}, or another batch_size)"
+                f"--nproc {nproc}: [train.{table}] {field} = {batch} is not divisible by {nproc}; every process "
+                f"takes {field} / nproc {what} of each global batch (choose --nproc among the divisors "
+                f"of {batch}, or another {field})"
             )
     if resume and out.is_dir() and not _complete(out):
         written = _checkpoint_processes(out / "run")
@@ -161,8 +162,8 @@ def join_torchrun(args: argparse.Namespace, backend: str = "gloo") -> None:
         args.quiet = True  # one progress bar and one summary: rank 0's
 
 
-def stage_processes(config: TrainStageConfig) -> DistContext:
-    """Where this process stands in the training job (rank 0 of 1 without a process group); refuse steering.
+def stage_processes() -> DistContext:
+    """Where this process stands in the training job (rank 0 of 1 without a process group).
 
     Every rank calls it after checking the stage directory and before rank 0 writes into it,
     so it also waits for every rank (a barrier).
@@ -170,16 +171,13 @@ def stage_processes(config: TrainStageConfig) -> DistContext:
     from langqd.model._dist import barrier, dist_context
 
     ctx = dist_context()
-    if ctx.distributed and config.model != "transformer":
-        raise ConfigError(
-            f'[train] model = "{config.model}" trains in one process only; data-parallel training '
-            f'({ctx.world_size} processes) needs model = "transformer"'
-        )
     barrier(ctx)
     return ctx
 
 
-def write_rank_report(folder: Path, ctx: DistContext, model: LanguageBDTransformer, **extra: Any) -> str:
+def write_rank_report(
+    folder: Path, ctx: DistContext, model: LanguageBDTransformer | SteeringModel, **extra: Any
+) -> str:
     """Write ``ranks/rank-R.json`` (rank, world size, weight digest, ``extra``) for this rank; return the digest."""
     from langqd._core._io import atomic_write_json
     from langqd.model._ddp import weights_digest

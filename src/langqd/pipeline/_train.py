@@ -267,15 +267,12 @@ def run_train(
     rep = load_repertoire(rep_dir)
     maze = _maze_of(config, rep, rep_dir, world)
     texts = _descriptions(describe_dir, config.valid_only)
-    ctx = stage_processes(config)  # data-parallel: every rank checked `out` above; rank 0 writes, the others read
+    ctx = stage_processes()  # data-parallel: every rank checked `out` above; rank 0 writes, the others read
     if ctx.is_main:
         stage.start()
     data = _Data(rep, texts, world.layout, maze, seed, seed if config.split_seed is None else config.split_seed)
-    if config.model == "steering":
-        outputs, summary = _train_steering(config, data, stage.out, progress)
-        stage.complete(outputs, summary)
-        return stage.out
-    outputs, summary = _train_transformer(config, data, stage.out, progress, ctx)
+    train = _train_steering if config.model == "steering" else _train_transformer
+    outputs, summary = train(config, data, stage.out, progress, ctx)
     from langqd.model._dist import barrier
 
     if ctx.is_main:
@@ -454,19 +451,27 @@ def _run_outputs(result: Any, folder: Path) -> dict[str, str]:
 
 
 def _train_steering(
-    config: TrainStageConfig, data: _Data, folder: Path, progress: bool
+    config: TrainStageConfig, data: _Data, folder: Path, progress: bool, ctx: DistContext
 ) -> tuple[dict[str, str], dict[str, Any]]:
-    """The steering policy on the training rows (one process); returns the stage's outputs and summary."""
+    """The steering policy on the training rows (data-parallel under torchrun); the stage's outputs and summary.
+
+    Rank 0 writes the split and fits and writes the tokenizer (unless ``folder`` holds it); the
+    other ranks wait for it and load it.
+    """
     from langqd.model import SteeringModel, SteeringTrainConfig, SteeringTrainer
-    from langqd.model._dist import DistContext
+    from langqd.model._dist import barrier
     from langqd.model._prepare import fit_tokenizer
 
     rows = split_rows(len(data.rep), config.split, seed=data.split_seed)
-    _write_split(folder, config, data, rows)
     tok_path = folder / "tokenizer.json"
-    tokenizer = fit_tokenizer(_tokenizer(config, tok_path, DistContext()), data.texts, rows[0])
-    if not tok_path.exists():
-        tokenizer.save(tok_path)
+    if not ctx.is_main:
+        barrier(ctx)  # until rank 0 has written the split and the tokenizer
+    tokenizer = fit_tokenizer(_tokenizer(config, tok_path, ctx), data.texts, rows[0])
+    if ctx.is_main:
+        _write_split(folder, config, data, rows)
+        if not tok_path.exists():
+            tokenizer.save(tok_path)
+        barrier(ctx)
     model_config, train_data, val_data = _steering_data(config, data, tokenizer, rows)
     model = SteeringModel(model_config, seed=data.seed)
     trainer_config = SteeringTrainConfig(seed=data.seed, **config.steering_trainer)
@@ -491,6 +496,10 @@ def _train_steering(
         "final_train_loss": last.get("loss"),
         "resumed_from": result.resumed_from,
     }
+    if ctx.distributed:  # every rank records its final weights; rank 0's summary says how far they differ
+        digest = write_rank_report(folder, ctx, model, step=trainer_config.max_steps)
+        summary.update(processes=ctx.world_size, replica_max_abs_diff=result.replica_max_abs_diff)
+        summary["weights_sha256"] = digest
     return {"split": "split.json", "tokenizer": "tokenizer.json", **_run_outputs(result, folder)}, summary
 
 
