@@ -109,16 +109,16 @@ class DescribeConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
-    styles: tuple[Style, ...] = STYLES
-    style_weights: tuple[float, ...] | None = None
-    temperature: float = Field(0.2, ge=0)
-    max_tokens: int = Field(160, ge=1)
-    max_attempts: int = Field(3, ge=1)
-    concurrency: int = Field(16, ge=1)
-    drop_invalid: bool = False
-    reask_invalid: int = Field(0, ge=0)
-    idle_radius: float = Field(15.0, ge=0)
-    durability: Durability = "batch"
+    styles: tuple[Style, ...] = Field(STYLES, description="styles drawn per trajectory")
+    style_weights: tuple[float, ...] | None = Field(None, description="weight of each style (None: uniform)")
+    temperature: float = Field(0.2, ge=0, description="sampling temperature")
+    max_tokens: int = Field(160, ge=1, description="token limit of each answer")
+    max_attempts: int = Field(3, ge=1, description="attempts per request in all (the first and the retries)")
+    concurrency: int = Field(16, ge=1, description="requests in flight")
+    drop_invalid: bool = Field(False, description="leave descriptions the validator rejects out of the result")
+    reask_invalid: int = Field(0, ge=0, description="times an invalid description is sent back to the model")
+    idle_radius: float = Field(15.0, ge=0, description="radius under which a path is idle")
+    durability: Durability = Field("batch", description="fsync mode of the results log")
 
     @field_validator("styles")
     @classmethod

@@ -5,16 +5,14 @@ from __future__ import annotations
 import os
 from collections import Counter
 from pathlib import Path
-from typing import Any, ClassVar, Self
+from typing import Any, ClassVar
 
-from pydantic import Field, ValidationError, model_validator
+from pydantic import Field
 
-from langqd._core._jsonl import Durability
 from langqd.errors import IncompleteStageError
-from langqd.llm import STYLES, DescribeConfig, RetryPolicy, describe
+from langqd.llm import DescribeConfig, RetryPolicy, describe
 from langqd.llm._describer import DescribeResult
 from langqd.llm._offline import Wording
-from langqd.llm._prompts import Style
 from langqd.pipeline._annotate import read_annotations
 from langqd.pipeline._backend import make_backend, probe_backend
 from langqd.pipeline._config import BackendSettings, StageConfig
@@ -25,14 +23,15 @@ from langqd.pipeline._stage import close_backend
 __all__ = ["DescribeStageConfig", "run_describe"]
 
 
-class DescribeStageConfig(StageConfig, BackendSettings):
+class DescribeStageConfig(StageConfig, DescribeConfig, BackendSettings):
     """Settings of the ``describe`` stage: the backend (:class:`BackendSettings`) and the job.
 
-    The job fields are those of :class:`~langqd.llm.DescribeConfig`: ``styles`` and
-    ``style_weights`` (one style drawn per trajectory; None: uniform), ``temperature`` (0.2),
-    ``max_tokens``, ``max_attempts``, ``concurrency``, ``drop_invalid``, ``reask_invalid``,
-    ``idle_radius`` and ``durability``. ``wording`` picks the offline grammar's phrasing split
-    (``"train"``, ``"test"`` or ``"all"``). The presets are the defaults (the offline backend).
+    The job fields are those of :class:`~langqd.llm.DescribeConfig`, declared there once and
+    inherited: ``styles`` and ``style_weights`` (one style drawn per trajectory; None: uniform),
+    ``temperature`` (0.2), ``max_tokens``, ``max_attempts``, ``concurrency``, ``drop_invalid``,
+    ``reask_invalid``, ``idle_radius`` and ``durability``. ``wording`` picks the offline
+    grammar's phrasing split (``"train"``, ``"test"`` or ``"all"``). The presets are the
+    defaults (the offline backend).
 
     Retries: ``max_attempts`` (3, as openai-python) is the number of attempts per request in
     all. A server backend makes them itself, waiting ``retry_delay_s`` before the first retry
@@ -43,34 +42,16 @@ class DescribeStageConfig(StageConfig, BackendSettings):
 
     stage: ClassVar[str] = "describe"
 
-    styles: tuple[Style, ...] = Field(STYLES, description="styles drawn per trajectory")
-    style_weights: tuple[float, ...] | None = Field(None, description="weight of each style (None: uniform)")
-    temperature: float = Field(0.2, ge=0, allow_inf_nan=False, description="sampling temperature")
-    max_tokens: int = Field(160, ge=1, description="token limit of each answer")
-    max_attempts: int = Field(3, ge=1, description="attempts per request in all (the first and the retries)")
     retry_delay_s: float = Field(
         0.5, ge=0, allow_inf_nan=False, description="wait before the first retry (doubles each retry, <= 30 s)"
     )
     retry_max_elapsed_s: float = Field(
         120.0, gt=0, allow_inf_nan=False, description="no retry wait ends later than this after the first attempt"
     )
-    concurrency: int = Field(16, ge=1, description="requests in flight")
-    drop_invalid: bool = Field(False, description="leave descriptions the validator rejects out of the result")
-    reask_invalid: int = Field(0, ge=0, description="times an invalid description is sent back to the model")
-    idle_radius: float = Field(15.0, ge=0, allow_inf_nan=False, description="radius under which a path is idle")
-    durability: Durability = Field("batch", description="fsync mode of the results log")
     wording: Wording = Field("train", description="offline grammar phrasing split")
 
-    @model_validator(mode="after")
-    def _check_job(self) -> Self:
-        try:
-            self.job()
-        except ValidationError as exc:
-            raise ValueError("; ".join(str(e["msg"]).removeprefix("Value error, ") for e in exc.errors())) from None
-        return self
-
     def job(self) -> DescribeConfig:
-        """The :class:`~langqd.llm.DescribeConfig` of the job."""
+        """The :class:`~langqd.llm.DescribeConfig` of the job (its fields, without the stage's own)."""
         return DescribeConfig(**{name: getattr(self, name) for name in DescribeConfig.model_fields})
 
     def retry_policy(self, seed: int = 0) -> RetryPolicy:
