@@ -125,7 +125,8 @@ def test_killed_twice_under_faults_then_resumed_the_command_ends_complete(
     # every fault was served, and the truncated answers were asked again with twice max_tokens
     assert set(faults.drawn) >= {"429", "500", "503", "slow", "cut", "length", "ok"}, faults.drawn
     with llm_server.lock:
-        assert {r.body["max_tokens"] for r in llm_server.received} == {160, 320}
+        # (a request cut short by a kill reaches the server without a readable body)
+        assert {r.body["max_tokens"] for r in llm_server.received if isinstance(r.body, dict)} == {160, 320}
     assert any(r["attempts"] > 1 for r in records if r["type"] == "description")
     # a rerun of the finished stage sends nothing
     sent = llm_server.count()

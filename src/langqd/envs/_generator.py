@@ -23,8 +23,9 @@ from langqd.errors import ConfigError, LayoutError
 
 __all__ = ["generate_maze", "reachable_mask"]
 
-# Object names (with aliases) used by generate_maze: the paper's twelve first, then more.
-_HOUSEHOLD_OBJECTS: tuple[tuple[str, tuple[str, ...]], ...] = (
+#: Object names (with aliases) used by generate_maze: the paper's twelve first, then more. The
+#: validator's everyday objects (``langqd.llm.validation.OTHER_OBJECTS``) are these, less ambiguous words.
+HOUSEHOLD_OBJECTS: tuple[tuple[str, tuple[str, ...]], ...] = (
     *((obj.name, obj.aliases) for obj in PAPER_OBJECTS),
     ("lamp", ("light",)),
     ("bookshelf", ("bookcase",)),
@@ -124,15 +125,15 @@ def _runs(present: Sequence[bool]) -> list[tuple[int, int]]:
 
 def _object_names(objects: int | Sequence[str]) -> list[tuple[str, tuple[str, ...]]]:
     """Resolve the ``objects`` argument into (name, aliases) pairs."""
-    known = dict(_HOUSEHOLD_OBJECTS)
+    known = dict(HOUSEHOLD_OBJECTS)
     if is_int(objects, numpy=True):
         count = int(objects)
-        if not 0 <= count <= len(_HOUSEHOLD_OBJECTS):
+        if not 0 <= count <= len(HOUSEHOLD_OBJECTS):
             raise ConfigError(
-                f"objects={count} is out of range: pass 0 to {len(_HOUSEHOLD_OBJECTS)} "
+                f"objects={count} is out of range: pass 0 to {len(HOUSEHOLD_OBJECTS)} "
                 "or a sequence of object names for more"
             )
-        return list(_HOUSEHOLD_OBJECTS[:count])
+        return list(HOUSEHOLD_OBJECTS[:count])
     if isinstance(objects, str) or not isinstance(objects, Sequence):
         raise ConfigError(f"objects must be an int or a sequence of names (e.g. ['sofa', 'lamp']), got {objects!r}")
     names = [str(o) for o in objects]

@@ -30,6 +30,7 @@ from typing import Any, Literal
 
 from langqd.annotate import Annotation, parse_semantic
 from langqd.envs import SemanticLayout
+from langqd.envs._generator import HOUSEHOLD_OBJECTS
 from langqd.errors import FormatError, InputError
 
 __all__ = ["OTHER_OBJECTS", "HallucinationReport", "Mention", "ValidationIssue", "ValidationResult", "Validator"]
@@ -72,46 +73,17 @@ _TRIGGER_WORDS = frozenset(
 )
 _LETTERS = re.compile(r"[a-z]+")
 
+# Names and aliases of household objects that have a common other meaning: never read as an object.
+_AMBIGUOUS_WORDS = frozenset({"light", "plant", "seat", "sink"})
+
 #: Everyday objects (name, aliases) a description may name although the layout lacks them: a
 #: mention of one that is not this layout's object (by name or alias) is a hallucination. The
-#: household objects of the paper's maze and of :func:`langqd.envs.generate_maze`, and a few more;
-#: words with a common other meaning ("light", "plant", "seat", "sink") are left out.
-OTHER_OBJECTS: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("fridge", ("refrigerator",)),
-    ("stove", ("oven", "cooker")),
-    ("chair", ()),
-    ("table", ("desk",)),
-    ("bed", ()),
-    ("cactus", ()),
-    ("bathtub", ("tub", "bath")),
-    ("statue", ("sculpture",)),
-    ("fan", ()),
-    ("file cabinet", ("filing cabinet",)),
-    ("wood cabinet", ("cabinet", "cupboard")),
-    ("sofa", ("couch",)),
-    ("lamp", ()),
-    ("bookshelf", ("bookcase",)),
-    ("television", ("tv",)),
-    ("piano", ()),
-    ("washing machine", ("washer",)),
-    ("dishwasher", ()),
-    ("armchair", ()),
-    ("wardrobe", ("closet",)),
-    ("toilet", ()),
-    ("mirror", ()),
-    ("clock", ()),
-    ("rug", ("carpet",)),
-    ("microwave", ()),
-    ("bench", ()),
-    ("dresser", ()),
-    ("aquarium", ("fish tank",)),
-    ("fireplace", ()),
-    ("coat rack", ()),
-    ("vase", ()),
-    ("treadmill", ()),
-    ("umbrella stand", ()),
-    ("coffee machine", ()),
-    ("rocking horse", ()),
+#: household objects of the paper's maze and of :func:`langqd.envs.generate_maze`; words with a
+#: common other meaning (:data:`_AMBIGUOUS_WORDS`) are left out.
+OTHER_OBJECTS: tuple[tuple[str, tuple[str, ...]], ...] = tuple(
+    (name, tuple(alias for alias in aliases if alias not in _AMBIGUOUS_WORDS))
+    for name, aliases in HOUSEHOLD_OBJECTS
+    if name not in _AMBIGUOUS_WORDS
 )
 
 

@@ -252,6 +252,40 @@ def described_rows(
     return pairs, described, n_missing
 
 
+def check_repertoire_and_tokenizer(repertoire: object, tokenizer: object) -> None:
+    """Refuse a ``repertoire`` that is no :class:`~langqd.qd.Repertoire` or a ``tokenizer`` not fitted."""
+    if not isinstance(repertoire, Repertoire):
+        raise InputError(f"repertoire must be a langqd.qd.Repertoire, got {type(repertoire).__name__}")
+    if not isinstance(tokenizer, TextTokenizer) or not tokenizer.fitted:
+        raise InputError("tokenizer must be a fitted TextTokenizer: call TextTokenizer().fit(texts) first")
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class DescribedTexts:
+    """The tokenized descriptions of :func:`described_rows`' pairs, one row per description.
+
+    ``text_ids`` (N, L) and ``text_lengths`` (N,): the tokens; ``example_rows`` (N,): each
+    description's trajectory among the ``used`` ones; ``trajectory_index`` (N,): its repertoire row.
+    """
+
+    text_ids: I64
+    text_lengths: I64
+    example_rows: I64
+    trajectory_index: I64
+
+
+def encode_described(pairs: Sequence[tuple[int, str, str]], used: I64, tokenizer: TextTokenizer) -> DescribedTexts:
+    """Tokenize the (row, text, style) ``pairs`` and index each into ``used``, the described rows."""
+    row_of = {int(r): k for k, r in enumerate(used)}
+    text_ids, mask = tokenizer.encode_batch([p[1] for p in pairs])
+    return DescribedTexts(
+        text_ids=text_ids,
+        text_lengths=mask.sum(axis=1).astype(np.int64),
+        example_rows=np.asarray([row_of[p[0]] for p in pairs], dtype=np.int64),
+        trajectory_index=np.asarray([p[0] for p in pairs], dtype=np.int64),
+    )
+
+
 def _check_window(window: int | None, steps: int) -> int | None:
     if window is None:
         return None
@@ -349,10 +383,7 @@ class DescribedDataset(Dataset[dict[str, torch.Tensor]]):
         normalisation (default: the paper maze and :class:`~langqd.envs.MazeConfig`).
         ``window`` / ``seed`` / ``start_fraction``: random W-step crops, see the class docstring.
         """
-        if not isinstance(repertoire, Repertoire):
-            raise InputError(f"repertoire must be a langqd.qd.Repertoire, got {type(repertoire).__name__}")
-        if not isinstance(tokenizer, TextTokenizer) or not tokenizer.fitted:
-            raise InputError("tokenizer must be a fitted TextTokenizer: call TextTokenizer().fit(texts) first")
+        check_repertoire_and_tokenizer(repertoire, tokenizer)
         if not isinstance(codec, KMeansActionCodec) or not codec.fitted:
             raise InputError("codec must be a fitted KMeansActionCodec: call KMeansActionCodec().fit(actions) first")
         n = len(repertoire)
@@ -377,18 +408,17 @@ class DescribedDataset(Dataset[dict[str, torch.Tensor]]):
         base_seed = int(as_generator(seed).integers(0, 2**63 - 1))
         pairs, described, n_missing = described_rows(descriptions, rows, n)
         used = np.asarray(described, dtype=np.int64)
-        row_of = {int(r): k for k, r in enumerate(used)}
 
         before = tokenizer.n_truncated_
-        text_ids, mask = tokenizer.encode_batch([p[1] for p in pairs])
+        texts = encode_described(pairs, used, tokenizer)
         n_truncated = tokenizer.n_truncated_ - before
         actions = np.array(repertoire.actions[used], dtype=np.float32)
         action_ids, offsets = codec.encode(actions)
         return cls(
-            text_ids=text_ids,
-            text_lengths=mask.sum(axis=1).astype(np.int64),
-            example_rows=np.asarray([row_of[p[0]] for p in pairs], dtype=np.int64),
-            trajectory_index=np.asarray([p[0] for p in pairs], dtype=np.int64),
+            text_ids=texts.text_ids,
+            text_lengths=texts.text_lengths,
+            example_rows=texts.example_rows,
+            trajectory_index=texts.trajectory_index,
             styles=tuple(p[2] for p in pairs),
             bd=normalise_bd(repertoire.bds[used], norm),
             observations=normalise_obs(repertoire.observations[used], norm),

@@ -34,7 +34,7 @@ from langqd._core._rng import as_generator
 from langqd.envs import MazeConfig, MazeLayout, dead_reckon
 from langqd.errors import ConfigError, InputError
 from langqd.llm import Description
-from langqd.model._dataset import described_rows
+from langqd.model._dataset import check_repertoire_and_tokenizer, described_rows, encode_described
 from langqd.model._steering import ActionGrid, SteeringConfig
 from langqd.model._tokenizer import TextTokenizer
 from langqd.qd import Repertoire
@@ -142,10 +142,7 @@ class GoalDataset:
             raise ConfigError(f"goal_noise must be a number >= 0 (world units), got {goal_noise!r}")
         if relabel_text not in ("drop", "keep"):
             raise ConfigError(f"relabel_text must be 'drop' or 'keep', got {relabel_text!r}")
-        if not isinstance(repertoire, Repertoire):
-            raise InputError(f"repertoire must be a langqd.qd.Repertoire, got {type(repertoire).__name__}")
-        if not isinstance(tokenizer, TextTokenizer) or not tokenizer.fitted:
-            raise InputError("tokenizer must be a fitted TextTokenizer: call TextTokenizer().fit(texts) first")
+        check_repertoire_and_tokenizer(repertoire, tokenizer)
         for name, value in (("relabel", relabel), ("text_dropout", text_dropout)):
             if not is_number(value) or not 0.0 <= value <= 1.0:
                 raise ConfigError(f"{name} must be a number in [0, 1], got {value!r}")
@@ -160,16 +157,15 @@ class GoalDataset:
         used = np.asarray(described, dtype=np.int64)
         if used.size == 0:
             raise InputError("no trajectory of the rows asked for has a description; describe them first")
-        row_of = {int(r): k for k, r in enumerate(used)}
         obs = np.ascontiguousarray(repertoire.observations[used], dtype=np.float32)
         raw_actions = repertoire.actions[used]
         poses = dead_reckon(raw_actions, obs, layout=layout, config=maze, walls=config.walls).astype(np.float32)
         positions = np.ascontiguousarray(repertoire.poses[used, :, :2], dtype=np.float32)
         grid = ActionGrid(config.max_speed, config.grid_step).encode(raw_actions).astype(np.int16)
-        text_ids, mask = tokenizer.encode_batch([text for _, text, _ in pairs])
-        if text_ids.shape[1] > config.max_text:
+        texts = encode_described(pairs, used, tokenizer)
+        if texts.text_ids.shape[1] > config.max_text:
             raise InputError(
-                f"descriptions of up to {text_ids.shape[1]} tokens exceed the model's max_text={config.max_text}"
+                f"descriptions of up to {texts.text_ids.shape[1]} tokens exceed the model's max_text={config.max_text}"
             )
         empty, _ = tokenizer.encode_batch([""])
         return cls(
@@ -177,10 +173,10 @@ class GoalDataset:
             poses=poses,
             positions=positions,
             actions=grid,
-            text_ids=text_ids,
-            text_lengths=mask.sum(axis=1).astype(np.int64),
-            example_rows=np.asarray([row_of[p[0]] for p in pairs], dtype=np.int64),
-            trajectory_index=np.asarray([p[0] for p in pairs], dtype=np.int64),
+            text_ids=texts.text_ids,
+            text_lengths=texts.text_lengths,
+            example_rows=texts.example_rows,
+            trajectory_index=texts.trajectory_index,
             empty_text=empty[0, : int(_.sum())].astype(np.int64),
             pad_id=tokenizer.pad_id,
             seed=int(as_generator(seed).integers(0, 2**63 - 1)),

@@ -30,7 +30,7 @@ from langqd.model._transformer import KVCache, LanguageBDTransformer
 if TYPE_CHECKING:
     from langqd.model._checkpoint import LoadedCheckpoint
 
-__all__ = ["ConditionedPolicy", "Sampling", "TransformerPolicy", "encode_prompts"]
+__all__ = ["ConditionedPolicy", "ConditionedRobots", "Sampling", "TransformerPolicy", "check_targets", "encode_prompts"]
 
 Overflow = Literal["error", "truncate"]
 
@@ -61,6 +61,63 @@ def encode_prompts(
             ids[row, max_text - 1] = ids[row, int(lengths[row]) - 1]
         ids, mask = ids[:, :max_text], mask[:, :max_text]
     return ids, mask
+
+
+def check_targets(
+    target_bds: npt.ArrayLike, b: int, low: float | npt.NDArray[Any], high: float | npt.NDArray[Any], world: str
+) -> npt.NDArray[np.float64]:
+    """``target_bds`` as (b, 2) float64 world-frame targets, each finite and within ``[low, high]``.
+
+    ``world`` names the bounds in the error message (e.g. ``"[0, 600]^2"``).
+    """
+    bds = np.asarray(target_bds, dtype=np.float64)
+    if bds.shape != (b, 2):
+        raise InputError(f"target_bds must have shape ({b}, 2): one world-frame (x, y) per prompt, got {bds.shape}")
+    outside = ~np.isfinite(bds).all(axis=1) | (bds < low).any(axis=1) | (bds > high).any(axis=1)
+    if outside.any():
+        i = int(np.flatnonzero(outside)[0])
+        raise InputError(
+            f"target BD {i} = {bds[i].tolist()} lies outside the world {world}; "
+            "give world-frame (x, y) coordinates inside the maze"
+        )
+    return bds
+
+
+class ConditionedRobots:
+    """What a policy bound to B prompts shares: its batch size, its step count and its input checks.
+
+    A subclass sets ``text_ids`` (B prompts) and ``_t`` (steps acted since ``reset``).
+    """
+
+    text_ids: Tensor
+    _t: int
+
+    @property
+    def batch_size(self) -> int:
+        """B: the number of robots (prompts) this policy drives."""
+        return int(self.text_ids.shape[0])
+
+    @property
+    def steps_taken(self) -> int:
+        """Steps acted since the last ``reset``."""
+        return self._t
+
+    def _check_robots(self, n: int) -> None:
+        """Refuse a ``reset(n)`` for another number of robots than prompts."""
+        if n != self.batch_size:
+            raise InputError(
+                f"this policy was conditioned on {self.batch_size} prompts but reset for {n} robots; "
+                f"simulate n={self.batch_size} robots or condition on {n} prompts"
+            )
+
+    def _observations(self, observations: FloatArray, obs_dim: int) -> npt.NDArray[np.float32]:
+        """``observations`` as finite (B, obs_dim) float32."""
+        obs = np.asarray(observations, dtype=np.float32)
+        if obs.shape != (self.batch_size, obs_dim):
+            raise InputError(f"observations must have shape ({self.batch_size}, {obs_dim}), got {obs.shape}")
+        if not np.isfinite(obs).all():
+            raise InputError("observations contain NaN or infinite values")
+        return obs
 
 
 class TransformerPolicy:
@@ -171,18 +228,8 @@ class TransformerPolicy:
         budget (with ``overflow="error"``) or a BD that is not finite or outside the world.
         """
         text_ids, text_mask = self.encode(prompts)
-        bds = np.asarray(target_bds, dtype=np.float64)
-        b = text_ids.shape[0]
-        if bds.shape != (b, 2):
-            raise InputError(f"target_bds must have shape ({b}, 2): one world-frame (x, y) per prompt, got {bds.shape}")
         low, high = np.asarray(self.normalisation.bd_low), np.asarray(self.normalisation.bd_high)
-        outside = ~np.isfinite(bds).all(axis=1) | (bds < low).any(axis=1) | (bds > high).any(axis=1)
-        if outside.any():
-            i = int(np.flatnonzero(outside)[0])
-            raise InputError(
-                f"target BD {i} = {bds[i].tolist()} lies outside the world [{low.tolist()}, {high.tolist()}]; "
-                "give world-frame (x, y) coordinates inside the maze"
-            )
+        bds = check_targets(target_bds, text_ids.shape[0], low, high, f"[{low.tolist()}, {high.tolist()}]")
         bd = torch.from_numpy(normalise_bd(bds, self.normalisation)).to(
             self.device, next(self.model.parameters()).dtype
         )
@@ -212,7 +259,7 @@ class TransformerPolicy:
         )
 
 
-class ConditionedPolicy:
+class ConditionedPolicy(ConditionedRobots):
     """B robots following B prompts towards B target BDs: an :class:`langqd.envs.Policy`.
 
     Made by :meth:`TransformerPolicy.condition`. ``reset(n)`` (n must be B) encodes the
@@ -231,23 +278,9 @@ class ConditionedPolicy:
         self._prev: Tensor | None = None
         self._t = 0
 
-    @property
-    def batch_size(self) -> int:
-        """B: the number of robots (prompts) this policy drives."""
-        return int(self.text_ids.shape[0])
-
-    @property
-    def steps_taken(self) -> int:
-        """Steps acted since the last ``reset``."""
-        return self._t
-
     def reset(self, n: int) -> None:
         """Start an episode of ``n`` robots (must equal the number of prompts): prefill the text, reseed."""
-        if n != self.batch_size:
-            raise InputError(
-                f"this policy was conditioned on {self.batch_size} prompts but reset for {n} robots; "
-                f"simulate n={self.batch_size} robots or condition on {n} prompts"
-            )
+        self._check_robots(n)
         model = self.policy.model.eval()
         self._cache = model.prefill(self.text_ids, self.text_mask, self.bd)
         self._generator.manual_seed(self.seed)
@@ -260,11 +293,7 @@ class ConditionedPolicy:
             raise InputError("call reset(n) before act(observations)")
         policy = self.policy
         cfg = policy.model.config
-        obs = np.asarray(observations, dtype=np.float32)
-        if obs.shape != (self.batch_size, cfg.obs_dim):
-            raise InputError(f"observations must have shape ({self.batch_size}, {cfg.obs_dim}), got {obs.shape}")
-        if not np.isfinite(obs).all():
-            raise InputError("observations contain NaN or infinite values")
+        obs = self._observations(observations, cfg.obs_dim)
         with torch.inference_mode():
             obs_t = torch.from_numpy(normalise_obs(obs, policy.normalisation)).to(policy.device, self.bd.dtype)
             out = policy.model.step(self._cache, self.bd, obs_t, self._prev, self._t)

@@ -21,7 +21,7 @@ import torch
 from langqd._core._types import FloatArray
 from langqd.envs import MazeConfig, MazeLayout, Odometry, layout_or_paper, layout_to_json
 from langqd.errors import ConfigError, InputError
-from langqd.model._policy import Overflow, encode_prompts
+from langqd.model._policy import ConditionedRobots, Overflow, check_targets, encode_prompts
 from langqd.model._steering import PromptMemory, SteeringModel, goal_features
 from langqd.model._tokenizer import TextTokenizer
 
@@ -109,20 +109,8 @@ class SteeringPolicy:
     ) -> SteeringConditioned:
         """Bind B prompts and (B, 2) world-frame targets; robot i follows ``prompts[i]`` to ``target_bds[i]``."""
         ids, mask = encode_prompts(self.tokenizer, prompts, self.model.config.max_text, self.overflow)
-        goals = np.asarray(target_bds, dtype=np.float64)
-        b = ids.shape[0]
-        if goals.shape != (b, 2):
-            raise InputError(
-                f"target_bds must have shape ({b}, 2): one world-frame (x, y) per prompt, got {goals.shape}"
-            )
         size = self.layout.world_size
-        outside = ~np.isfinite(goals).all(axis=1) | (goals < 0).any(axis=1) | (goals > size).any(axis=1)
-        if outside.any():
-            i = int(np.flatnonzero(outside)[0])
-            raise InputError(
-                f"target BD {i} = {goals[i].tolist()} lies outside the world [0, {size:g}]^2; "
-                "give world-frame (x, y) coordinates inside the maze"
-            )
+        goals = check_targets(target_bds, ids.shape[0], 0, size, f"[0, {size:g}]^2")
         return SteeringConditioned(self, ids, mask, goals, self.seed if seed is None else int(seed))
 
     @classmethod
@@ -164,7 +152,7 @@ class SteeringPolicy:
         )
 
 
-class SteeringConditioned:
+class SteeringConditioned(ConditionedRobots):
     """B robots steered towards B targets by one :class:`SteeringPolicy`: an :class:`langqd.envs.Policy`."""
 
     def __init__(
@@ -187,27 +175,13 @@ class SteeringConditioned:
         self._t = 0
 
     @property
-    def batch_size(self) -> int:
-        """B: robots (prompts) driven."""
-        return int(self.text_ids.shape[0])
-
-    @property
-    def steps_taken(self) -> int:
-        """Steps acted since the last ``reset``."""
-        return self._t
-
-    @property
     def estimated_poses(self) -> np.ndarray:
         """(B, 3) where the robots believe they are (the odometry), world frame."""
         return self.odometry.poses
 
     def reset(self, n: int) -> None:
         """Start an episode of ``n`` robots (must equal the number of prompts): encode the prompts, reseed."""
-        if n != self.batch_size:
-            raise InputError(
-                f"this policy was conditioned on {self.batch_size} prompts but reset for {n} robots; "
-                f"simulate n={self.batch_size} robots or condition on {n} prompts"
-            )
+        self._check_robots(n)
         with torch.inference_mode():
             self._memory = self.policy.model.encode_text(self.text_ids, self.text_mask)
         self.odometry.reset(n)
@@ -220,13 +194,7 @@ class SteeringConditioned:
         if self._memory is None:
             raise InputError("call reset(n) before act(observations)")
         policy = self.policy
-        obs = np.asarray(observations, dtype=np.float32)
-        if obs.shape != (self.batch_size, policy.model.config.obs_dim):
-            raise InputError(
-                f"observations must have shape ({self.batch_size}, {policy.model.config.obs_dim}), got {obs.shape}"
-            )
-        if not np.isfinite(obs).all():
-            raise InputError("observations contain NaN or infinite values")
+        obs = self._observations(observations, policy.model.config.obs_dim)
         if self._prev is not None:
             self.odometry.update(self._prev, obs)
         cfg = policy.model.config
