@@ -83,26 +83,16 @@ def load_policy(
     one it was trained on, and runs under bf16 autocast with ``bf16=True``). A transformer
     checkpoint keeps its own input scaling.
     """
+    shared: dict[str, Any] = {
+        "sampling": sampling,
+        "temperature": temperature,
+        "seed": seed,
+        "device": device,
+        "overflow": overflow,
+    }
     if checkpoint_kind(directory) == "steering":
-        return SteeringPolicy.from_checkpoint(
-            load_steering_checkpoint(directory),
-            sampling=sampling,
-            temperature=temperature,
-            seed=seed,
-            device=device,
-            overflow=overflow,
-            layout=layout,
-            bf16=bf16,
-        )
-    return TransformerPolicy.from_checkpoint(
-        load_checkpoint(directory),
-        sampling=sampling,
-        temperature=temperature,
-        top_p=top_p,
-        seed=seed,
-        device=device,
-        overflow=overflow,
-    )
+        return SteeringPolicy.from_checkpoint(load_steering_checkpoint(directory), **shared, layout=layout, bf16=bf16)
+    return TransformerPolicy.from_checkpoint(load_checkpoint(directory), **shared, top_p=top_p)
 
 
 def pretrained_policy(name: str = "paper-maze", **policy_options: Any) -> TransformerPolicy | SteeringPolicy:
