@@ -64,6 +64,22 @@ def read_json(path: str | os.PathLike[str], *, what: str = "file") -> Any:
         raise FormatError(f"{what} {source} is not valid JSON (truncated or foreign?): {exc}") from exc
 
 
+def read_versioned_json(
+    path: str | os.PathLike[str], *, kind: str, versions: tuple[int, ...], what: str, name: str | None = None
+) -> dict[str, Any]:
+    """Read a JSON object file with a :func:`check_header` header; any other file raises FormatError.
+
+    ``what`` names the file in the messages of :func:`read_json`, ``name`` (default ``what``) in
+    the message for a file that is JSON but no object.
+    """
+    source = Path(path)
+    document = read_json(source, what=what)
+    if not isinstance(document, dict):
+        raise FormatError(f"{source} is not a langqd {what if name is None else name} (expected a JSON object)")
+    check_header(document, kind=kind, versions=versions, source=source)
+    return document
+
+
 def read_npz(path: str | os.PathLike[str], *, what: str = "file") -> dict[str, np.ndarray]:
     """Read every array of an ``.npz`` without pickle; a bad file gives a clear FormatError."""
     source = Path(path)

@@ -26,7 +26,7 @@ import numpy.typing as npt
 
 from langqd import __version__
 from langqd._core._checks import is_int
-from langqd._core._io import atomic_write_json, check_header, read_json
+from langqd._core._io import atomic_write_json, read_versioned_json
 from langqd._core._options import CODEC_MODES, CodecMode
 from langqd._core._rng import as_generator
 from langqd.errors import ConfigError, FormatError, InputError
@@ -279,10 +279,7 @@ class KMeansActionCodec:
     def load(cls, path: str | os.PathLike[str]) -> KMeansActionCodec:
         """Read a codec written by :meth:`save`; a foreign or inconsistent file raises :class:`FormatError`."""
         source = Path(path)
-        document = read_json(source, what="action codec file")
-        if not isinstance(document, dict):
-            raise FormatError(f"{source} is not a langqd action codec file (expected a JSON object)")
-        check_header(document, kind=CODEC_FORMAT, versions=(CODEC_VERSION,), source=source)
+        document = read_versioned_json(source, kind=CODEC_FORMAT, versions=(CODEC_VERSION,), what="action codec file")
         try:
             settings = dict(document["settings"])
             clusters = settings.pop("clusters")

@@ -31,7 +31,7 @@ from safetensors.torch import load as st_load
 from safetensors.torch import save as st_save
 
 from langqd import __version__
-from langqd._core._io import atomic_write_bytes, atomic_write_json, check_header, read_json
+from langqd._core._io import atomic_write_bytes, atomic_write_json, read_versioned_json
 from langqd.envs import MazeConfig, MazeLayout, layout_from_json, layout_or_paper, layout_to_json
 from langqd.errors import ConfigError, FormatError, LangQDError
 from langqd.model._action_codec import KMeansActionCodec
@@ -198,10 +198,9 @@ def read_manifest(directory: str | os.PathLike[str]) -> dict[str, Any]:
     source = Path(directory)
     if not source.is_dir():
         raise FormatError(f"checkpoint directory not found: {source}; pass the directory save_checkpoint wrote")
-    manifest = read_json(source / MANIFEST, what="checkpoint manifest")
-    if not isinstance(manifest, dict):
-        raise FormatError(f"{source / MANIFEST} is not a langqd checkpoint manifest (expected a JSON object)")
-    check_header(manifest, kind=CHECKPOINT_FORMAT, versions=(CHECKPOINT_VERSION,), source=source / MANIFEST)
+    manifest = read_versioned_json(
+        source / MANIFEST, kind=CHECKPOINT_FORMAT, versions=(CHECKPOINT_VERSION,), what="checkpoint manifest"
+    )
     files = manifest.get("files")
     needed = (
         ("weights", "tokenizer") if manifest.get("model_class") == STEERING_CLASS else ("weights", "tokenizer", "codec")

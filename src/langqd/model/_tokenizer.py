@@ -30,7 +30,7 @@ from tokenizers import AddedToken, Tokenizer, decoders, models, normalizers, pre
 
 from langqd import __version__
 from langqd._core._checks import check_int
-from langqd._core._io import atomic_write_json, check_header, read_json
+from langqd._core._io import atomic_write_json, read_versioned_json
 from langqd.errors import ConfigError, FormatError, InputError
 from langqd.llm.offline import DESCRIPTOR
 
@@ -316,10 +316,9 @@ class TextTokenizer:
     def load(cls, path: str | os.PathLike[str]) -> TextTokenizer:
         """Read a tokenizer written by :meth:`save`; a foreign, truncated or newer file raises :class:`FormatError`."""
         source = Path(path)
-        document = read_json(source, what="tokenizer file")
-        if not isinstance(document, dict):
-            raise FormatError(f"{source} is not a langqd tokenizer file (expected a JSON object)")
-        check_header(document, kind=TOKENIZER_FORMAT, versions=(TOKENIZER_VERSION,), source=source)
+        document = read_versioned_json(
+            source, kind=TOKENIZER_FORMAT, versions=(TOKENIZER_VERSION,), what="tokenizer file"
+        )
         settings, inner = document.get("settings"), document.get("tokenizer")
         if not isinstance(settings, dict) or not isinstance(inner, dict):
             raise FormatError(f"{source} lacks the 'settings' or 'tokenizer' object; re-save the tokenizer")

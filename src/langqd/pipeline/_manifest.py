@@ -26,7 +26,7 @@ import numpy as np
 
 from langqd import __version__
 from langqd._core._checks import check_int
-from langqd._core._io import atomic_write_json, check_header, read_json
+from langqd._core._io import atomic_write_json, read_versioned_json
 from langqd.errors import ConfigError, FormatError
 from langqd.pipeline._config import StageConfig
 
@@ -163,10 +163,7 @@ def read_manifest(directory: str | os.PathLike[str]) -> Manifest:
     path = folder / MANIFEST_FILE
     if not path.is_file():
         raise FormatError(f"{folder} is not a langqd stage directory: it has no {MANIFEST_FILE}")
-    data = read_json(path, what="stage manifest")
-    if not isinstance(data, dict):
-        raise FormatError(f"{path} is not a langqd stage manifest (expected a JSON object)")
-    check_header(data, kind=MANIFEST_FORMAT, versions=(_VERSION,), source=path)
+    data = read_versioned_json(path, kind=MANIFEST_FORMAT, versions=(_VERSION,), what="stage manifest")
     if data.get("status") not in STATUSES:
         raise FormatError(f"{path} has status {data.get('status')!r}, not one of {list(STATUSES)}; re-run the stage")
     try:

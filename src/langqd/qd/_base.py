@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Generic, Protocol, TypeVar
 import numpy as np
 from pydantic import BaseModel
 
-from langqd._core._io import atomic_write_json, atomic_write_npz, check_header, read_json, read_npz
+from langqd._core._io import atomic_write_json, atomic_write_npz, read_npz, read_versioned_json
 from langqd._core._rng import as_generator
 from langqd._core._types import Float64Array, FloatArray
 from langqd.envs import Rollouts
@@ -321,10 +321,13 @@ class AskTellBase(ABC, Generic[C]):
     def load(cls, directory: str | Path) -> Self:
         """Restore an algorithm written by :meth:`save`; continuing it equals an uninterrupted run."""
         source = Path(directory) / _STATE_FILE
-        meta = read_json(source, what=f"{cls.__name__} checkpoint")
-        if not isinstance(meta, dict):
-            raise FormatError(f"{source} is not a langqd checkpoint (expected a JSON object)")
-        check_header(meta, kind=cls._KIND, versions=(_CHECKPOINT_VERSION,), source=source)
+        meta = read_versioned_json(
+            source,
+            kind=cls._KIND,
+            versions=(_CHECKPOINT_VERSION,),
+            what=f"{cls.__name__} checkpoint",
+            name="checkpoint",
+        )
         try:
             config: Any = cls._CONFIG.model_validate(meta["config"])  # Any: __init__ checks its class
             arrays = read_npz(Path(directory) / str(meta["arrays"]), what=f"{cls.__name__} checkpoint arrays")

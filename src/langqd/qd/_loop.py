@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from langqd._core._checks import check_int, is_int
-from langqd._core._io import atomic_write_json, check_header, read_json
+from langqd._core._io import atomic_write_json, read_versioned_json
 from langqd._core._progress import ProgressBar
 from langqd._core._types import FloatArray
 from langqd.envs import MazeConfig, Rollouts
@@ -97,10 +97,7 @@ def _read_checkpoint(directory: Path, algorithm: QDAlgorithm) -> tuple[QDAlgorit
     run_file = directory / _RUN_FILE
     if not run_file.exists():
         return None
-    meta = read_json(run_file, what="QD run checkpoint")
-    if not isinstance(meta, dict):
-        raise FormatError(f"{run_file} is not a langqd QD run checkpoint (expected a JSON object)")
-    check_header(meta, kind=_RUN_KIND, versions=(_RUN_VERSION,), source=run_file)
+    meta = read_versioned_json(run_file, kind=_RUN_KIND, versions=(_RUN_VERSION,), what="QD run checkpoint")
     if meta.get("algorithm_class") != type(algorithm).__qualname__:
         raise ConfigError(
             f"{directory} holds a checkpoint of a {meta.get('algorithm_class')} run, not of a "
