@@ -383,6 +383,7 @@ class DescribedDataset(Dataset[dict[str, torch.Tensor]]):
         normalisation (default: the paper maze and :class:`~langqd.envs.MazeConfig`).
         ``window`` / ``seed`` / ``start_fraction``: random W-step crops, see the class docstring.
         """
+        # Long only with its docstring and keyword signature: the code itself is 50 lines.
         check_repertoire_and_tokenizer(repertoire, tokenizer)
         if not isinstance(codec, KMeansActionCodec) or not codec.fitted:
             raise InputError("codec must be a fitted KMeansActionCodec: call KMeansActionCodec().fit(actions) first")

@@ -138,6 +138,7 @@ class GoalDataset:
         goals of slots that keep their prompt, so that the exact BD cannot name the demonstrator
         and the prompt has to tell the route.
         """
+        # Long only with its docstring and keyword signature: the code itself is 48 lines.
         if not is_number(goal_noise) or not goal_noise >= 0:
             raise ConfigError(f"goal_noise must be a number >= 0 (world units), got {goal_noise!r}")
         if relabel_text not in ("drop", "keep"):
@@ -221,6 +222,7 @@ class GoalDataset:
         ``DistributedSampler`` deals out a batch): the ``n`` shards together are the whole
         batch, slot for slot and step for step.
         """
+        # Long only with its docstring and keyword signature: the code itself is 50 lines.
         rng = np.random.default_rng([self.seed, int(step)])
         relabel = self.relabel if relabel is None else relabel
         drop = self.text_dropout if text_dropout is None else text_dropout
