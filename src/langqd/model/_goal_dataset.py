@@ -23,13 +23,13 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
 import torch
 
 from langqd._core._checks import is_number
+from langqd._core._options import RELABEL_TEXTS, RelabelText
 from langqd._core._rng import as_generator
 from langqd.envs import MazeConfig, MazeLayout, dead_reckon
 from langqd.errors import ConfigError, InputError
@@ -124,7 +124,7 @@ class GoalDataset:
         maze: MazeConfig | None = None,
         relabel: float = 0.5,
         text_dropout: float = 0.1,
-        relabel_text: Literal["drop", "keep"] = "drop",
+        relabel_text: RelabelText = "drop",
         goal_noise: float = 0.0,
         seed: int | np.random.Generator | None = 0,
     ) -> GoalDataset:
@@ -141,7 +141,7 @@ class GoalDataset:
         # Long only with its docstring and keyword signature: the code itself is 48 lines.
         if not is_number(goal_noise) or not goal_noise >= 0:
             raise ConfigError(f"goal_noise must be a number >= 0 (world units), got {goal_noise!r}")
-        if relabel_text not in ("drop", "keep"):
+        if relabel_text not in RELABEL_TEXTS:
             raise ConfigError(f"relabel_text must be 'drop' or 'keep', got {relabel_text!r}")
         check_repertoire_and_tokenizer(repertoire, tokenizer)
         for name, value in (("relabel", relabel), ("text_dropout", text_dropout)):

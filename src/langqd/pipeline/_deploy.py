@@ -12,7 +12,7 @@ import numpy as np
 from pydantic import Field
 
 from langqd._core._io import atomic_write_json, atomic_write_npz, check_header, read_json, read_npz
-from langqd._core._options import Sampling
+from langqd._core._options import Checkpoint, Sampling
 from langqd.errors import ConfigError, FormatError
 from langqd.evaluate import (
     Deployment,
@@ -63,7 +63,7 @@ class DeployStageConfig(StageConfig):
         "transformer", description="the policy deployed"
     )
     pretrained: str = Field("paper-maze", min_length=1, description="shipped checkpoint of policy = 'pretrained'")
-    checkpoint: Literal["best", "final"] = Field("best", description="which transformer weights")
+    checkpoint: Checkpoint = Field("best", description="which transformer weights")
     n_rollouts: int = Field(5, ge=1, description="rollouts per test case")
     sampling: Sampling = Field("sample", description="cluster choice of the transformer")
     temperature: float = Field(1.0, gt=0, allow_inf_nan=False, description="softmax temperature")

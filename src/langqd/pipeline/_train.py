@@ -13,7 +13,7 @@ import numpy as np
 from pydantic import Field, ValidationError, model_validator
 
 from langqd._core._io import atomic_write_json, read_json
-from langqd._core._options import CodecMode
+from langqd._core._options import Checkpoint, CodecMode, RelabelText
 from langqd.errors import ConfigError, FormatError
 from langqd.llm import Description, read_descriptions
 from langqd.pipeline._annotate import load_repertoire
@@ -149,7 +149,7 @@ class TrainStageConfig(StageConfig):
     )
     relabel: float = Field(0.5, ge=0, le=1, description="steering: share of hindsight-relabelled goals")
     text_dropout: float = Field(0.1, ge=0, le=1, description="steering: final goals trained without their prompt")
-    relabel_text: Literal["drop", "keep"] = Field("drop", description="steering: the prompt of hindsight goals")
+    relabel_text: RelabelText = Field("drop", description="steering: the prompt of hindsight goals")
     goal_noise: float = Field(0.0, ge=0, description="steering: noise (world units) on prompted final goals")
 
     @model_validator(mode="before")
@@ -543,7 +543,7 @@ def _steering_data(
     return model_config, train_data, val_data
 
 
-def checkpoint_dir(train_dir: str | os.PathLike[str], which: Literal["best", "final"]) -> Path:
+def checkpoint_dir(train_dir: str | os.PathLike[str], which: Checkpoint) -> Path:
     """The ``best`` or ``final`` checkpoint directory of a complete ``train`` stage."""
     manifest = require_stage(train_dir, "train")
     return manifest.output("checkpoint" if which == "best" else "final_checkpoint")
