@@ -39,10 +39,10 @@ def test_defaults_are_the_papers_and_cpu_differs_where_documented() -> None:
     assert (rep.runs, rep.episode_steps, rep.generations) == (5, 400, 1000)
     assert RepertoireStageConfig.cpu().runs == 1
     train, small = TrainStageConfig(), TrainStageConfig.cpu()
-    assert train.transformer["n_embd"] == 360 and train.transformer["dropout"] == 0.1  # SPEC section 6
-    assert train.transformer["position_table"] == 1435 and train.trainer["lr"] == 3e-5
-    assert train.trainer["warmup_steps"] == 2000 and train.trainer["batch_size"] == 30
-    assert small.transformer["n_embd"] == 128 and small.transformer["window"] == 64 and small.trainer["lr"] == 1e-3
+    assert train.transformer.n_embd == 360 and train.transformer.dropout == 0.1  # SPEC section 6
+    assert train.transformer.position_table == 1435 and train.trainer.lr == 3e-5
+    assert train.trainer.warmup_steps == 2000 and train.trainer.batch_size == 30
+    assert small.transformer.n_embd == 128 and small.transformer.window == 64 and small.trainer.lr == 1e-3
     assert train.split == (0.9, 0.05, 0.05) and train.vocab_size == 1500 and train.clusters == (4, 4)
     assert DeployStageConfig().n_rollouts == 5 and DeployStageConfig().max_cases is None
     assert DeployStageConfig.cpu().max_cases == 100
@@ -54,10 +54,10 @@ def test_nested_tables_override_the_preset_field_by_field(tmp_path: Path) -> Non
     path = tmp_path / "train.toml"
     path.write_text('[train]\npreset = "cpu"\n\n[train.transformer]\nn_embd = 64\n\n[train.trainer]\nmax_steps = 700\n')
     config = TrainStageConfig.from_toml(path)
-    assert config.transformer["n_embd"] == 64 and config.transformer["window"] == 64  # the rest: cpu preset
-    assert config.trainer["max_steps"] == 700 and config.trainer["lr"] == 1e-3
+    assert config.transformer.n_embd == 64 and config.transformer.window == 64  # the rest: cpu preset
+    assert config.trainer.max_steps == 700 and config.trainer.lr == 1e-3
     assert load_config("train", path) == config
-    assert load_config("train", path, preset="paper").transformer["n_embd"] == 64
+    assert load_config("train", path, preset="paper").transformer.n_embd == 64
 
 
 @pytest.mark.parametrize(
@@ -182,7 +182,7 @@ def test_one_file_may_configure_a_whole_pipeline(tmp_path: Path) -> None:
     )
     rep = load_config("repertoire", path)
     assert rep.runs == 2 and rep.env.laser_range == 50.0 and rep.map_elites.cells == (10, 10)
-    assert load_config("train", path).transformer["n_embd"] == 64
+    assert load_config("train", path).transformer.n_embd == 64
     assert load_config("deploy", path) == DeployStageConfig(n_rollouts=2)
     with pytest.raises(ConfigError, match="no table that the evaluate stage reads"):
         load_config("evaluate", path)

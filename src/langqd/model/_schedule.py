@@ -3,24 +3,12 @@
 from __future__ import annotations
 
 import math
-from typing import Protocol
 
 import torch
 
+from langqd._model_configs import Schedule, check_schedule
+
 __all__ = ["Schedule", "check_schedule", "lr_at", "set_lr"]
-
-
-class Schedule(Protocol):
-    """What :func:`lr_at` reads: any config with these four fields (:class:`TrainConfig`, ``SteeringTrainConfig``)."""
-
-    @property
-    def lr(self) -> float: ...
-    @property
-    def min_lr(self) -> float: ...
-    @property
-    def warmup_steps(self) -> int: ...
-    @property
-    def max_steps(self) -> int: ...
 
 
 def lr_at(config: Schedule, step: int) -> float:
@@ -35,14 +23,6 @@ def lr_at(config: Schedule, step: int) -> float:
     span = max(1, config.max_steps - config.warmup_steps)
     progress = min(1.0, (step - config.warmup_steps) / span)
     return config.min_lr + 0.5 * (config.lr - config.min_lr) * (1.0 + math.cos(math.pi * progress))
-
-
-def check_schedule(config: Schedule) -> None:
-    """Raise ``ValueError`` unless ``min_lr <= lr`` and ``warmup_steps <= max_steps`` (for a config's validator)."""
-    if config.min_lr > config.lr:
-        raise ValueError(f"min_lr ({config.min_lr}) must not exceed lr ({config.lr})")
-    if config.warmup_steps > config.max_steps:
-        raise ValueError(f"warmup_steps ({config.warmup_steps}) must not exceed max_steps ({config.max_steps})")
 
 
 def set_lr(optimizer: torch.optim.Optimizer, config: Schedule, step: int) -> float:

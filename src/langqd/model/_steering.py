@@ -24,19 +24,17 @@ wheels independently (the per-dimension codec's factorisation, on the exact grid
 from __future__ import annotations
 
 import math
-from typing import Any, Literal, NamedTuple, cast
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 import torch
 import torch.nn.functional as F
-from pydantic import BaseModel, ConfigDict, Field, model_validator
 from torch import Tensor, nn
 
+from langqd._model_configs import SteeringConfig, check_grid
 from langqd.errors import InputError
 
 __all__ = ["ActionGrid", "PromptMemory", "SteeringConfig", "SteeringModel", "goal_features"]
-
-Head = Literal["autoregressive", "independent"]
 
 
 class ActionGrid:
@@ -47,8 +45,7 @@ class ActionGrid:
     """
 
     def __init__(self, limit: float = 4.0, step: float = 0.1) -> None:
-        if not (limit > 0 and step > 0) or abs(round(limit / step) - limit / step) > 1e-6:
-            raise InputError(f"the grid limit must be a positive multiple of its step, got {limit} and {step}")
+        check_grid(limit, step)
         self.limit = float(limit)
         self.step = float(step)
         self.size = round(2 * limit / step) + 1
@@ -67,59 +64,6 @@ class ActionGrid:
 
     def __repr__(self) -> str:
         return f"ActionGrid(limit={self.limit:g}, step={self.step:g}, size={self.size})"
-
-
-class SteeringConfig(BaseModel):
-    """Every size of :class:`SteeringModel` and what its inputs are; the defaults are the shipped model's.
-
-    ``world_size``, ``horizon``, ``max_speed`` and ``obs_scale`` describe the maze the model is
-    trained for (they scale the inputs); ``walls`` is the odometry's rule for refused moves
-    (:class:`~langqd.envs.Odometry`), recorded so that deployment repeats it.
-    """
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    vocab_size: int = Field(gt=0, description="text vocabulary size (the tokenizer's vocab_size_)")
-    max_text: int = Field(226, gt=1, description="text budget in tokens ([CLS] and [SEP] included)")
-    text_embd: int = Field(128, gt=0, description="width of the text encoder")
-    text_layers: int = Field(2, ge=1, description="bidirectional transformer blocks over the prompt")
-    n_head: int = Field(4, gt=0, description="attention heads (text encoder and cross-attention)")
-    hidden: int = Field(384, gt=0, description="width of the per-step trunk")
-    n_block: int = Field(4, ge=1, description="residual MLP blocks of the trunk")
-    cross_at: tuple[int, ...] = Field((1, 3), description="trunk blocks after which the step reads the text")
-    frequencies: int = Field(6, ge=0, le=12, description="Fourier octaves of the pose and goal coordinates")
-    head: Head = Field("autoregressive", description="action head: autoregressive or independent wheels")
-    obs_scale: tuple[float, ...] = Field((100.0, 100.0, 100.0, 1.0, 1.0), description="observation divisors")
-    world_size: float = Field(600.0, gt=0, description="side of the square world (positions are divided by it)")
-    horizon: int = Field(400, gt=0, description="episode length: the steps remaining at the start")
-    max_speed: float = Field(4.0, gt=0, description="wheel limit; the grid spans +-max_speed")
-    grid_step: float = Field(0.1, gt=0, description="action grid step")
-    walls: Literal["bumpers", "map"] = Field("map", description="odometry rule for refused moves")
-
-    @model_validator(mode="after")
-    def _consistent(self) -> SteeringConfig:
-        if self.text_embd % self.n_head:
-            raise ValueError(f"n_head={self.n_head} must divide text_embd={self.text_embd}")
-        if any(not 0 <= b < self.n_block for b in self.cross_at):
-            raise ValueError(f"cross_at={self.cross_at} must name trunk blocks 0..{self.n_block - 1}")
-        if not self.obs_scale or any(not (math.isfinite(s) and s > 0) for s in self.obs_scale):
-            raise ValueError(f"obs_scale must be positive numbers, got {self.obs_scale}")
-        ActionGrid(self.max_speed, self.grid_step)  # raises if the grid does not fit
-        return self
-
-    @property
-    def obs_dim(self) -> int:
-        """Observation size D (lasers then bumpers)."""
-        return len(self.obs_scale)
-
-    @property
-    def n_features(self) -> int:
-        """Width of :func:`goal_features`' output."""
-        return self.obs_dim + 16 + 8 * self.frequencies
-
-    def grid(self) -> ActionGrid:
-        """The action grid of the head."""
-        return ActionGrid(self.max_speed, self.grid_step)
 
 
 def _fourier(values: Tensor, frequencies: int) -> Tensor:

@@ -37,11 +37,11 @@ from typing import Any
 
 import numpy as np
 import torch
-from pydantic import BaseModel, ConfigDict, Field, model_validator
 from torch import nn
 
 from langqd._core._io import atomic_write_json, read_json
 from langqd._core._progress import ProgressBar
+from langqd._model_configs import SteeringTrainConfig
 from langqd.envs import BatchSimulator, MazeConfig, MazeLayout, layout_or_paper, rollout
 from langqd.errors import ConfigError, FormatError
 from langqd.model._checkpoint import save_steering_checkpoint, save_tensors
@@ -69,7 +69,7 @@ from langqd.model._run_dir import (
     replace_dir,
     step_dir,
 )
-from langqd.model._schedule import check_schedule, lr_at, set_lr
+from langqd.model._schedule import lr_at, set_lr
 from langqd.model._steering import SteeringModel, goal_features
 from langqd.model._steering_policy import SteeringConditioned, SteeringPolicy
 from langqd.model._tokenizer import TextTokenizer
@@ -81,35 +81,6 @@ _STATE_FORMAT = "langqd.steering_train_state"
 #: The closed-loop validation's numbers, in the order rank 0 broadcasts them.
 _VAL_KEYS = ("val_nll", "val_mean_error", "val_median_error", "val_success")
 _RESUMABLE = frozenset({"eval_every", "checkpoint_every", "log_every", "keep_checkpoints", "num_threads", "val_cases"})
-
-
-class SteeringTrainConfig(BaseModel):
-    """Optimisation settings of :class:`SteeringTrainer` (frozen); the defaults trained the shipped model."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    lr: float = Field(1e-3, gt=0, description="peak learning rate, reached at the end of the warm-up")
-    min_lr: float = Field(5e-5, ge=0, description="learning rate at max_steps (end of the cosine)")
-    warmup_steps: int = Field(200, ge=0, description="optimiser steps of linear warm-up")
-    max_steps: int = Field(6000, ge=1, description="optimiser steps in total")
-    n_traj: int = Field(128, ge=1, description="(description, trajectory) slots per batch")
-    steps_per_traj: int = Field(8, ge=1, description="random steps per slot (batch = n_traj x steps_per_traj)")
-    weight_decay: float = Field(0.01, ge=0, description="AdamW decoupled weight decay on matrices")
-    betas: tuple[float, float] = (0.9, 0.95)
-    grad_clip: float = Field(1.0, gt=0, description="clip the global gradient norm to this")
-    bf16: bool = Field(False, description="bf16 autocast (about 2x faster on CPUs with AMX, slower without)")
-    eval_every: int = Field(500, ge=1, description="closed-loop validation every this many steps (and at the end)")
-    val_cases: int = Field(200, ge=1, description="validation cases driven at each evaluation (one rollout each)")
-    checkpoint_every: int = Field(500, ge=1, description="write a resumable checkpoint every this many steps")
-    log_every: int = Field(50, ge=1, description="write a metrics record this often")
-    keep_checkpoints: int = Field(2, ge=1, description="resumable checkpoints kept")
-    num_threads: int | None = Field(None, ge=1, description="torch threads; None: physical cores")
-    seed: int = Field(0, ge=0, description="seeds the validation rollouts (the batches follow the dataset's seed)")
-
-    @model_validator(mode="after")
-    def _check(self) -> SteeringTrainConfig:
-        check_schedule(self)
-        return self
 
 
 @dataclass(frozen=True, slots=True)

@@ -20,13 +20,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
-from pydantic import BaseModel, ConfigDict, Field, model_validator
 from torch import Tensor, nn
 
+from langqd._model_configs import TransformerConfig
 from langqd.errors import ConfigError, InputError
 
 __all__ = ["KVCache", "LanguageBDTransformer", "ModelOutput", "TransformerConfig", "lookup_centres"]
@@ -35,144 +35,6 @@ __all__ = ["KVCache", "LanguageBDTransformer", "ModelOutput", "TransformerConfig
 # =============================================================================================
 # 1. Configuration
 # =============================================================================================
-class TransformerConfig(BaseModel):
-    """Every size of :class:`LanguageBDTransformer`; the defaults are the paper's (SPEC section 6).
-
-    Presets: :meth:`paper` (the published model, 8.36 M parameters with a 1500-token vocabulary; 8.38 M published)
-    and :meth:`cpu` (a small model that trains in minutes on a laptop CPU).
-
-    ``dropout`` is applied GPT-2 style: to the attention probabilities, to the output of each
-    attention and MLP sub-layer, and to the input embeddings. On CPU, any ``dropout > 0``
-    during training makes ``scaled_dot_product_attention`` fall back from its fused kernel to
-    the plain math kernel, about 4x slower; the ``cpu`` preset therefore uses 0.
-
-    ``window`` limits what a trajectory token sees to the text plus the last ``window`` steps
-    (its own step included): a banded causal mask. As in any sliding-window transformer, each
-    layer looks ``window`` steps further back, so the output of ``n_layer`` layers depends on
-    the last ``n_layer * (window - 1) + 1`` steps. With a window, deployment keeps a rolling KV
-    cache of constant size that is *exactly* the banded model; ``None`` attends to the whole
-    past (the paper: all 400 steps fit in the context).
-
-    ``action_inputs=False`` feeds every action token a zero value (the token and its timestep
-    embedding stay): the policy then cannot copy its own past actions, the "copycat" shortcut
-    by which a policy imitating deterministic controllers learns to continue whichever
-    controller its history identifies instead of reading its conditioning. The paper feeds the
-    actions (``True``).
-
-    ``bd_frequencies=F > 0`` appends Fourier features ``sin(2^k pi b), cos(2^k pi b)`` for
-    ``k < F`` to each normalised BD coordinate before the BD's MLP, which otherwise sees two
-    numbers in [0, 1] and learns only smooth functions of them (spectral bias); 0 is the paper.
-
-    ``text_mask=True`` hides the padding of shorter texts from attention, so an output does not
-    depend on how much padding its batch needed. ``text_mask=False`` is the original's parity
-    mode: the text is padded (by the caller) to ``max_text`` tokens and every position,
-    padding included, is attended.
-    """
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    vocab_size: int = Field(gt=0, description="text vocabulary size (the tokenizer's vocab_size_)")
-    n_embd: int = Field(360, gt=0, description="width of every token embedding and of the residual stream")
-    n_layer: int = Field(2, gt=0, description="transformer blocks")
-    n_head: int = Field(4, gt=0, description="attention heads per block; must divide n_embd")
-    max_text: int = Field(226, gt=0, description="text budget in tokens ([CLS] and [SEP] included)")
-    max_steps: int = Field(400, gt=0, description="longest episode: timesteps 0 .. max_steps - 1 are embedded")
-    window: int | None = Field(None, gt=0, description="attend to the last `window` steps only (None: all)")
-    obs_dim: int = Field(5, gt=0, description="observation size (3 lasers + 2 bumpers)")
-    bd_dim: int = Field(2, gt=0, description="behaviour descriptor size")
-    action_dim: int = Field(2, gt=0, description="action size (left and right wheel)")
-    head_bins: tuple[int, ...] = Field(
-        (4, 4),
-        min_length=1,
-        description="clusters per classification head: one head per action dimension, or one joint head",
-    )
-    action_inputs: bool = Field(True, description="feed past actions to the action tokens (False: zeros)")
-    bd_frequencies: int = Field(0, ge=0, le=16, description="Fourier octaves of the target BD (0: raw, the paper)")
-    dropout: float = Field(0.1, ge=0.0, lt=1.0, description="dropout probability (see the class docstring)")
-    text_mask: bool = Field(True, description="mask text padding (False: the original's parity mode)")
-    bias: bool = Field(False, description="biases in the attention, MLP and LayerNorm of the blocks")
-    cls_hidden: int = Field(64, gt=0, description="hidden width of each cluster classifier")
-    offset_hidden: int = Field(1024, gt=0, description="hidden width of the offset head")
-    position_table: int | None = Field(
-        None, gt=0, description="rows of the text position table (None: max_text; the paper: 1435)"
-    )
-    timestep_table: int | None = Field(
-        None, gt=0, description="rows of the timestep table (None: max_steps; the paper: 1000)"
-    )
-
-    @model_validator(mode="after")
-    def _consistent(self) -> TransformerConfig:
-        if self.n_embd % self.n_head:
-            raise ValueError(f"n_head={self.n_head} must divide n_embd={self.n_embd}")
-        if len(self.head_bins) not in (1, self.action_dim):
-            raise ValueError(
-                f"head_bins={self.head_bins} must have one entry per action dimension ({self.action_dim}, "
-                "codec mode 'per_dim') or a single entry (mode 'joint')"
-            )
-        if any(b < 1 for b in self.head_bins):
-            raise ValueError(f"every head needs at least one cluster, got head_bins={self.head_bins}")
-        if self.position_table is not None and self.position_table < self.max_text:
-            raise ValueError(f"position_table={self.position_table} must be >= max_text={self.max_text}")
-        if self.timestep_table is not None and self.timestep_table < self.max_steps:
-            raise ValueError(f"timestep_table={self.timestep_table} must be >= max_steps={self.max_steps}")
-        return self
-
-    @classmethod
-    def paper(cls, vocab_size: int, **overrides: Any) -> TransformerConfig:
-        """The published model: n_embd 360, 2 layers, 4 heads, dropout 0.1, 226 text + 400 steps.
-
-        The original implementation sized its text position table for its whole context (1435
-        rows, of which the first 226 are ever used) and its timestep table for 1000 steps (400
-        used); ``position_table`` and ``timestep_table`` reproduce those shapes, so the count
-        is the paper's: 8,355,992 parameters with ``vocab_size=1500`` (8.38 M published). The
-        unused rows never receive a gradient and change no output.
-        """
-        values: dict[str, Any] = {"vocab_size": vocab_size, "position_table": 1435, "timestep_table": 1000}
-        values.update(overrides)
-        return cls(**values)
-
-    @classmethod
-    def cpu(cls, vocab_size: int, **overrides: Any) -> TransformerConfig:
-        """A small model for CPU training: n_embd 128, 2 layers, 4 heads, a 64-step window, no dropout."""
-        values: dict[str, Any] = {
-            "vocab_size": vocab_size,
-            "n_embd": 128,
-            "n_layer": 2,
-            "n_head": 4,
-            "window": 64,
-            "dropout": 0.0,
-            "cls_hidden": 64,
-            "offset_hidden": 256,
-        }
-        values.update(overrides)
-        return cls(**values)
-
-    @property
-    def n_heads(self) -> int:
-        """H: number of cluster classification heads."""
-        return len(self.head_bins)
-
-    @property
-    def head_dims(self) -> tuple[int, ...]:
-        """Action dimensions each head decides: 1 each per dimension, all of them for a joint head."""
-        return (self.action_dim,) if self.n_heads == 1 else (1,) * self.n_heads
-
-    @property
-    def text_positions(self) -> int:
-        """Rows of the text position table."""
-        return self.position_table if self.position_table is not None else self.max_text
-
-    @property
-    def timesteps(self) -> int:
-        """Rows of the timestep table."""
-        return self.timestep_table if self.timestep_table is not None else self.max_steps
-
-    @property
-    def context(self) -> int:
-        """Longest sequence in tokens: ``max_text + 3 * max_steps`` (1426 for the paper)."""
-        return self.max_text + 3 * self.max_steps
-
-
 # =============================================================================================
 # 2. Building blocks
 # =============================================================================================

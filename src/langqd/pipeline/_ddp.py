@@ -92,10 +92,10 @@ def check_processes(config: TrainStageConfig, nproc: int, *, out: Path, resume: 
     if nproc > 1:
         if config.model == "steering":
             table, field, what = "steering_trainer", "n_traj", "(description, trajectory) slots"
-            batch = int(config.steering_trainer["n_traj"])
+            batch = config.steering_trainer.n_traj
         else:
             table, field, what = "trainer", "batch_size", "trajectories"
-            batch = int(config.trainer["batch_size"])
+            batch = config.trainer.batch_size
         if batch % nproc:
             raise ConfigError(
                 f"--nproc {nproc}: [train.{table}] {field} = {batch} is not divisible by {nproc}; every process "

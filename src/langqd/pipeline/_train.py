@@ -4,16 +4,17 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, ClassVar, Literal
+from typing import TYPE_CHECKING, Any, ClassVar, Literal, TypeVar
 
 import numpy as np
-from pydantic import Field, ValidationError, model_validator
+from pydantic import BaseModel, Field, SerializerFunctionWrapHandler, ValidationError, field_serializer, model_validator
 
 from langqd._core._io import atomic_write_json, read_json
 from langqd._core._options import Checkpoint, CodecMode, RelabelText
+from langqd._model_configs import SteeringConfig, SteeringTrainConfig, TrainConfig, TransformerConfig
 from langqd.errors import ConfigError, FormatError
 from langqd.llm import Description, read_descriptions
 from langqd.pipeline._annotate import load_repertoire
@@ -25,7 +26,7 @@ from langqd.qd import Repertoire, split_rows
 
 if TYPE_CHECKING:
     from langqd.envs import MazeConfig, MazeLayout
-    from langqd.model import GoalDataset, SteeringConfig, TextTokenizer
+    from langqd.model import GoalDataset, TextTokenizer
     from langqd.model._dist import DistContext
     from langqd.model._prepare import TrainingData
 
@@ -35,39 +36,47 @@ __all__ = ["TrainStageConfig", "read_split", "run_train"]
 _FROM_DATA = ("vocab_size", "head_bins", "obs_dim")
 #: SteeringConfig fields that come from the tokenizer and the maze of the data.
 _STEERING_FROM_DATA = ("vocab_size", "obs_scale", "world_size", "horizon", "max_speed")
+_M = TypeVar("_M", bound=BaseModel)
 
 
 def _transformer_defaults(preset: Preset) -> dict[str, Any]:
-    from langqd.model import TransformerConfig
-
     config = TransformerConfig.paper(1500) if preset == "paper" else TransformerConfig.cpu(1500)
     return {k: v for k, v in config.model_dump(mode="json").items() if k not in _FROM_DATA}
 
 
 def _trainer_defaults(preset: Preset) -> dict[str, Any]:
-    from langqd.model import TrainConfig
-
     config = TrainConfig.paper() if preset == "paper" else TrainConfig.cpu()
     return {k: v for k, v in config.model_dump(mode="json").items() if k != "seed"}
 
 
 def _steering_defaults(preset: Preset) -> dict[str, Any]:
-    from langqd.model import SteeringConfig
-
     config = SteeringConfig(vocab_size=1500)
     return {k: v for k, v in config.model_dump(mode="json").items() if k not in _STEERING_FROM_DATA}
 
 
 def _steering_trainer_defaults(preset: Preset) -> dict[str, Any]:
-    from langqd.model import SteeringTrainConfig
-
     return {k: v for k, v in SteeringTrainConfig().model_dump(mode="json").items() if k != "seed"}
 
 
-def _check_table(
-    name: str, values: Mapping[str, Any], model: Any, fixed: tuple[str, ...], **extra: Any
-) -> dict[str, Any]:
-    """``values`` validated by pydantic ``model`` and returned normalised; errors name ``name.field``."""
+#: Each library config the stage holds: its field, the preset's defaults, the fields the stage sets
+#: itself (from the data or the stage seed: left out of the TOML and the manifest) and the
+#: placeholder values of those fields until the data is known.
+_TABLES: dict[str, tuple[type[BaseModel], Callable[[Preset], dict[str, Any]], tuple[str, ...], dict[str, Any]]] = {
+    "transformer": (TransformerConfig, _transformer_defaults, _FROM_DATA, {"vocab_size": 1500, "head_bins": (4, 4)}),
+    "trainer": (TrainConfig, _trainer_defaults, ("seed",), {}),
+    "steering": (SteeringConfig, _steering_defaults, _STEERING_FROM_DATA, {"vocab_size": 1500}),
+    "steering_trainer": (SteeringTrainConfig, _steering_trainer_defaults, ("seed",), {}),
+}
+
+
+def _paper_table(key: str) -> Any:
+    """The paper preset's config of field ``key`` (the data's fields at their placeholders)."""
+    model, defaults, _, extra = _TABLES[key]
+    return model(**extra, **defaults("paper"))
+
+
+def _check_table(name: str, values: Mapping[str, Any], model: type[_M], fixed: tuple[str, ...], **extra: Any) -> _M:
+    """``values`` validated by pydantic ``model`` (``extra`` filling what the data sets); errors name ``name.field``."""
     wrong = [k for k in values if k in fixed]
     if wrong:
         raise ValueError(
@@ -79,7 +88,7 @@ def _check_table(
         allowed = sorted(set(model.model_fields) - set(fixed))
         raise ValueError(f"{name}.{unknown[0]}: unknown field; allowed fields are {allowed}")
     try:
-        checked = model(**extra, **values)
+        return model(**extra, **values)
     except ValidationError as exc:
         problems = []
         for err in exc.errors():
@@ -87,7 +96,6 @@ def _check_table(
             msg = str(err["msg"]).removeprefix("Value error, ")
             problems.append(f"{name}.{loc} = {err['input']!r}: {msg}" if loc else f"{name}: {msg}")
         raise ValueError("; ".join(problems)) from None
-    return {k: v for k, v in checked.model_dump(mode="json").items() if k not in fixed}
 
 
 class TrainStageConfig(StageConfig):
@@ -96,11 +104,12 @@ class TrainStageConfig(StageConfig):
     * ``preset``: the model and optimiser preset (``"paper"``: SPEC section 6, 8.36 M
       parameters; ``"cpu"``: a ~1 M-parameter model with a 64-step window that trains in
       minutes on a CPU);
-    * ``transformer``: every :class:`~langqd.model.TransformerConfig` field but ``vocab_size``
-      and ``head_bins`` (they come from the tokenizer and the codec), filled from the preset;
-      TOML table ``[train.transformer]``, where any field overrides the preset;
-    * ``trainer``: every :class:`~langqd.model.TrainConfig` field but ``seed`` (the stage
-      seed), filled from the preset; TOML table ``[train.trainer]``;
+    * ``transformer``: the :class:`~langqd.model.TransformerConfig`, filled from the preset;
+      TOML table ``[train.transformer]``, where any field overrides the preset, but
+      ``vocab_size``, ``head_bins`` and ``obs_dim`` (they come from the tokenizer, the codec and
+      the data: placeholders here, left out of the TOML and the manifest);
+    * ``trainer``: the :class:`~langqd.model.TrainConfig`, filled from the preset, but ``seed``
+      (the stage seed); TOML table ``[train.trainer]``;
     * ``split``: train / validation / test fractions of the repertoire rows (the paper: about
       16 000 / 900 / 900), ``split_seed`` (None: the stage seed);
     * ``vocab_size``, ``min_frequency``: the WordPiece tokenizer fitted on the training descriptions;
@@ -115,9 +124,9 @@ class TrainStageConfig(StageConfig):
     * ``model``: ``"transformer"`` (the paper's :class:`~langqd.model.LanguageBDTransformer`, the
       ``paper`` preset) or ``"steering"`` (:class:`~langqd.model.SteeringModel`, the ``cpu``
       preset: the policy that goes where it is told);
-    * ``steering``: :class:`~langqd.model.SteeringConfig` fields but those that come from the
-      tokenizer and the maze, TOML ``[train.steering]``; ``steering_trainer``:
-      :class:`~langqd.model.SteeringTrainConfig` fields but ``seed``, ``[train.steering_trainer]``;
+    * ``steering``: the :class:`~langqd.model.SteeringConfig`, but the fields that come from the
+      tokenizer and the maze, TOML ``[train.steering]``; ``steering_trainer``: the
+      :class:`~langqd.model.SteeringTrainConfig`, but ``seed``, ``[train.steering_trainer]``;
     * ``relabel``, ``text_dropout``, ``relabel_text``, ``goal_noise``: the hindsight batches of
       :meth:`langqd.model.GoalDataset.build`.
     """
@@ -126,10 +135,13 @@ class TrainStageConfig(StageConfig):
     CPU_PRESET: ClassVar[dict[str, Any]] = {"preset": "cpu", "start_fraction": 0.5, "model": "steering"}
 
     preset: Preset = Field("paper", description="model and optimiser preset: paper or cpu")
-    transformer: dict[str, Any] = Field(
-        default_factory=dict, description="TransformerConfig fields ([train.transformer])"
+    transformer: TransformerConfig = Field(
+        default_factory=lambda: _paper_table("transformer"),
+        description="TransformerConfig fields ([train.transformer])",
     )
-    trainer: dict[str, Any] = Field(default_factory=dict, description="TrainConfig fields ([train.trainer])")
+    trainer: TrainConfig = Field(
+        default_factory=lambda: _paper_table("trainer"), description="TrainConfig fields ([train.trainer])"
+    )
     split: tuple[float, float, float] = Field((0.9, 0.05, 0.05), description="train / validation / test fractions")
     split_seed: int | None = Field(None, ge=0, description="seed of the split (None: the stage seed)")
     vocab_size: int = Field(1500, ge=8, description="tokenizer vocabulary size")
@@ -143,9 +155,12 @@ class TrainStageConfig(StageConfig):
     )
     start_fraction: float = Field(0.0, ge=0, le=1, description="windowed training: crops that start at step 0")
     model: Literal["transformer", "steering"] = Field("transformer", description="which policy to train")
-    steering: dict[str, Any] = Field(default_factory=dict, description="SteeringConfig fields ([train.steering])")
-    steering_trainer: dict[str, Any] = Field(
-        default_factory=dict, description="SteeringTrainConfig fields ([train.steering_trainer])"
+    steering: SteeringConfig = Field(
+        default_factory=lambda: _paper_table("steering"), description="SteeringConfig fields ([train.steering])"
+    )
+    steering_trainer: SteeringTrainConfig = Field(
+        default_factory=lambda: _paper_table("steering_trainer"),
+        description="SteeringTrainConfig fields ([train.steering_trainer])",
     )
     relabel: float = Field(0.5, ge=0, le=1, description="steering: share of hindsight-relabelled goals")
     text_dropout: float = Field(0.1, ge=0, le=1, description="steering: final goals trained without their prompt")
@@ -159,27 +174,24 @@ class TrainStageConfig(StageConfig):
             return data
         values = dict(data)
         preset = values.get("preset", "paper")
-        if preset not in PRESETS:
-            return values  # the field validator reports it
-        for key, defaults, model_name, fixed in (
-            ("transformer", _transformer_defaults, "TransformerConfig", _FROM_DATA),
-            ("trainer", _trainer_defaults, "TrainConfig", ("seed",)),
-            ("steering", _steering_defaults, "SteeringConfig", _STEERING_FROM_DATA),
-            ("steering_trainer", _steering_trainer_defaults, "SteeringTrainConfig", ("seed",)),
-        ):
+        for key, (model, defaults, fixed, extra) in _TABLES.items():
+            if preset not in PRESETS:  # the field validator reports it; the tables wait for a valid preset
+                values[key] = _paper_table(key)
+                continue
             given = values.get(key, {})
+            if isinstance(given, model):  # a library config: the fields the data sets are the stage's
+                given = {k: v for k, v in given.model_dump(mode="json").items() if k not in fixed}
             if not isinstance(given, Mapping):
-                raise ValueError(f"{key} must be a table of {model_name} fields, got {type(given).__name__}")
-            from langqd import model as model_module
-
-            merged = {**defaults(preset), **given}
-            extras: dict[str, dict[str, Any]] = {
-                "transformer": {"vocab_size": 1500, "head_bins": (4, 4)},
-                "steering": {"vocab_size": 1500},
-            }
-            extra = extras.get(key, {})
-            values[key] = _check_table(key, merged, getattr(model_module, model_name), fixed, **extra)
+                raise ValueError(f"{key} must be a table of {model.__name__} fields, got {type(given).__name__}")
+            values[key] = _check_table(key, {**defaults(preset), **given}, model, fixed, **extra)
         return values
+
+    @field_serializer("transformer", "trainer", "steering", "steering_trainer", mode="wrap")
+    def _without_data_fields(self, value: BaseModel, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        """The TOML table (and manifest record) of a library config: the fields the data and the seed set left out."""
+        name = next(key for key, table in _TABLES.items() if isinstance(value, table[0]))
+        dumped: dict[str, Any] = handler(value)
+        return {k: v for k, v in dumped.items() if k not in _TABLES[name][2]}
 
     @model_validator(mode="after")
     def _check(self) -> TrainStageConfig:
@@ -319,7 +331,7 @@ def _maze_of(config: TrainStageConfig, rep: Repertoire, rep_dir: Path, world: Ru
             f"the repertoire {rep_dir} has {rep.obs_dim} observation channels, its recorded [env] settings "
             f"{maze.obs_dim} ({maze.n_lasers} lasers + 2 bumpers); re-run the repertoire stage"
         )
-    max_steps = int(config.transformer["max_steps"]) if config.model == "transformer" else rep.steps
+    max_steps = config.transformer.max_steps if config.model == "transformer" else rep.steps
     if rep.steps > max_steps:
         raise ConfigError(
             f"[train] transformer.max_steps = {max_steps} is shorter than the repertoire's {rep.steps}-step "
@@ -355,7 +367,7 @@ def _tokenizer(config: TrainStageConfig, path: Path, ctx: DistContext) -> TextTo
 
     if path.exists() or not ctx.is_main:
         return TextTokenizer.load(path)
-    max_text = int((config.transformer if config.model == "transformer" else config.steering)["max_text"])
+    max_text = (config.transformer if config.model == "transformer" else config.steering).max_text
     return TextTokenizer(
         vocab_size=config.vocab_size, min_frequency=config.min_frequency, max_length=max_text, overflow="truncate"
     )
@@ -387,7 +399,7 @@ def _prepare(config: TrainStageConfig, data: _Data, folder: Path, ctx: DistConte
         tokenizer=_tokenizer(config, tok_path, ctx),
         codec=codec,
         preset=config.preset,
-        transformer=config.transformer,
+        transformer=config.transformer.model_dump(exclude=set(_FROM_DATA)),
         layout=data.layout,
         maze=data.maze,
         start_fraction=config.start_fraction,
@@ -406,11 +418,11 @@ def _train_transformer(
     config: TrainStageConfig, data: _Data, folder: Path, progress: bool, ctx: DistContext
 ) -> tuple[dict[str, str], dict[str, Any]]:
     """The transformer on the training rows (data-parallel under torchrun); the stage's outputs and summary."""
-    from langqd.model import LanguageBDTransformer, TrainConfig, Trainer
+    from langqd.model import LanguageBDTransformer, Trainer
 
     prepared = _prepare(config, data, folder, ctx)
     model = LanguageBDTransformer(prepared.model_config, seed=data.seed)
-    trainer_config = TrainConfig(seed=data.seed, **config.trainer)
+    trainer_config = TrainConfig(**{**config.trainer.model_dump(), "seed": data.seed})
     result = Trainer(trainer_config).fit(
         model,
         prepared.train,
@@ -458,7 +470,7 @@ def _train_steering(
     Rank 0 writes the split and fits and writes the tokenizer (unless ``folder`` holds it); the
     other ranks wait for it and load it.
     """
-    from langqd.model import SteeringModel, SteeringTrainConfig, SteeringTrainer
+    from langqd.model import SteeringModel, SteeringTrainer
     from langqd.model._dist import barrier
     from langqd.model._prepare import fit_tokenizer
 
@@ -474,7 +486,7 @@ def _train_steering(
         barrier(ctx)
     model_config, train_data, val_data = _steering_data(config, data, tokenizer, rows)
     model = SteeringModel(model_config, seed=data.seed)
-    trainer_config = SteeringTrainConfig(seed=data.seed, **config.steering_trainer)
+    trainer_config = SteeringTrainConfig(**{**config.steering_trainer.model_dump(), "seed": data.seed})
     result = SteeringTrainer(trainer_config).fit(
         model,
         train_data,
@@ -507,18 +519,20 @@ def _steering_data(
     config: TrainStageConfig, data: _Data, tokenizer: TextTokenizer, rows: tuple[np.ndarray, np.ndarray, np.ndarray]
 ) -> tuple[SteeringConfig, GoalDataset, GoalDataset | None]:
     """The steering model's configuration (sized from the tokenizer and the maze) and its hindsight datasets."""
-    from langqd.model import GoalDataset, SteeringConfig
+    from langqd.model import GoalDataset
 
     train_rows, val_rows, _ = rows
     rep, layout, maze = data.rep, data.layout, data.maze
     scale = (float(maze.laser_range),) * maze.n_lasers + (1.0, 1.0)
     model_config = SteeringConfig(
-        vocab_size=tokenizer.vocab_size_,
-        obs_scale=scale,
-        world_size=layout.world_size,
-        horizon=rep.steps,
-        max_speed=maze.max_wheel_speed,
-        **config.steering,
+        **{
+            **config.steering.model_dump(),
+            "vocab_size": tokenizer.vocab_size_,
+            "obs_scale": scale,
+            "world_size": layout.world_size,
+            "horizon": rep.steps,
+            "max_speed": maze.max_wheel_speed,
+        }
     )
     train_data = GoalDataset.build(
         rep,
