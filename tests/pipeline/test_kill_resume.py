@@ -33,7 +33,7 @@ REPERTOIRE = RepertoireStageConfig.cpu(
     runs=2, pop_size=20, offspring=20, archive_add=4, generations=60, episode_steps=200, checkpoint_every=5
 )
 TRAIN_LONG = TRAIN.model_copy(
-    update={"trainer": {**TRAIN.trainer, "max_steps": 300, "eval_every": 100, "checkpoint_every": 20}}
+    update={"trainer": TRAIN.trainer.model_copy(update={"max_steps": 300, "eval_every": 100, "checkpoint_every": 20})}
 )
 DEPLOY = DeployStageConfig.cpu(max_cases=6, n_rollouts=30, num_threads=1)
 
