@@ -143,17 +143,17 @@ def test_crash_while_saving_the_algorithm(tmp_path: Path, monkeypatch: pytest.Mo
     assert straight.history == resumed.history
 
 
-@pytest.mark.parametrize("arrays_written", [False, True])
+@pytest.mark.parametrize("left", [None, "arrays-000002-deadbeef.npz", ".arrays-000002-deadbeef.npz.k3j.tmp"])
 def test_crash_during_the_first_save_starts_again(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, arrays_written: bool
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, left: str | None
 ) -> None:
     straight = run(NoveltySearch(CFG, seed=2), generations=6, evaluate=genome_bds, progress=False)
     real_save = NoveltySearch.save
 
     def cut_save(self: NoveltySearch, directory: str | Path) -> None:
-        if arrays_written:  # the arrays reached the disk, state.json did not
+        if left is not None:  # the arrays (or their temporary file) reached the disk, state.json did not
             Path(directory).mkdir(parents=True, exist_ok=True)
-            (Path(directory) / "arrays-000002-deadbeef.npz").write_bytes(b"")
+            (Path(directory) / left).write_bytes(b"")
         raise Crash("power cut")
 
     monkeypatch.setattr(NoveltySearch, "save", cut_save)

@@ -82,14 +82,16 @@ def default_evaluate(
 def _algorithm_saved(folder: Path) -> bool:
     """Whether ``folder`` holds a finished ``QDAlgorithm.save``.
 
-    The built-in algorithms write their arrays first and ``state.json`` last, so arrays
-    without ``state.json`` are a save cut short; for other algorithms any file counts.
+    The built-in algorithms write their arrays first and ``state.json`` last, each through a
+    hidden temporary file, so arrays or temporary files without ``state.json`` are a save cut
+    short; for other algorithms any visible file counts.
     """
     if not folder.is_dir():
         return False
     if (folder / "state.json").is_file():
         return True
-    return not any(folder.glob("arrays-*.npz")) and any(folder.iterdir())
+    visible = [f for f in folder.iterdir() if not f.name.startswith(".")]
+    return bool(visible) and not any(f.name.startswith("arrays-") for f in visible)
 
 
 def _read_checkpoint(directory: Path, algorithm: QDAlgorithm) -> tuple[QDAlgorithm, list[GenerationStats]] | None:
