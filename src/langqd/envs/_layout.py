@@ -118,6 +118,24 @@ class TileGrid:
         return self.colors[int(row)][int(col)]
 
 
+def _points_in_walls(walls: FloatArray, points: FloatArray) -> BoolArray:
+    """Whether world points (..., 2) lie inside (or on the edge of) any of the ``(W, 4)`` wall rectangles."""
+    pts = np.asarray(points, dtype=np.float64)[..., None, :]
+    w = walls
+    inside = (pts[..., 0] >= w[:, 0]) & (pts[..., 0] <= w[:, 2]) & (pts[..., 1] >= w[:, 1]) & (pts[..., 1] <= w[:, 3])
+    return np.asarray(inside.any(axis=-1))
+
+
+def _annotation_to_world(points: FloatArray, world_size: float, annotation_size: float) -> FloatArray:
+    """Annotation-frame points (..., 2; y up) -> world frame (y down) of a ``world_size`` square."""
+    scale = annotation_size / world_size
+    pts = np.asarray(points, dtype=np.float64)
+    out = np.empty((*pts.shape[:-1], 2), dtype=np.float64)
+    out[..., 0] = pts[..., 0] / scale
+    out[..., 1] = (annotation_size - pts[..., 1]) / scale
+    return out
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class MazeLayout:
     """A complete semantic maze: axis-aligned wall rectangles, start pose, tiles and objects.
@@ -187,11 +205,7 @@ class MazeLayout:
 
     def from_annotation_frame(self, points: FloatArray) -> FloatArray:
         """Annotation frame -> world frame; the inverse of :meth:`to_annotation_frame`."""
-        pts = np.asarray(points, dtype=np.float64)
-        out = np.empty((*pts.shape[:-1], 2), dtype=np.float64)
-        out[..., 0] = pts[..., 0] / self.scale
-        out[..., 1] = (self.annotation_size - pts[..., 1]) / self.scale
-        return out
+        return _annotation_to_world(points, self.world_size, self.annotation_size)
 
     @property
     def diagonal(self) -> float:
@@ -223,12 +237,7 @@ class MazeLayout:
     # -- geometry -------------------------------------------------------------------------
     def point_in_wall(self, points: FloatArray) -> BoolArray:
         """Whether world points (..., 2) lie inside any wall rectangle."""
-        pts = np.asarray(points, dtype=np.float64)[..., None, :]
-        w = self.walls
-        inside = (
-            (pts[..., 0] >= w[:, 0]) & (pts[..., 0] <= w[:, 2]) & (pts[..., 1] >= w[:, 1]) & (pts[..., 1] <= w[:, 3])
-        )
-        return np.asarray(inside.any(axis=-1))
+        return _points_in_walls(self.walls, points)
 
     def disc_overlaps_wall(self, centers: FloatArray, radius: float) -> BoolArray:
         """Whether discs of ``radius`` at world ``centers`` (..., 2) overlap any wall."""

@@ -20,7 +20,7 @@ import numpy as np
 from langqd._core._checks import is_number
 from langqd._core._io import atomic_write_json, read_json
 from langqd.envs._generator import reachable_mask
-from langqd.envs._layout import MazeLayout, Pose, SemanticObject, TileGrid
+from langqd.envs._layout import MazeLayout, Pose, SemanticObject, TileGrid, _annotation_to_world, _points_in_walls
 from langqd.errors import FormatError, LayoutError
 
 __all__ = ["LAYOUT_FORMAT", "layout_from_json", "layout_to_json", "load_layout", "save_layout"]
@@ -119,12 +119,6 @@ def _walls(r: _Reader, value: Any, size: float) -> np.ndarray:
     return walls
 
 
-def _in_wall(walls: np.ndarray, point: tuple[float, float]) -> bool:
-    """Whether a world point lies inside (or on the edge of) any wall, as :meth:`MazeLayout.point_in_wall`."""
-    x, y = point
-    return bool(np.any((walls[:, 0] <= x) & (x <= walls[:, 2]) & (walls[:, 1] <= y) & (y <= walls[:, 3])))
-
-
 def _objects(r: _Reader, value: Any, annotation_size: float) -> tuple[SemanticObject, ...]:
     if not isinstance(value, list):
         raise r.fail("objects", "must be a list of {name, position, synonyms} tables")
@@ -210,15 +204,14 @@ def layout_from_json(data: Any, *, source: str = "layout") -> MazeLayout:
     bounds = r.numbers(tiles_table["bounds"], "tiles.bounds", 4)
     objects = _objects(r, top["objects"], annotation_size)
     start = Pose(sx, sy, theta)
-    if _in_wall(walls, (sx, sy)):
+    if bool(_points_in_walls(walls, np.array([sx, sy]))):
         raise r.fail("start", f"({sx:g}, {sy:g}) lies inside a wall; move the start into a free corridor")
     try:
         tiles = TileGrid(tuple(tuple(row) for row in grid), bounds=(bounds[0], bounds[1], bounds[2], bounds[3]))
     except LayoutError as exc:
         raise r.fail("tiles", str(exc)) from None
     for i, obj in enumerate(objects):
-        world = (obj.position[0] * size / annotation_size, (annotation_size - obj.position[1]) * size / annotation_size)
-        if _in_wall(walls, world):
+        if bool(_points_in_walls(walls, _annotation_to_world(np.array(obj.position), size, annotation_size))):
             raise r.fail(f"objects[{i}].position", f"{obj.name!r} at {obj.position} lies inside a wall")
     layout = MazeLayout(name, walls, start, tiles, objects, world_size=size, annotation_size=annotation_size)
     _check_reachable(r, layout)
