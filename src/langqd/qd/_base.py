@@ -38,6 +38,7 @@ __all__ = ["AskTellBase", "AskTellSettings", "rng_from_json", "rng_state_to_json
 
 _CHECKPOINT_VERSION = 1
 _STATE_FILE = "state.json"
+_ARRAYS_PREFIX = "arrays-"
 _BIT_GENERATORS = ("PCG64", "PCG64DXSM", "MT19937", "Philox", "SFC64")
 
 
@@ -292,7 +293,7 @@ class AskTellBase(ABC, Generic[C]):
                 arrays.update(store.prefixed(prefix))
         if self._pending is not None:
             arrays["pending"] = self._pending
-        name = f"arrays-{self._generation:06d}-{uuid.uuid4().hex[:8]}.npz"
+        name = f"{_ARRAYS_PREFIX}{self._generation:06d}-{uuid.uuid4().hex[:8]}.npz"
         atomic_write_npz(target / name, arrays)
         header = {
             "format": self._KIND,
@@ -313,9 +314,14 @@ class AskTellBase(ABC, Generic[C]):
             },
         }
         atomic_write_json(target / _STATE_FILE, header)
-        for old in target.glob("arrays-*.npz"):
+        for old in target.glob(f"{_ARRAYS_PREFIX}*.npz"):
             if old.name != name:
                 old.unlink(missing_ok=True)
+
+    @classmethod
+    def is_saved(cls, directory: str | Path) -> bool:
+        """Whether ``directory`` holds a finished :meth:`save` (``state.json`` is written last)."""
+        return (Path(directory) / _STATE_FILE).is_file()
 
     @classmethod
     def load(cls, directory: str | Path) -> Self:

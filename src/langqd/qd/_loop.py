@@ -79,19 +79,18 @@ def default_evaluate(
     return evaluate
 
 
-def _algorithm_saved(folder: Path) -> bool:
-    """Whether ``folder`` holds a finished ``QDAlgorithm.save``.
+def _algorithm_saved(folder: Path, algorithm: QDAlgorithm) -> bool:
+    """Whether ``folder`` holds a finished ``algorithm.save``.
 
-    The built-in algorithms write their arrays first and ``state.json`` last, each through a
-    hidden temporary file, so arrays or temporary files without ``state.json`` are a save cut
-    short; for other algorithms any visible file counts.
+    The built-in algorithms say so themselves (``is_saved``: their ``state.json`` is written
+    last); for another algorithm, any visible file (not a hidden temporary one) counts.
     """
     if not folder.is_dir():
         return False
-    if (folder / "state.json").is_file():
-        return True
-    visible = [f for f in folder.iterdir() if not f.name.startswith(".")]
-    return bool(visible) and not any(f.name.startswith("arrays-") for f in visible)
+    is_saved = getattr(type(algorithm), "is_saved", None)
+    if callable(is_saved):
+        return bool(is_saved(folder))
+    return any(not f.name.startswith(".") for f in folder.iterdir())
 
 
 def _read_checkpoint(directory: Path, algorithm: QDAlgorithm) -> tuple[QDAlgorithm, list[GenerationStats]] | None:
@@ -105,7 +104,7 @@ def _read_checkpoint(directory: Path, algorithm: QDAlgorithm) -> tuple[QDAlgorit
             f"{directory} holds a checkpoint of a {meta.get('algorithm_class')} run, not of a "
             f"{type(algorithm).__qualname__}; pass another checkpoint_dir or the same algorithm type"
         )
-    if not _algorithm_saved(directory / _ALGORITHM_DIR):
+    if not _algorithm_saved(directory / _ALGORITHM_DIR, algorithm):
         # killed between writing run.json and the algorithm's first save: nothing to resume from,
         # and a run is a pure function of its seed, so starting again gives the uninterrupted result
         return None
