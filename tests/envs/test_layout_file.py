@@ -169,3 +169,19 @@ def test_the_example_of_docs_formats_is_a_valid_layout() -> None:
     layout = layout_from_json(json.loads(block))
     assert layout.name == "my-flat" and [o.name for o in layout.objects] == ["piano", "lamp"]
     assert layout.objects[0].aliases == ("keyboard",)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--rows", "0"], "a maze needs rows >= 1"),
+        (["--objects", "lamp,lamp"], "object names must be distinct"),
+        (["--loops", "99"], "loops=99 is out of range"),
+    ],
+)
+def test_layout_generate_refuses_bad_settings_before_writing(
+    args: list[str], message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "maze.json"
+    assert main(["layout", "generate", *args, "--out", str(out)]) == 2
+    assert message in capsys.readouterr().err and not out.exists()
