@@ -5,7 +5,15 @@ from __future__ import annotations
 from collections.abc import Mapping
 from pathlib import Path
 
-__all__ = ["ConfigError", "FormatError", "IncompleteStageError", "InputError", "LangQDError", "LayoutError"]
+__all__ = [
+    "ConfigError",
+    "DependencyError",
+    "FormatError",
+    "IncompleteStageError",
+    "InputError",
+    "LangQDError",
+    "LayoutError",
+]
 
 
 class LangQDError(Exception):
@@ -18,6 +26,14 @@ class ConfigError(LangQDError, ValueError):
 
 class LayoutError(ConfigError):
     """A maze layout is inconsistent (start inside a wall, objects outside the maze, ...)."""
+
+
+class DependencyError(LangQDError, ImportError):
+    """An installed third-party package is outside the version range langqd was tested with.
+
+    The message names the package, the version found and the supported range, with the
+    ``pip install`` line that fixes it; raised when the module that needs the package is imported.
+    """
 
 
 class FormatError(LangQDError):

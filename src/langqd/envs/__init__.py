@@ -15,6 +15,11 @@
 * :func:`render_layout`: pure-NumPy RGB pictures of a maze and its robots.
 """
 
+from langqd._core._deps import require as _require
+
+# a clear error, before an import can fail on an untested major
+_require("numpy", "scipy", "gymnasium")
+
 from langqd.envs._checks import check_semantic_env, check_semantic_layout
 from langqd.envs._config import MazeConfig, Perturbation
 from langqd.envs._generator import generate_maze, reachable_mask

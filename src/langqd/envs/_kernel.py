@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from langqd._core._deps import require
+
 __all__ = ["numba_available", "step_kernel"]
 
 
@@ -28,6 +30,7 @@ def numba_available() -> bool:
         import numba  # noqa: F401
     except ImportError:
         return False
+    require("numba")
     return True
 
 

@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
+from langqd._core._deps import require
 from langqd._core._types import FloatArray
 from langqd.envs._layout import MazeLayout
 from langqd.envs._rollout import Rollouts, Trajectory
@@ -89,6 +90,7 @@ def _pyplot() -> Any:
         import matplotlib.pyplot as plt
     except ImportError as err:
         raise ImportError("langqd.envs.plots needs matplotlib, an optional extra: pip install 'langqd[plot]'") from err
+    require("matplotlib")
     return plt
 
 

@@ -199,7 +199,8 @@ def as_scores(values: Sequence[Any], what: str = "scores") -> np.ndarray:
 
 # -- metric kernels (row-wise over (B, n) resamples) ----------------------------------------
 def _bins(judge: np.ndarray) -> np.ndarray:
-    return np.clip(np.floor(judge * 10.0 + 0.5 + 1e-9), 0, 10).astype(np.int64)
+    bins: np.ndarray = np.clip(np.floor(judge * 10.0 + 0.5 + 1e-9), 0, 10).astype(np.int64)
+    return bins
 
 
 def _calibration_rows(bins: np.ndarray, human: np.ndarray) -> np.ndarray:

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 
 from langqd._core._checks import is_int
+from langqd._core._deps import require
 from langqd._core._io import atomic_write_bytes
 from langqd._core._types import Float64Array, FloatArray
 from langqd.envs import MazeLayout, Trajectory
@@ -65,6 +66,7 @@ def _pyplot() -> Any:
             "langqd.evaluate.plots needs matplotlib, an optional extra: pip install 'langqd[plot]' "
             "(or call write_report(..., figures=False))"
         ) from err
+    require("matplotlib")
     return plt
 
 
@@ -378,7 +380,8 @@ def plot_gallery(
         drawn.append(ax)
     add_time_colorbar(fig, drawn, n_steps, shrink=0.6 if rows == 1 else 0.5)
     add_map_legend(fig, target=any(p[2] is not None for p in panels), loc="outside lower center", ncol=3, fontsize=9)
-    return fig
+    figure: Figure = fig
+    return figure
 
 
 _MetricGroup = tuple["Axes", tuple[str, ...], tuple[str, ...], str]
@@ -499,4 +502,5 @@ def plot_agreement(
     cor.set_title("Rank and linear correlation")
     if title:
         fig.suptitle(title)
-    return fig
+    figure: Figure = fig
+    return figure

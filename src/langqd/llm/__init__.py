@@ -17,6 +17,11 @@ Names that moved to a submodule still resolve here for one release, with a
 :class:`DeprecationWarning`.
 """
 
+from langqd._core._deps import require as _require
+
+# a clear error, before an import can fail on an untested major
+_require("httpx", "pydantic")
+
 import typing as _typing
 
 from langqd._core._deprecation import moved_attribute as _moved_attribute

@@ -124,8 +124,8 @@ class _Block(nn.Module):
         self, x: Tensor, mask: Tensor | None, kv: tuple[Tensor, Tensor] | None = None, start: int = 0
     ) -> Tensor:
         x = x + self.attn(self.ln_1(x), mask, kv, start)  # (B, N, E)
-        x = x + self.mlp_drop(self.proj(F.gelu(self.fc(self.ln_2(x)))))  # (B, N, E)
-        return x
+        out: torch.Tensor = x + self.mlp_drop(self.proj(F.gelu(self.fc(self.ln_2(x)))))  # (B, N, E)
+        return out
 
 
 # =============================================================================================

@@ -20,6 +20,11 @@
 :class:`DeprecationWarning`: use :func:`split_rows` and ``Repertoire.select``.
 """
 
+from langqd._core._deps import require as _require
+
+# a clear error, before an import can fail on an untested major
+_require("numpy", "scipy")
+
 import typing as _typing
 
 from langqd._core._deprecation import moved_attribute as _moved_attribute

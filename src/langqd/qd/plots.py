@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
+from langqd._core._deps import require
 from langqd.envs import MazeLayout, layout_or_paper
 from langqd.errors import ConfigError, InputError
 from langqd.qd._repertoire import Repertoire
@@ -36,6 +37,7 @@ def _pyplot() -> Any:
         import matplotlib.pyplot as plt
     except ImportError as err:
         raise ImportError(_INSTALL_HINT) from err
+    require("matplotlib")
     return plt
 
 
