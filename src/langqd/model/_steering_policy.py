@@ -24,11 +24,12 @@ from langqd.errors import ConfigError, InputError
 from langqd.model._policy import ConditionedRobots, Overflow, check_targets, encode_prompts
 from langqd.model._steering import PromptMemory, SteeringModel, goal_features
 from langqd.model._tokenizer import TextTokenizer
+from langqd.plan import Planner, Route
 
 if TYPE_CHECKING:
     from langqd.model._checkpoint import LoadedSteering
 
-__all__ = ["SteeringConditioned", "SteeringPolicy"]
+__all__ = ["RouteConditioned", "SteeringConditioned", "SteeringPolicy"]
 
 
 def _layout_difference(a: MazeLayout, b: MazeLayout) -> str:
@@ -105,13 +106,49 @@ class SteeringPolicy:
         self.bf16 = bool(bf16)
 
     def condition(
-        self, prompts: Sequence[str], target_bds: npt.ArrayLike, *, seed: int | None = None
+        self,
+        prompts: Sequence[str],
+        target_bds: npt.ArrayLike | None = None,
+        *,
+        seed: int | None = None,
+        planner: Planner | None = None,
+        spacing: float = 60.0,
     ) -> SteeringConditioned:
-        """Bind B prompts and (B, 2) world-frame targets; robot i follows ``prompts[i]`` to ``target_bds[i]``."""
+        """Bind B prompts, and optionally (B, 2) world-frame targets, to B robots.
+
+        With ``target_bds``, robot i follows ``prompts[i]`` to ``target_bds[i]`` (the numeric
+        target sets the end). Without, each prompt is grounded by ``planner`` (default
+        :class:`~langqd.plan.RulePlanner`) into a :class:`~langqd.plan.Plan` and a
+        :class:`~langqd.plan.Route`, and the robot is steered along the route's subgoals
+        (``spacing`` world units apart at most), one after another: see :class:`RouteConditioned`.
+        A prompt that names nothing of the maze raises :class:`~langqd.plan.GroundingError`
+        before anything runs.
+        """
+        if target_bds is None:
+            return self.follow(self.routes(prompts, planner=planner, spacing=spacing), prompts, seed=seed)
         ids, mask = encode_prompts(self.tokenizer, prompts, self.model.config.max_text, self.overflow)
         size = self.layout.world_size
         goals = check_targets(target_bds, ids.shape[0], 0, size, f"[0, {size:g}]^2")
         return SteeringConditioned(self, ids, mask, goals, self.seed if seed is None else int(seed))
+
+    def routes(self, prompts: Sequence[str], *, planner: Planner | None = None, spacing: float = 60.0) -> list[Route]:
+        """The :class:`~langqd.plan.Route` of each prompt in this policy's layout (grounded by ``planner``)."""
+        from langqd.plan import RulePlanner, route
+
+        chosen: Planner = planner if planner is not None else RulePlanner()
+        if isinstance(prompts, str):
+            raise InputError("prompts must be a sequence of strings (wrap one prompt in a list)")
+        return [route(chosen.plan(p, self.layout), self.layout, spacing=spacing) for p in prompts]
+
+    def follow(
+        self, routes: Sequence[Route], prompts: Sequence[str] | None = None, *, seed: int | None = None
+    ) -> RouteConditioned:
+        """Steer robot i along ``routes[i]``'s subgoals, reading ``prompts[i]`` (default: each route's own prompt)."""
+        texts = [r.plan.prompt for r in routes] if prompts is None else list(prompts)
+        if len(texts) != len(routes):
+            raise InputError(f"{len(routes)} routes but {len(texts)} prompts: give one prompt per route")
+        ids, mask = encode_prompts(self.tokenizer, texts, self.model.config.max_text, self.overflow)
+        return RouteConditioned(self, ids, mask, routes, self.seed if seed is None else int(seed))
 
     @classmethod
     def from_checkpoint(cls, checkpoint: LoadedSteering, **options: Any) -> SteeringPolicy:
@@ -200,7 +237,7 @@ class SteeringConditioned(ConditionedRobots):
         cfg = policy.model.config
         autocast = torch.autocast(self.policy.device.type, dtype=torch.bfloat16, enabled=policy.bf16)
         with torch.inference_mode(), autocast:
-            left = torch.full((self.batch_size,), float(cfg.horizon - self._t), device=policy.device)
+            left = self._steps_left()
             features = goal_features(
                 torch.from_numpy(obs).to(policy.device),
                 torch.from_numpy(self.odometry.poses).to(policy.device),
@@ -219,5 +256,106 @@ class SteeringConditioned(ConditionedRobots):
         self._t += 1
         return action
 
+    def _steps_left(self) -> torch.Tensor:
+        """(B,) the steps-remaining input: the episode's rest."""
+        horizon = self.policy.model.config.horizon
+        return torch.full((self.batch_size,), float(horizon - self._t), device=self.policy.device)
+
     def __repr__(self) -> str:
         return f"SteeringConditioned(robots={self.batch_size}, steps_taken={self._t}, seed={self.seed})"
+
+
+class RouteConditioned(SteeringConditioned):
+    """B robots steered along B routes: each robot's goal is its route's current subgoal.
+
+    A robot moves on to its next subgoal when it believes (odometry) it is within ``reach``
+    world units of the current one, or when the current leg's step budget is spent (about
+    the leg's length at ``speed`` world units a step, times ``slack``). Each leg's
+    steps-remaining input is that leg's budget left, the last leg's the episode's rest, so the
+    policy hurries along the way and stops at the end. :attr:`leg` says where each robot is.
+    """
+
+    def __init__(
+        self,
+        policy: SteeringPolicy,
+        text_ids: npt.NDArray[np.int64],
+        text_mask: npt.NDArray[np.bool_],
+        routes: Sequence[Route],
+        seed: int,
+        *,
+        reach: float = 20.0,
+        speed: float = 3.0,
+        slack: float = 1.5,
+    ) -> None:
+        if not routes:
+            raise InputError("give at least one route")
+        b = len(routes)
+        m = max(len(r.subgoals) for r in routes)
+        subgoals = np.zeros((b, m, 2), dtype=np.float64)
+        budgets = np.zeros((b, m), dtype=np.int64)
+        counts = np.zeros(b, dtype=np.int64)
+        start = np.array([policy.layout.start.x, policy.layout.start.y], dtype=np.float64)
+        for i, r in enumerate(routes):
+            goals = np.asarray(r.subgoals, dtype=np.float64)
+            counts[i] = len(goals)
+            subgoals[i, : len(goals)] = goals
+            subgoals[i, len(goals) :] = goals[-1]
+            steps = np.linalg.norm(np.diff(np.vstack([start[None], goals]), axis=0), axis=1)
+            budgets[i, : len(goals)] = np.ceil(steps / speed * slack).astype(np.int64) + 5
+        super().__init__(policy, text_ids, text_mask, subgoals[:, 0].copy(), seed)
+        self.routes = tuple(routes)
+        self.reach = float(reach)
+        self._subgoals = subgoals
+        self._budgets = budgets
+        self._counts = counts
+        self._leg = np.zeros(b, dtype=np.int64)
+        self._leg_t = np.zeros(b, dtype=np.int64)
+
+    @property
+    def leg(self) -> npt.NDArray[np.int64]:
+        """(B,) the index of each robot's current subgoal."""
+        return self._leg.copy()
+
+    def reset(self, n: int) -> None:
+        """Start an episode: every robot heads for its first subgoal."""
+        super().reset(n)
+        self._leg[:] = 0
+        self._leg_t[:] = 0
+        self.goals = torch.from_numpy(self._subgoals[:, 0].copy()).to(self.policy.device)
+
+    def act(self, observations: FloatArray) -> FloatArray:
+        """Advance the robots that reached their subgoal (or spent its budget), then steer as the base class."""
+        if self._memory is not None and self._prev is not None:
+            obs = self._observations(observations, self.policy.model.config.obs_dim)
+            self.odometry.update(self._prev, obs)
+            self._prev = None  # the odometry is up to date: the base class must not update it again
+            self._advance()
+        elif self._memory is not None:
+            self._advance()
+        action = super().act(observations)
+        self._leg_t += 1
+        return action
+
+    def _advance(self) -> None:
+        rows = np.arange(self.batch_size)
+        while True:
+            current = self._subgoals[rows, self._leg]
+            near = np.linalg.norm(self.odometry.poses[:, :2] - current, axis=1) < self.reach
+            spent = self._leg_t >= self._budgets[rows, self._leg]
+            move = (near | spent) & (self._leg < self._counts - 1)
+            if not move.any():
+                break
+            self._leg[move] += 1
+            self._leg_t[move] = 0
+        self.goals = torch.from_numpy(self._subgoals[rows, self._leg].copy()).to(self.policy.device)
+
+    def _steps_left(self) -> torch.Tensor:
+        horizon = self.policy.model.config.horizon
+        rows = np.arange(self.batch_size)
+        last = self._leg >= self._counts - 1
+        leg_left = np.maximum(self._budgets[rows, self._leg] - self._leg_t, 1)
+        left = np.where(last, horizon - self._t, np.minimum(leg_left, horizon - self._t))
+        return torch.from_numpy(left.astype(np.float32)).to(self.policy.device)
+
+    def __repr__(self) -> str:
+        return f"RouteConditioned(robots={self.batch_size}, steps_taken={self._t}, seed={self.seed})"
