@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "langqd"
-ORDER = ["envs", "qd", "annotate", "llm", "model", "evaluate", "pipeline"]
+ORDER = ["envs", "qd", "annotate", "llm", "plan", "model", "evaluate", "pipeline"]
 HEAVY = {"torch", "tokenizers", "sklearn"}  # allowed only in langqd.model (the pipeline reaches torch through it)
 #: Allowed direct torch use outside langqd.model: the deploy stage sets the torch thread count.
 TORCH_ALLOWED = {"pipeline/_deploy.py"}

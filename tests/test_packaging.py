@@ -134,3 +134,13 @@ def test_ci_run_installs_chromium_before_the_tests() -> None:
     assert lines[pip].startswith("python3 -m venv .venv && . .venv/bin/activate && pip install torch==2.13.0 && ")
     assert install < pip and lines[pip].endswith("&& pytest")
     assert os.access(SCRIPT, os.X_OK)
+
+
+def test_ci_runs_the_readme_test_command_with_the_lock_and_both_fresh_resolutions() -> None:
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    commands = [line for line in readme.splitlines() if line.startswith("python3 -m venv .venv")]
+    assert len(commands) == 2 and all("pip install -c constraints.txt -e " in c for c in commands)
+    ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8").splitlines()
+    assert commands[1] in ci, "the README's test command must be .ci/run's, verbatim"
+    assert ".ci/fresh-resolution newest" in ci and ".ci/fresh-resolution lowest" in ci
+    assert os.access(ROOT / ".ci" / "fresh-resolution", os.X_OK)

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 __version__ = "0.1.0.dev0"
 
-_SUBPACKAGES = ("envs", "qd", "annotate", "llm", "model", "evaluate", "pipeline", "errors")
+_SUBPACKAGES = ("envs", "qd", "annotate", "llm", "plan", "model", "evaluate", "pipeline", "errors")
 
 __all__ = ["__version__", *_SUBPACKAGES]
 

@@ -247,7 +247,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 
     result = generate(
         args.prompt,
-        tuple(args.target),
+        None if args.target is None else tuple(args.target),
         out=Path(args.out),
         checkpoint=Path(args.checkpoint) if args.checkpoint else None,
         pretrained=args.model,
@@ -260,7 +260,11 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         errors = ", ".join(f"{e:.1%}" for e in result.bd_errors)
         x, y = result.final_position
         print(f"prompt: {result.prompt}")
-        print(f"target: ({result.target[0]:g}, {result.target[1]:g}), world frame")
+        if result.plan is not None:
+            print(f"plan: {result.plan.describe()}")
+            print(f"end point: ({result.target[0]:.0f}, {result.target[1]:.0f}), world frame (from the plan)")
+        else:
+            print(f"target: ({result.target[0]:g}, {result.target[1]:g}), world frame")
         print(f"BD error of the {len(result.bd_errors)} rollouts (fraction of the diagonal): {errors}")
         print(f"best rollout {result.best + 1}: ends at ({x:.0f}, {y:.0f}), event-judge score {result.event_score:.2f}")
         print(f"figure: {result.figure}" if result.figure else "figure skipped: pip install 'langqd[plot]'")
@@ -483,10 +487,12 @@ def _add_generate(sub: _Subparsers) -> None:
     """The ``generate`` command."""
     gen = sub.add_parser(
         "generate",
-        help="roll out the pretrained (or a trained) policy for one prompt and target; save the figure",
-        description="Condition a trained policy on one prompt and one target position, roll it out in the "
-        "paper's maze, save every rollout as a figure (generate.png) and a JSON summary.",
+        help="roll out the pretrained (or a trained) policy for one prompt (and target); save the figure",
+        description="Condition a trained policy on one prompt (grounded into a plan: the places to pass, in order, "
+        "and the end) or on a prompt and a target position, roll it out in the paper's maze, save every rollout as "
+        "a figure (generate.png, with the plan drawn) and a JSON summary.",
         epilog="examples:\n"
+        '  langqd generate --prompt "Go to the sofa, passing by the statue." --out runs/g\n'
         '  langqd generate --prompt "Go to the sofa, then stop on the blue tile." --target 500 100 --out runs/g\n'
         '  langqd generate --prompt "Stop near the fridge." --target 120 480 --checkpoint runs/x/train/best '
         "--rollouts 3 --out runs/g2\n\n"
@@ -494,7 +500,9 @@ def _add_generate(sub: _Subparsers) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     gen.add_argument("--prompt", required=True, help="the instruction, in quotes")
-    gen.add_argument("--target", required=True, nargs=2, type=float, metavar=("X", "Y"), help="target final position")
+    gen.add_argument(
+        "--target", nargs=2, type=float, metavar=("X", "Y"), help="target final position (default: the plan's end)"
+    )
     gen.add_argument("--out", required=True, help="directory for generate.png and generate.json")
     gen.add_argument("--model", default="paper-maze", help="a pretrained checkpoint name (default paper-maze)")
     gen.add_argument("--checkpoint", metavar="DIR", help="a checkpoint directory instead (e.g. a train stage's best)")

@@ -1,6 +1,10 @@
-"""``langqd generate``: roll out a trained policy for one prompt and one target, save the figure.
+"""``langqd generate``: roll out a trained policy for one prompt (and optionally a target), save the figure.
 
-The pretrained ``paper-maze`` policy (or any checkpoint directory) is conditioned on the
+Without a target, the prompt is grounded by :class:`~langqd.plan.RulePlanner` into a plan
+(the places to pass, in order, and the end) and a route, and the steering policy follows the
+route's subgoals; the BD error is then measured to the plan's end point, and the figure draws
+the plan (numbered waypoints, the end) over the rollouts. With a target, the pretrained
+``paper-maze`` policy (or any checkpoint directory) is conditioned on the
 prompt and the world-frame target, rolled out ``rollouts`` times in the maze the checkpoint
 was trained on (its recorded layout and robot settings; a checkpoint that records none is the
 paper's maze), and
@@ -21,6 +25,7 @@ from langqd._core._checks import is_int
 from langqd._core._io import atomic_write_json
 from langqd.envs import MazeLayout, layout_to_json, load_layout
 from langqd.errors import ConfigError, InputError
+from langqd.plan import Plan, Planner, Route
 
 __all__ = ["GenerateResult", "generate"]
 
@@ -30,7 +35,7 @@ class GenerateResult:
     """What :func:`generate` produced: the BD error of every rollout, the best one's event-judge score, files."""
 
     prompt: str
-    target: tuple[float, float]
+    target: tuple[float, float]  # the given target, or the plan's end point (world frame)
     bd_errors: tuple[float, ...]  # fraction of the maze diagonal, one per rollout
     best: int
     final_position: tuple[float, float]  # of the best rollout, world frame
@@ -38,6 +43,8 @@ class GenerateResult:
     figure: Path | None
     summary: Path
     layout: str = "paper-maze"  # the name of the layout of the rollouts
+    plan: Plan | None = None  # the grounded plan, when no target was given
+    waypoints: tuple[tuple[float, float], ...] = ()  # the plan's points before the end, world frame
 
     def to_json_dict(self) -> dict[str, Any]:
         """The record as JSON-ready values (paths as strings)."""
@@ -50,13 +57,19 @@ class GenerateResult:
             "event_score": self.event_score,
             "figure": None if self.figure is None else str(self.figure),
             "layout": self.layout,
+            "plan": None if self.plan is None else self.plan.to_json(),
+            "waypoints": [list(w) for w in self.waypoints],
         }
 
 
-def _checked_request(prompt: str, target: Any, rollouts: int) -> np.ndarray:
-    """The target as a (2,) float array; :class:`InputError` for an empty prompt, a bad target or rollouts."""
+def _checked_request(prompt: str, target: Any, rollouts: int) -> np.ndarray | None:
+    """The target as a (2,) float array (None: none given); :class:`InputError` for a bad prompt, target or rollouts."""
     if not isinstance(prompt, str) or not prompt.strip():
         raise InputError(f"the prompt must be a non-empty string, got {prompt!r}")
+    if not is_int(rollouts) or rollouts < 1:
+        raise InputError(f"rollouts must be a positive int, got {rollouts!r}")
+    if target is None:
+        return None
     xy = np.asarray(target, dtype=np.float64)
     if xy.shape != (2,) or not np.isfinite(xy).all():
         raise InputError(f"the target must be two finite numbers X Y (world frame), got {target!r}")
@@ -65,8 +78,13 @@ def _checked_request(prompt: str, target: Any, rollouts: int) -> np.ndarray:
     return xy
 
 
-def _figure(maze_layout: MazeLayout, deployment: Any, rollouts: int, score: float, path: Path) -> Path | None:
-    """Draw the ``rollouts`` rollouts of the deployment's one case to ``path``; its path, or None without matplotlib."""
+def _figure(
+    maze_layout: MazeLayout, deployment: Any, rollouts: int, score: float, path: Path, planned: Route | None = None
+) -> Path | None:
+    """Draw the ``rollouts`` rollouts of the deployment's one case to ``path``; its path, or None without matplotlib.
+
+    With ``planned``, every panel also shows the route (dashed), its numbered waypoints and its end.
+    """
     try:
         import matplotlib
 
@@ -75,13 +93,42 @@ def _figure(maze_layout: MazeLayout, deployment: Any, rollouts: int, score: floa
     except ImportError:
         return None
     fig = plot_gallery(maze_layout, list(deployment.rollouts[0]), ncols=min(rollouts, 5), max_items=None)
-    fig.suptitle(f"best rollout {int(deployment.best_index[0]) + 1}: event-judge score {score:.2f}")
+    title = f"best rollout {int(deployment.best_index[0]) + 1}: event-judge score {score:.2f}"
+    if planned is not None:
+        title = f"plan: {planned.plan.describe()}\n{title}"
+        for ax in fig.axes[:rollouts]:
+            ax.plot(planned.path[:, 0], planned.path[:, 1], ls="--", lw=1.0, color="0.35", zorder=4)
+            for k, (x, y) in enumerate(planned.points[:-1]):
+                ax.annotate(
+                    str(k + 1),
+                    (x, y),
+                    ha="center",
+                    va="center",
+                    fontsize=7,
+                    color="white",
+                    zorder=6,
+                    bbox={"boxstyle": "circle,pad=0.2", "fc": "tab:purple", "ec": "none"},
+                )
+            ex, ey = planned.points[-1]
+            ax.plot([ex], [ey], marker="*", ms=12, color="tab:purple", mec="white", zorder=6)
+    fig.suptitle(title)
     return save_png(fig, path, dpi=110, tight=False)
+
+
+class _RouteFollower:
+    """Deploys a steering policy along one route for every robot (what ``deploy`` conditions)."""
+
+    def __init__(self, policy: Any, planned: Route) -> None:
+        self.policy = policy
+        self.planned = planned
+
+    def condition(self, prompts: Any, target_bds: Any, *, seed: int | None = None) -> Any:
+        return self.policy.follow([self.planned] * len(prompts), list(prompts), seed=seed)
 
 
 def generate(
     prompt: str,
-    target: tuple[float, float] | list[float] | np.ndarray,
+    target: tuple[float, float] | list[float] | np.ndarray | None = None,
     *,
     out: str | os.PathLike[str],
     checkpoint: str | os.PathLike[str] | None = None,
@@ -91,8 +138,14 @@ def generate(
     seed: int = 0,
     figure: bool = True,
     layout: MazeLayout | str | os.PathLike[str] | None = None,
+    planner: Planner | None = None,
 ) -> GenerateResult:
-    """Roll out a policy for ``prompt`` towards ``target`` (world frame); write ``out/generate.{png,json}``.
+    """Roll out a policy for ``prompt`` (towards ``target``, world frame, when given); write ``out/generate.{png,json}``.
+
+    Without ``target``, the prompt is grounded by ``planner`` (default
+    :class:`~langqd.plan.RulePlanner`): a prompt naming nothing of the maze raises
+    :class:`~langqd.plan.GroundingError` (the ``langqd`` command exits 2) before anything runs;
+    this needs a steering checkpoint (the shipped ``paper-maze``), the transformer needs a target.
 
     ``checkpoint``: a checkpoint directory of :func:`~langqd.model.save_checkpoint` (e.g. a
     training run's ``best``); None uses the shipped ``pretrained`` one. ``figure=False`` (or
@@ -111,13 +164,30 @@ def generate(
     recorded, maze = checkpoint_world(directory)
     maze_layout = _deploy_layout(directory, recorded, layout)
     policy = load_policy(directory, sampling=sampling, seed=seed, overflow="truncate", layout=maze_layout)
+    planned: Route | None = None
+    deployed: Any = policy
+    if xy is None:
+        if not hasattr(policy, "routes"):
+            raise ConfigError(
+                f"the checkpoint {directory} is not a steering policy, which alone can follow a prompt without a "
+                "target: give --target X Y, or use the pretrained paper-maze"
+            )
+        planned = policy.routes([prompt], planner=planner)[0]
+        xy = np.asarray(planned.points[-1], dtype=np.float64)
+        deployed = _RouteFollower(policy, planned)
     case = EvalCase(prompt, xy, case_id="prompt")
-    deployment = deploy(policy, [case], n_rollouts=rollouts, seed=seed, layout=maze_layout, config=maze, progress=False)
+    deployment = deploy(
+        deployed, [case], n_rollouts=rollouts, seed=seed, layout=maze_layout, config=maze, progress=False
+    )
     best = deployment.best()[0]
     judgement = EventJudge(maze_layout).judge(prompt, Annotator(layout=maze_layout).annotate(best.trajectory))
     directory = Path(out)
     directory.mkdir(parents=True, exist_ok=True)
-    png = _figure(maze_layout, deployment, rollouts, judgement.score, directory / "generate.png") if figure else None
+    png = (
+        _figure(maze_layout, deployment, rollouts, judgement.score, directory / "generate.png", planned)
+        if figure
+        else None
+    )
     final = best.trajectory.positions[-1]
     result = GenerateResult(
         prompt=prompt,
@@ -129,6 +199,8 @@ def generate(
         figure=png,
         summary=directory / "generate.json",
         layout=maze_layout.name,
+        plan=None if planned is None else planned.plan,
+        waypoints=() if planned is None else tuple((float(x), float(y)) for x, y in planned.points[:-1]),
     )
     atomic_write_json(result.summary, result.to_json_dict())
     return result

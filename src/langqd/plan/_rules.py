@@ -143,10 +143,14 @@ class _Lexicon:
         self.object_alt = "|".join(re.escape(s) for s in sorted(surfaces, key=len, reverse=True))
         self.object_re = re.compile(rf"\b({self.object_alt})\b") if surfaces else None
         self.between_re = (
-            re.compile(rf"\bbetween (?:the )?({self.object_alt}) and (?:the )?({self.object_alt})\b") if surfaces else None
+            re.compile(rf"\bbetween (?:the )?({self.object_alt}) and (?:the )?({self.object_alt})\b")
+            if surfaces
+            else None
         )
         colour_alt = "|".join(re.escape(c) for c in sorted(self.colours, key=len, reverse=True))
-        self.tile_re = re.compile(rf"\b({colour_alt})(?:[\s-]+(?:colou?red\s+)?{_TILE_NOUNS})?\b") if colour_alt else None
+        self.tile_re = (
+            re.compile(rf"\b({colour_alt})(?:[\s-]+(?:colou?red\s+)?{_TILE_NOUNS})?\b") if colour_alt else None
+        )
         self.words = frozenset(w for s in surfaces for w in s.split() if len(w) >= 4)
 
     @staticmethod
@@ -212,8 +216,7 @@ class RulePlanner:
             if _STAY.search(text):
                 return Plan(prompt, (), None, stay=True, planner=self.name)
             raise GroundingError(
-                f"the prompt {prompt!r} names no place of the maze {getattr(layout, 'name', '')!r}; "
-                f"it has: {places}",
+                f"the prompt {prompt!r} names no place of the maze {getattr(layout, 'name', '')!r}; it has: {places}",
                 _places_list(lex),
             )
         for m in mentions:
@@ -273,7 +276,9 @@ class RulePlanner:
         # corners, the centre, the start
         for pattern_text, corner in _CORNER_WORDS:
             for m in re.finditer(rf"\b(?:the )?(?:{pattern_text})(?: corner| part| side| end)?\b", text):
-                if "corner" in m.group(0) or re.search(r"\b(?:to|in|at|reach|towards?)\s+the\s*$", text[: m.start()] + " "):
+                if "corner" in m.group(0) or re.search(
+                    r"\b(?:to|in|at|reach|towards?)\s+the\s*$", text[: m.start()] + " "
+                ):
                     if claim(m.start(), m.end()):
                         found.append(_Mention(m.start(), m.end(), Landmark("corner", corner)))
         for m in re.finditer(r"\b(?:far|farthest|furthest|opposite|other) (?:corner|end)\b", text):
@@ -282,7 +287,10 @@ class RulePlanner:
         for m in re.finditer(r"\b(?:the )?(?:centre|center|middle)(?: of the (?:maze|map|room|house))?\b", text):
             if claim(m.start(), m.end()):
                 found.append(_Mention(m.start(), m.end(), Landmark("centre")))
-        for m in re.finditer(r"\b(?:back )?(?:to )?(?:the )?(?:start(?:ing)? (?:point|position|spot|place)|beginning|where (?:you|it) (?:started|began))\b", text):
+        for m in re.finditer(
+            r"\b(?:back )?(?:to )?(?:the )?(?:start(?:ing)? (?:point|position|spot|place)|beginning|where (?:you|it) (?:started|began))\b",
+            text,
+        ):
             if claim(m.start(), m.end()):
                 found.append(_Mention(m.start(), m.end(), Landmark("start")))
         # tiles
@@ -345,10 +353,66 @@ class RulePlanner:
 
 
 _COMMON = frozenset(
-    "then there their where with from into onto past pass that this which while after before right left north "
-    "south east west near next over under above below around along through stop stay please could would make "
-    "robot policy goes going head move drive turn corner middle centre center start back tile floor square "
-    "first finally reach visit".split()
+    [
+        "then",
+        "there",
+        "their",
+        "where",
+        "with",
+        "from",
+        "into",
+        "onto",
+        "past",
+        "pass",
+        "that",
+        "this",
+        "which",
+        "while",
+        "after",
+        "before",
+        "right",
+        "left",
+        "north",
+        "south",
+        "east",
+        "west",
+        "near",
+        "next",
+        "over",
+        "under",
+        "above",
+        "below",
+        "around",
+        "along",
+        "through",
+        "stop",
+        "stay",
+        "please",
+        "could",
+        "would",
+        "make",
+        "robot",
+        "policy",
+        "goes",
+        "going",
+        "head",
+        "move",
+        "drive",
+        "turn",
+        "corner",
+        "middle",
+        "centre",
+        "center",
+        "start",
+        "back",
+        "tile",
+        "floor",
+        "square",
+        "first",
+        "finally",
+        "reach",
+        "visit",
+    ]
 )
 
 
@@ -382,5 +446,10 @@ def _far_corner(layout: SemanticLayout) -> str:
         return "north east"
     world = float(getattr(layout, "world_size", 600.0))
     sx, sy = start.x * size / world, size - start.y * size / world
-    corners = {"north east": (size, size), "north west": (0.0, size), "south east": (size, 0.0), "south west": (0.0, 0.0)}
+    corners = {
+        "north east": (size, size),
+        "north west": (0.0, size),
+        "south east": (size, 0.0),
+        "south west": (0.0, 0.0),
+    }
     return max(corners, key=lambda k: (corners[k][0] - sx) ** 2 + (corners[k][1] - sy) ** 2)
