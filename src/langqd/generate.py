@@ -140,7 +140,7 @@ def generate(
     layout: MazeLayout | str | os.PathLike[str] | None = None,
     planner: Planner | None = None,
 ) -> GenerateResult:
-    """Roll out a policy for ``prompt`` (towards ``target``, world frame, when given); write ``out/generate.{png,json}``.
+    """Roll out a policy for ``prompt`` (to ``target``, world frame, if given); write ``out/generate.{png,json}``.
 
     Without ``target``, the prompt is grounded by ``planner`` (default
     :class:`~langqd.plan.RulePlanner`): a prompt naming nothing of the maze raises

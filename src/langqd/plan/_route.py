@@ -201,8 +201,16 @@ _RELATION_OFFSETS: dict[str, FloatArray] = {
     "south west of": np.array([-_D, -_D]) / _SQRT2 * 1.2,
 }
 
-_STEPS = ((-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0), (-1, -1, _SQRT2), (-1, 1, _SQRT2), (1, -1, _SQRT2))
-_STEPS += ((1, 1, _SQRT2),)
+_STEPS: tuple[tuple[int, int, float], ...] = (
+    (-1, 0, 1.0),
+    (1, 0, 1.0),
+    (0, -1, 1.0),
+    (0, 1, 1.0),
+    (-1, -1, _SQRT2),
+    (-1, 1, _SQRT2),
+    (1, -1, _SQRT2),
+    (1, 1, _SQRT2),
+)
 
 
 def _astar(free: np.ndarray, cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> list[tuple[int, int]]:
@@ -268,7 +276,7 @@ def free_space(layout: MazeLayout, *, clearance: float = 16.0, resolution: float
     key = cache_key(layout)
     if key is None:
         return FreeSpace(layout, clearance=clearance, resolution=resolution)
-    return _cached_space(key, clearance=clearance, resolution=resolution)  # type: ignore[arg-type]
+    return _cached_space(key, clearance=clearance, resolution=resolution)
 
 
 def route(plan: Plan, layout: MazeLayout, *, spacing: float = 60.0, space: FreeSpace | None = None) -> Route:
@@ -284,12 +292,14 @@ def route(plan: Plan, layout: MazeLayout, *, spacing: float = 60.0, space: FreeS
     fs = space if space is not None else free_space(layout)
     start = np.array([layout.start.x, layout.start.y], dtype=np.float64)
     if plan.stay:
-        here = start[None].copy()
-        return Route(plan, here, here.copy(), here.copy(), np.zeros(1, dtype=np.int64), 0.0)
+        home = start[None].copy()
+        return Route(plan, home, home.copy(), home.copy(), np.zeros(1, dtype=np.int64), 0.0)
     points = [fs.point(w) for w in plan.waypoints]
     assert plan.end is not None  # checked by Plan: only a staying plan has no end
     points.append(fs.point(plan.end, tile=plan.end_tile))
-    legs, goals, owners = [], [], []
+    legs: list[FloatArray] = []
+    goals: list[FloatArray] = []
+    owners: list[IntArray] = []
     here = start
     for k, point in enumerate(points):
         leg = fs.path(here, point)
@@ -297,7 +307,7 @@ def route(plan: Plan, layout: MazeLayout, *, spacing: float = 60.0, space: FreeS
         stops = _resample(leg, spacing)
         goals.append(stops)
         owners.append(np.full(len(stops), k, dtype=np.int64))
-        here = point
+        here = np.asarray(point, dtype=np.float64)
     path = np.vstack(legs)
     return Route(
         plan,

@@ -173,11 +173,16 @@ class _Lexicon:
 
 
 _cached_lexicon = functools.lru_cache(maxsize=16)(_Lexicon)
+_TOWARDS = re.compile(r"\b(?:to|in|at|reach|towards?)\s+the\s*$")
+_START_RE = re.compile(
+    r"\b(?:back )?(?:to )?(?:the )?(?:start(?:ing)? (?:point|position|spot|place)|beginning|"
+    r"where (?:you|it) (?:started|began))\b"
+)
 
 
 def _lexicon(layout: SemanticLayout) -> _Lexicon:
     key = cache_key(layout)
-    return _Lexicon(layout) if key is None else _cached_lexicon(key)  # type: ignore[arg-type]
+    return _Lexicon(layout) if key is None else _cached_lexicon(key)
 
 
 def _places_list(lex: _Lexicon) -> tuple[str, ...]:
@@ -276,21 +281,16 @@ class RulePlanner:
         # corners, the centre, the start
         for pattern_text, corner in _CORNER_WORDS:
             for m in re.finditer(rf"\b(?:the )?(?:{pattern_text})(?: corner| part| side| end)?\b", text):
-                if "corner" in m.group(0) or re.search(
-                    r"\b(?:to|in|at|reach|towards?)\s+the\s*$", text[: m.start()] + " "
-                ):
-                    if claim(m.start(), m.end()):
-                        found.append(_Mention(m.start(), m.end(), Landmark("corner", corner)))
+                named = "corner" in m.group(0) or _TOWARDS.search(text[: m.start()] + " ") is not None
+                if named and claim(m.start(), m.end()):
+                    found.append(_Mention(m.start(), m.end(), Landmark("corner", corner)))
         for m in re.finditer(r"\b(?:far|farthest|furthest|opposite|other) (?:corner|end)\b", text):
             if claim(m.start(), m.end()):
                 found.append(_Mention(m.start(), m.end(), Landmark("corner", _far_corner(layout))))
         for m in re.finditer(r"\b(?:the )?(?:centre|center|middle)(?: of the (?:maze|map|room|house))?\b", text):
             if claim(m.start(), m.end()):
                 found.append(_Mention(m.start(), m.end(), Landmark("centre")))
-        for m in re.finditer(
-            r"\b(?:back )?(?:to )?(?:the )?(?:start(?:ing)? (?:point|position|spot|place)|beginning|where (?:you|it) (?:started|began))\b",
-            text,
-        ):
+        for m in _START_RE.finditer(text):
             if claim(m.start(), m.end()):
                 found.append(_Mention(m.start(), m.end(), Landmark("start")))
         # tiles
@@ -300,10 +300,10 @@ class RulePlanner:
                     found.append(_Mention(m.start(), m.end(), Landmark("tile", lex.colours[m.group(1)])))
         found.sort(key=lambda m: m.start)
         deduped: list[_Mention] = []
-        for m in found:
-            if deduped and deduped[-1].place == m.place:
+        for mention in found:
+            if deduped and deduped[-1].place == mention.place:
                 continue
-            deduped.append(m)
+            deduped.append(mention)
         return deduped
 
     @staticmethod
