@@ -141,14 +141,22 @@ class SteeringPolicy:
         return [route(chosen.plan(p, self.layout), self.layout, spacing=spacing) for p in prompts]
 
     def follow(
-        self, routes: Sequence[Route], prompts: Sequence[str] | None = None, *, seed: int | None = None
+        self,
+        routes: Sequence[Route],
+        prompts: Sequence[str] | None = None,
+        *,
+        seed: int | None = None,
+        **leg_options: float,
     ) -> RouteConditioned:
-        """Steer robot i along ``routes[i]``'s subgoals, reading ``prompts[i]`` (default: each route's own prompt)."""
+        """Steer robot i along ``routes[i]``'s subgoals, reading ``prompts[i]`` (default: each route's own prompt).
+
+        ``leg_options`` (``reach``, ``speed``, ``slack``) go to :class:`RouteConditioned`.
+        """
         texts = [r.plan.prompt for r in routes] if prompts is None else list(prompts)
         if len(texts) != len(routes):
             raise InputError(f"{len(routes)} routes but {len(texts)} prompts: give one prompt per route")
         ids, mask = encode_prompts(self.tokenizer, texts, self.model.config.max_text, self.overflow)
-        return RouteConditioned(self, ids, mask, routes, self.seed if seed is None else int(seed))
+        return RouteConditioned(self, ids, mask, routes, self.seed if seed is None else int(seed), **leg_options)
 
     @classmethod
     def from_checkpoint(cls, checkpoint: LoadedSteering, **options: Any) -> SteeringPolicy:

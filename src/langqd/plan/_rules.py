@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import difflib
 import functools
+import itertools
 import re
 import unicodedata
 from dataclasses import dataclass
@@ -118,20 +119,30 @@ class _Lexicon:
     """The surfaces of one layout's places and the patterns that find them."""
 
     def __init__(self, layout: SemanticLayout) -> None:
-        owners: dict[str, set[str]] = {}
-        exact: dict[str, str] = {}
+        # three levels, the first that names a surface decides: the canonical names; the layout's
+        # aliases and the last word of multi-word names ("cabinet"); the thesaurus variants
+        levels: list[dict[str, set[str]]] = [{}, {}, {}]
         for obj in layout.objects:
-            names = [obj.name, *obj.aliases]
-            for name in names:
-                exact.setdefault(_normalise(name), obj.name)
-            for surface in self._variants(names):
-                owners.setdefault(surface, set()).add(obj.name)
-        # the object's own name (or alias) wins; otherwise a surface naming one object only
-        self.surfaces: dict[str, str] = {s: next(iter(o)) for s, o in owners.items() if len(o) == 1}
-        for surface, name in exact.items():
-            if len(owners.get(surface, ())) <= 1 or surface == _normalise(name):
-                self.surfaces[surface] = name
-        self.ambiguous = {s: tuple(sorted(o)) for s, o in owners.items() if len(o) > 1 and s not in self.surfaces}
+            canonical = _normalise(obj.name)
+            levels[0].setdefault(canonical, set()).add(obj.name)
+            own = [_normalise(a) for a in obj.aliases]
+            if len(canonical.split()) > 1:
+                own.append(canonical.split()[-1])
+            for surface in own:
+                for form in _plurals(surface):
+                    levels[1].setdefault(form, set()).add(obj.name)
+            for surface in self._variants([obj.name, *obj.aliases]):
+                levels[2].setdefault(surface, set()).add(obj.name)
+        self.surfaces: dict[str, str] = {}
+        self.ambiguous: dict[str, tuple[str, ...]] = {}
+        for level in levels:
+            for surface, owners in level.items():
+                if surface in self.surfaces or surface in self.ambiguous:
+                    continue
+                if len(owners) == 1:
+                    self.surfaces[surface] = next(iter(owners))
+                else:
+                    self.ambiguous[surface] = tuple(sorted(owners))
         self.objects = tuple(o.name for o in layout.objects)
         self.positions = {o.name: (float(o.position[0]), float(o.position[1])) for o in layout.objects}
         palette = tuple(layout.tiles.palette)
@@ -155,18 +166,13 @@ class _Lexicon:
 
     @staticmethod
     def _variants(names: list[str]) -> set[str]:
-        """Every surface of an object: its names, their thesaurus synonyms, with plurals."""
+        """Every surface of an object: its names with each word or its thesaurus synonyms, with plurals."""
         out: set[str] = set()
         for name in names:
-            low = _normalise(name)
-            forms = {low}
-            words = low.split()
-            for i, word in enumerate(words):
-                for synonym in THESAURUS.get(word, ()):
-                    forms.add(" ".join([*words[:i], synonym, *words[i + 1 :]]))
-            if len(words) > 1:
-                forms.add(words[-1])  # "the cabinet" for "wood cabinet" (ambiguous if another cabinet exists)
-                forms.update(f for syn in THESAURUS.get(words[-1], ()) for f in (syn,))
+            words = _normalise(name).split()
+            options = [(w, *THESAURUS.get(w, ())) for w in words]
+            forms = {" ".join(choice) for choice in itertools.product(*options)}
+            forms.update(THESAURUS.get(words[-1], ()))  # "the cupboard" for a "wood cabinet"
             for form in forms:
                 out.update(_plurals(form))
         return out
@@ -352,68 +358,15 @@ class RulePlanner:
         return _PASS_WORDS.search(clause) is not None
 
 
-_COMMON = frozenset(
-    [
-        "then",
-        "there",
-        "their",
-        "where",
-        "with",
-        "from",
-        "into",
-        "onto",
-        "past",
-        "pass",
-        "that",
-        "this",
-        "which",
-        "while",
-        "after",
-        "before",
-        "right",
-        "left",
-        "north",
-        "south",
-        "east",
-        "west",
-        "near",
-        "next",
-        "over",
-        "under",
-        "above",
-        "below",
-        "around",
-        "along",
-        "through",
-        "stop",
-        "stay",
-        "please",
-        "could",
-        "would",
-        "make",
-        "robot",
-        "policy",
-        "goes",
-        "going",
-        "head",
-        "move",
-        "drive",
-        "turn",
-        "corner",
-        "middle",
-        "centre",
-        "center",
-        "start",
-        "back",
-        "tile",
-        "floor",
-        "square",
-        "first",
-        "finally",
-        "reach",
-        "visit",
-    ]
+#: Ordinary words that the spelling fix must never turn into an object word ("close" is no "closet").
+_COMMON_WORDS = (
+    "above admire after along around back before below center centre close closer closest corner could "
+    "drive east fetch finally find first floor from goes going head into left look make middle move "
+    "navigate near next north onto open opens over pass past please policy reach right robot sit "
+    "something south square start stay stop take that their then there this through tile turn under "
+    "visit want water west where which while with wooden would "
 )
+_COMMON = frozenset(_COMMON_WORDS.split())
 
 
 def _near_tile(lex: _Lexicon, obj: str, colour: str) -> bool:
