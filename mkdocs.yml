@@ -53,6 +53,7 @@ nav:
       - Quality-Diversity repertoires: guide/qd.md
       - Annotation: guide/annotate.md
       - LLM descriptions: guide/llm.md
+      - Grounding prompts (plans, routes): guide/plan.md
       - The transformer policy: guide/model.md
       - Scaling out: guide/scale.md
       - Evaluation: guide/evaluate.md
@@ -60,6 +61,7 @@ nav:
       - A new environment: extending/env.md
       - A new QD algorithm: extending/qd_algorithm.md
       - A new LLM backend: extending/llm_backend.md
+      - A new planner: extending/planner.md
       - A new judge: extending/judge.md
   - File formats: formats.md
   - Benchmarks: benchmarks.md
@@ -70,6 +72,7 @@ nav:
       - langqd.qd: api/qd.md
       - langqd.annotate: api/annotate.md
       - langqd.llm: api/llm.md
+      - langqd.plan: api/plan.md
       - langqd.model: api/model.md
       - langqd.evaluate: api/evaluate.md
       - langqd.errors: api/errors.md

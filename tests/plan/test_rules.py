@@ -16,8 +16,6 @@ PAPER = paper_layout()
 GENERATED = generate_maze(seed=3)
 LAYOUTS = {"paper": PAPER, "generated": GENERATED}
 PLANNER = RulePlanner()
-#: declared aliases that the thesaurus makes ambiguous (test_declared_alias_beats_the_thesaurus)
-KNOWN_AMBIGUOUS_ALIASES = {"cupboard"}
 #: colours the fuzzy speller turns into an object word (test_orange_is_a_colour_not_a_stove)
 KNOWN_MISSPELT_COLOURS = {"orange"}
 
@@ -67,8 +65,8 @@ def test_every_object_by_its_name_and_aliases(layout) -> None:  # type: ignore[n
     for obj in layout.objects:
         assert ends_at_object(PLANNER.plan(f"go to the {obj.name}", layout), obj.name)
         for alias in obj.aliases:
-            if alias in shared or alias in KNOWN_AMBIGUOUS_ALIASES:
-                continue  # e.g. "cabinet": another object is a cabinet too; "cupboard": see the xfail below
+            if alias in shared:
+                continue  # e.g. "cabinet": another object is a cabinet too
             assert ends_at_object(PLANNER.plan(f"go to the {alias}", layout), obj.name), alias
 
 
@@ -300,12 +298,6 @@ def test_negation_raises(layout, prompt: str) -> None:  # type: ignore[no-untype
 # -- known misreadings (bugs in src/langqd/plan/_rules.py) ---------------------------------------------
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="bug: 'cupboard' is a declared alias of the wood cabinet only, but THESAURUS['cabinet'] gives the "
-    "file cabinet 'cupboard' too and _Lexicon lets a declared alias win only when unambiguous, so "
-    "'go to the cupboard' raises GroundingError (file cabinet or wood cabinet)",
-)
 def test_declared_alias_beats_the_thesaurus(layout) -> None:  # type: ignore[no-untyped-def]
     need(layout, "wood cabinet", "file cabinet")
     assert "cupboard" in layout.object_named("wood cabinet").aliases

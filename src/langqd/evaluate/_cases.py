@@ -34,10 +34,12 @@ _FIELDS = ("case_id", "prompt", "target_bd", "style")
 
 @dataclass(frozen=True, slots=True, eq=False)
 class EvalCase:
-    """One test case: steer the policy with ``prompt`` towards the world-frame ``target_bd``.
+    """One test case: steer the policy with ``prompt`` (towards the world-frame ``target_bd``, if given).
 
     * ``prompt``: the text instruction (non-empty);
-    * ``target_bd``: the (2,) target final position in the **world frame** (read-only float64);
+    * ``target_bd``: the (2,) target final position in the **world frame** (read-only float64),
+      or None for a prompt-only case: :func:`~langqd.evaluate.deploy` then grounds the prompt
+      with a planner (:mod:`langqd.plan`) and records the plan's end point as the target;
     * ``case_id``: a non-empty identifier, unique within a test set (reports and judgements
       refer to cases by it);
     * ``style``: the description style the prompt was written in (``"request"``,
@@ -50,7 +52,7 @@ class EvalCase:
     """
 
     prompt: str
-    target_bd: FloatArray
+    target_bd: FloatArray | None
     case_id: str
     style: str | None = None
     reference: Trajectory | None = None
@@ -63,6 +65,9 @@ class EvalCase:
             )
         if not isinstance(self.case_id, str) or not self.case_id.strip():
             raise InputError(f"case_id must be a non-empty string, got {self.case_id!r}")
+        self._check_extras()
+        if self.target_bd is None:
+            return
         try:
             bd = np.array(self.target_bd, dtype=np.float64, copy=True)
         except (TypeError, ValueError) as err:
@@ -74,6 +79,10 @@ class EvalCase:
                 f"case {self.case_id!r}: target_bd must be two finite numbers [x, y] (world frame), "
                 f"got {np.asarray(self.target_bd).tolist()!r}"
             )
+        bd.setflags(write=False)
+        object.__setattr__(self, "target_bd", bd)
+
+    def _check_extras(self) -> None:
         if self.style is not None and (not isinstance(self.style, str) or not self.style):
             raise InputError(f"case {self.case_id!r}: style must be a non-empty string or None, got {self.style!r}")
         if self.reference is not None and not isinstance(self.reference, Trajectory):
@@ -81,24 +90,29 @@ class EvalCase:
                 f"case {self.case_id!r}: reference must be a langqd.envs.Trajectory or None, "
                 f"got {type(self.reference).__name__}"
             )
-        bd.setflags(write=False)
-        object.__setattr__(self, "target_bd", bd)
+
+    @property
+    def target(self) -> FloatArray:
+        """The (2,) world-frame target; :class:`InputError` for a prompt-only case (deploy it to get one)."""
+        if self.target_bd is None:
+            raise InputError(
+                f"case {self.case_id!r} has no target: deploy() plans prompt-only cases and records the plan's end"
+            )
+        return self.target_bd
 
     def to_json_dict(self) -> dict[str, Any]:
         """The JSONL record of this case: ``case_id``, ``prompt``, ``target_bd`` [x, y] and ``style``."""
         return {
             "case_id": self.case_id,
             "prompt": self.prompt,
-            "target_bd": [float(v) for v in self.target_bd],
+            "target_bd": None if self.target_bd is None else [float(v) for v in self.target_bd],
             "style": self.style,
         }
 
     def __repr__(self) -> str:
-        x, y = self.target_bd
+        target = "None" if self.target_bd is None else f"({self.target_bd[0]:.1f}, {self.target_bd[1]:.1f})"
         text = self.prompt if len(self.prompt) <= 40 else self.prompt[:37] + "..."
-        return (
-            f"EvalCase(case_id={self.case_id!r}, target_bd=({x:.1f}, {y:.1f}), style={self.style!r}, prompt={text!r})"
-        )
+        return f"EvalCase(case_id={self.case_id!r}, target_bd={target}, style={self.style!r}, prompt={text!r})"
 
 
 class _DescriptionLike(Protocol):
@@ -118,6 +132,8 @@ def check_cases_in_world(cases: Sequence[EvalCase], layout: SemanticLayout) -> N
     """Raise :class:`InputError` naming the first case whose target BD lies outside ``layout``'s world."""
     low, high = (np.asarray(b, dtype=np.float64) for b in layout.bd_bounds)
     for case in cases:
+        if case.target_bd is None:
+            continue
         if np.any(case.target_bd < low) or np.any(case.target_bd > high):
             raise InputError(
                 f"case {case.case_id!r}: target_bd {case.target_bd.tolist()} lies outside the world of maze "
@@ -197,9 +213,9 @@ def save_cases(cases: Sequence[EvalCase], path: str | os.PathLike[str]) -> Path:
     """Write ``cases`` to a JSON Lines file atomically, one case per line; returns the path.
 
     Each line is ``{"case_id": ..., "prompt": ..., "target_bd": [x, y], "style": ...}`` (the
-    target in the world frame). Reference trajectories are **not** stored: a loaded test set
-    has ``reference=None`` (keep the repertoire and rebuild with :func:`cases_from_split` when a
-    judge needs them).
+    target in the world frame; ``null`` for a prompt-only case). Reference trajectories are
+    **not** stored: a loaded test set has ``reference=None`` (keep the repertoire and rebuild
+    with :func:`cases_from_split` when a judge needs them).
     """
     items = list(cases)
     if not items or not all(isinstance(c, EvalCase) for c in items):
@@ -220,8 +236,10 @@ def _case_from_record(record: Any, where: str) -> EvalCase:
     if unknown:
         raise FormatError(f"{where}: unknown field(s) {unknown}; allowed fields are {list(_FIELDS)}")
     bd = record["target_bd"]
-    if not isinstance(bd, list) or len(bd) != 2 or not all(is_number(v) and math.isfinite(v) for v in bd):
-        raise FormatError(f"{where}: target_bd must be a list of two finite numbers [x, y], got {bd!r}")
+    if bd is not None and (
+        not isinstance(bd, list) or len(bd) != 2 or not all(is_number(v) and math.isfinite(v) for v in bd)
+    ):
+        raise FormatError(f"{where}: target_bd must be null or a list of two finite numbers [x, y], got {bd!r}")
     case_id = record.get("case_id")
     style = record.get("style")
     if case_id is not None and not isinstance(case_id, str):
@@ -229,7 +247,7 @@ def _case_from_record(record: Any, where: str) -> EvalCase:
     if style is not None and not isinstance(style, str):
         raise FormatError(f"{where}: style must be a string or null, got {style!r}")
     try:
-        target = np.asarray(bd, dtype=np.float64)
+        target = None if bd is None else np.asarray(bd, dtype=np.float64)
         return EvalCase(prompt=record["prompt"], target_bd=target, case_id=case_id or "", style=style)
     except InputError as err:
         raise FormatError(f"{where}: {err}") from err

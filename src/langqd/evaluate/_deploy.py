@@ -12,11 +12,12 @@ here, :class:`RetrievalPolicy` and :class:`RandomMLPPolicy`.
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal, Protocol, runtime_checkable
+from typing import Any, Literal, Protocol, cast, runtime_checkable
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -29,6 +30,7 @@ from langqd.envs import BatchSimulator, MazeConfig, MazeLayout, Policy, Rollouts
 from langqd.errors import ConfigError, InputError
 from langqd.evaluate._bd_error import bd_error
 from langqd.evaluate._cases import EvalCase, check_cases_in_world, check_unique_ids
+from langqd.plan import Planner, Route
 from langqd.qd import DEFAULT_LAYER_SIZES, MLPPolicy, Repertoire, genome_size, uniform_genomes
 
 __all__ = [
@@ -176,7 +178,7 @@ class Deployment:
             )
         if not np.all(np.isfinite(poses)):
             raise InputError("poses contain NaN or infinite values")
-        targets = np.stack([case.target_bd for case in cases])[:, None, :]
+        targets = np.stack([case.target for case in cases])[:, None, :]
         errors = bd_error(targets, poses[:, :, -1, :2], self.diagonal)
         errors.setflags(write=False)
         best = np.argmin(errors, axis=1).astype(np.int64)
@@ -356,8 +358,17 @@ def deploy(
     config: MazeConfig | None = None,
     batch_size: int | None = None,
     progress: bool = True,
+    planner: Planner | None = None,
 ) -> Deployment:
     """Roll out ``policy`` ``n_rollouts`` times on every case and keep all rollouts (the paper's protocol).
+
+    Prompt-only cases (``target_bd=None``) are grounded first by ``planner`` (default
+    :class:`~langqd.plan.RulePlanner`) into a route; the Deployment records each such case with
+    the route's end point as its target (so BD errors are to the plan's end). A policy with a
+    ``follow(routes, prompts, seed=)`` method (the steering policy) follows the routes; any
+    other is conditioned on the prompts and the plans' end points. A test set that mixes cases
+    with and without targets is refused: deploy them separately. A prompt that names nothing of
+    the maze raises :class:`~langqd.plan.GroundingError` before anything runs.
 
     The C x R robots (case-major: robot ``c * R + r`` is rollout r of case c) run in one
     lockstep :class:`~langqd.envs.BatchSimulator` of ``layout`` (default: the paper's maze)
@@ -374,6 +385,9 @@ def deploy(
     items = _checked_inputs(policy, cases)
     reps = _check_count(n_rollouts, "n_rollouts")
     maze = layout_or_paper(layout)
+    items, routes = _planned(items, maze, planner)
+    if routes is not None and hasattr(policy, "follow"):
+        policy = _RouteFollower(policy, {r.plan.prompt: r for r in routes})
     settings = config if config is not None else MazeConfig()
     check_cases_in_world(items, maze)
     total = len(items) * reps
@@ -383,7 +397,7 @@ def deploy(
     chunk_seeds = [int(rng.integers(0, _SEED_BOUND)) for _ in starts]
     seeded = _accepts_seed(policy)
     prompts = [case.prompt for case in items for _ in range(reps)]
-    targets = np.repeat(np.stack([case.target_bd for case in items]), reps, axis=0)
+    targets = np.repeat(np.stack([case.target for case in items]), reps, axis=0)
     obs, act, poses = _roll_out_chunks(
         policy, maze, settings, prompts, targets, size=size, chunk_seeds=chunk_seeds, seeded=seeded, progress=progress
     )
@@ -401,6 +415,42 @@ def deploy(
         seed=None if seed is None or isinstance(seed, np.random.Generator) else int(seed),
         seeded=seeded,
     )
+
+
+def _planned(
+    items: tuple[EvalCase, ...], maze: MazeLayout, planner: Planner | None
+) -> tuple[tuple[EvalCase, ...], list[Route] | None]:
+    """Prompt-only cases with the plan's end as target, and their routes (None when every case has a target)."""
+    missing = [case.target_bd is None for case in items]
+    if not any(missing):
+        return items, None
+    if not all(missing):
+        raise InputError(
+            f"{sum(missing)} of {len(items)} cases have no target: deploy prompt-only cases and targeted cases "
+            "separately (a deployment follows plans or targets, not both)"
+        )
+    from langqd.plan import RulePlanner, route
+
+    chosen = planner if planner is not None else RulePlanner()
+    routes = [route(chosen.plan(case.prompt, maze), maze) for case in items]
+    planned = tuple(
+        dataclasses.replace(case, target_bd=np.asarray(r.points[-1], dtype=np.float64))
+        for case, r in zip(items, routes, strict=True)
+    )
+    return planned, routes
+
+
+class _RouteFollower:
+    """A policy with ``follow`` conditioned on each prompt's route (what :func:`deploy` rolls out)."""
+
+    def __init__(self, policy: Any, routes: dict[str, Route]) -> None:
+        self.policy = policy
+        self.routes = routes
+
+    def condition(self, prompts: Sequence[str], target_bds: FloatArray, *, seed: int | None = None) -> Policy:
+        follow = self.policy.follow
+        routes = [self.routes[p] for p in prompts]
+        return cast(Policy, follow(routes, list(prompts)) if seed is None else follow(routes, list(prompts), seed=seed))
 
 
 def _check_batch(prompts: Sequence[str], target_bds: FloatArray) -> Float64Array:

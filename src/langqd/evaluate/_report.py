@@ -293,7 +293,7 @@ def build_report(
             case_id=case.case_id,
             prompt=case.prompt,
             style=case.style,
-            target_bd=(float(case.target_bd[0]), float(case.target_bd[1])),
+            target_bd=(float(case.target[0]), float(case.target[1])),
             best_index=int(deployment.best_index[i]),
             best_bd_error=float(best[i]),
             bd_errors=tuple(float(e) for e in deployment.bd_errors[i]),

@@ -291,7 +291,7 @@ def _gallery_items(
     for i, entry in enumerate(entries):
         if isinstance(entry, RolloutResult):
             prompt = entry.case.prompt if prompts is None else prompts[i]
-            out.append((entry.trajectory, prompt, entry.case.target_bd, entry.bd_error))
+            out.append((entry.trajectory, prompt, entry.case.target, entry.bd_error))
         elif isinstance(entry, Trajectory):
             if prompts is None:
                 raise InputError("trajectories need their prompts: pass prompts=[...] with one string each")
