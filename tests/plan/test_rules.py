@@ -304,12 +304,6 @@ def test_declared_alias_beats_the_thesaurus(layout) -> None:  # type: ignore[no-
     assert ends_at_object(PLANNER.plan("go to the cupboard", layout), "wood cabinet")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="bug: RulePlanner._spelling 'corrects' the colour word 'orange' to 'range' (a THESAURUS synonym "
-    "of stove, difflib ratio 0.91) because colours are neither in lex.words nor _COMMON, so 'stop on the "
-    "orange tile' ends at the stove (fuzzy=False reads it right)",
-)
 def test_orange_is_a_colour_not_a_stove(layout) -> None:  # type: ignore[no-untyped-def]
     need(layout, "stove")
     assert "orange" in layout.tiles.palette
@@ -317,32 +311,17 @@ def test_orange_is_a_colour_not_a_stove(layout) -> None:  # type: ignore[no-unty
     assert PLANNER.plan("stop on the orange tile", layout).end == Landmark("tile", "orange")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="bug: fuzzy spelling turns the word 'plan' into 'plant' (difflib ratio 0.89), so the cactus "
-    "becomes a waypoint of 'plan a path to the sofa'",
-)
 def test_the_word_plan_is_not_a_plant() -> None:
     plan = PLANNER.plan("plan a path to the sofa", PAPER)
     assert plan.waypoints == ()
     assert ends_at_object(plan, "sofa")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="bug: 'the start' alone is no mention (the start regex needs 'start point/position/...'), so "
-    "'go back to the start' raises GroundingError although the error lists 'the start' as a place",
-)
 def test_back_to_the_start() -> None:
     plan = PLANNER.plan("go back to the start", PAPER)
     assert plan.stay or plan.end == Landmark("start")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="bug: the same missing 'the start' mention silently drops the return leg: the plan of "
-    "'go to the statue, then come back to the start' just ends at the statue",
-)
 def test_statue_then_back_to_the_start() -> None:
     plan = PLANNER.plan("go to the statue, then come back to the start", PAPER)
     assert plan.waypoints == (Landmark("object", "statue"),)
@@ -494,3 +473,13 @@ def test_plan_validation() -> None:
         Plan("", (), Landmark("object", "sofa"), stay=True)
     with pytest.raises(InputError):
         Plan("", ("sofa",), Landmark("object", "sofa"))  # type: ignore[arg-type]
+
+
+def test_on_the_way_names_the_end() -> None:
+    plan = PLANNER.plan("on your way to the cactus, swing by the bathtub", PAPER)
+    assert plan.waypoints == (Landmark("object", "bathtub"),)
+    assert ends_at_object(plan, "cactus")
+
+
+def test_close_is_not_a_closet() -> None:
+    assert ends_at_object(PLANNER.plan("finish close to the stove", PAPER), "stove")

@@ -67,11 +67,11 @@ _COLOUR_SYNONYMS = {"grey": "gray", "gray": "grey", "violet": "purple", "crimson
 _TILE_NOUNS = r"(?:tiles?|floor|squares?|area|zone|patch|carpet|rug|section|region|part|room|cell|spot|one|colou?r)"
 _PASS_WORDS = re.compile(
     r"\b(?:pass|passes|passing|passed|past|via|through|visit|visits|visiting|by way of|stopping by|stop by|"
-    r"swing by|drop by|go by|goes by|going by|on the way|on your way|along|around|skirt|skirting|first)\b"
+    r"swing by|drop by|go by|goes by|going by|along|around|skirt|skirting|first)\b"
 )
 _END_WORDS = re.compile(
     r"\b(?:end|ends|ending|finish|finishes|finishing|stop|stops|stopping|stay|wait|rest|park|arrive|reach|"
-    r"finally|final|destination|last|come to a halt|halt|settle)\b"
+    r"finally|final|destination|last|come to a halt|halt|settle|on (?:your|the|its|my) way (?:to|towards?))\b"
 )
 _NEGATION = re.compile(r"\b(?:avoid|avoiding|don't|do not|never|without|not|stay away from|keep away from)\b")
 _STAY = re.compile(
@@ -162,7 +162,11 @@ class _Lexicon:
         self.tile_re = (
             re.compile(rf"\b({colour_alt})(?:[\s-]+(?:colou?red\s+)?{_TILE_NOUNS})?\b") if colour_alt else None
         )
-        self.words = frozenset(w for s in surfaces for w in s.split() if len(w) >= 4)
+        # the spelling fix only ever produces a word of the layout's own names and aliases (not
+        # the thesaurus: "orange" is not a misspelt "range"), and never touches a colour
+        own = [_normalise(n) for o in layout.objects for n in (o.name, *o.aliases)]
+        self.words = frozenset(w for s in own for w in s.split() if len(w) >= 4)
+        self.protected = frozenset(self.colours)
 
     @staticmethod
     def _variants(names: list[str]) -> set[str]:
@@ -182,7 +186,7 @@ _cached_lexicon = functools.lru_cache(maxsize=16)(_Lexicon)
 _TOWARDS = re.compile(r"\b(?:to|in|at|reach|towards?)\s+the\s*$")
 _START_RE = re.compile(
     r"\b(?:back )?(?:to )?(?:the )?(?:start(?:ing)? (?:point|position|spot|place)|beginning|"
-    r"where (?:you|it) (?:started|began))\b"
+    r"where (?:you|it) (?:started|began))\b|(?<!from )\bthe start\b"
 )
 
 
@@ -251,7 +255,7 @@ class RulePlanner:
 
         def fix(match: re.Match[str]) -> str:
             word = match.group(0)
-            if len(word) < 4 or word in known or word in _COMMON:
+            if len(word) < 5 or word in known or word in _COMMON or word in lex.protected:
                 return word
             close = difflib.get_close_matches(word, known, n=1, cutoff=0.8)
             return close[0] if close else word
