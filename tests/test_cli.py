@@ -9,9 +9,11 @@ import sys
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from langqd.cli import COMMANDS, build_parser, main
+from langqd.envs import paper_layout
 from langqd.pipeline import STAGES, RepertoireStageConfig, read_manifest
 from langqd.qd import NoveltySearchConfig, Repertoire
 
@@ -338,3 +340,30 @@ def test_python_dash_m_langqd_runs_the_cli() -> None:
     )
     assert proc.returncode == 0, proc.stderr
     assert tomllib.loads(proc.stdout)["deploy"]["max_cases"] == 100
+
+
+def test_generate_without_a_target_follows_the_plan(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "g"
+    argv = ["generate", "--prompt", "Go to the couch, passing by the statue.", "--out", str(out)]
+    assert main([*argv, "--rollouts", "2", "--seed", "0"]) == 0
+    text = capsys.readouterr().out
+    assert "plan: pass the statue, then end at the sofa" in text and "from the plan" in text
+    summary = json.loads((out / "generate.json").read_text())
+    assert summary["plan"]["end"] == {"kind": "object", "name": "sofa", "relation": "near"}
+    assert [w["name"] for w in summary["plan"]["waypoints"]] == ["statue"] and len(summary["waypoints"]) == 1
+    layout = paper_layout()
+    sofa = np.asarray(layout.object_named("sofa").position)
+    end = layout.to_annotation_frame(np.asarray(summary["final_position"]))
+    assert np.linalg.norm(end - sofa) <= 30.0  # the best rollout ends at the sofa (annotator's radius)
+    assert (out / "generate.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_generate_refuses_a_prompt_naming_nothing_with_exit_code_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["generate", "--prompt", "fly to the moon", "--out", str(tmp_path / "g")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "names no place of the maze" in err and "sofa" in err and "blue tile" in err
+    assert err.count("\n") == 1  # one line, no traceback
+    assert not (tmp_path / "g").exists()

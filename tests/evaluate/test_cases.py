@@ -145,3 +145,12 @@ def test_save_rejects_bad_sets(tmp_path: Path) -> None:
         save_cases([case, case], tmp_path / "c.jsonl")
     with pytest.raises(InputError, match="non-empty"):
         save_cases([], tmp_path / "c.jsonl")
+
+
+def test_a_prompt_only_case_round_trips_with_a_null_target(tmp_path: Path) -> None:
+    case = EvalCase("go to the sofa, passing by the statue", None, case_id="p")
+    assert case.target_bd is None and "target_bd=None" in repr(case)
+    path = save_cases([case], tmp_path / "cases.jsonl")
+    assert json.loads(path.read_text())["target_bd"] is None
+    (loaded,) = load_cases(path)
+    assert loaded.target_bd is None and loaded.prompt == case.prompt

@@ -209,3 +209,22 @@ def test_deployment_copies_writeable_inputs(cases: tuple[EvalCase, ...]) -> None
     assert dep.bd_errors[0, 0] == 0.0 and poses.flags.writeable
     with pytest.raises(InputError, match="4-d"):
         Deployment(cases[:1], np.zeros((1, 2, 5)), np.zeros((1, 2, 2)), np.zeros((1, 2, 3)), diagonal=10.0)
+
+
+def test_prompt_only_cases_are_planned_and_record_the_plans_end(cases: tuple[EvalCase, ...]) -> None:
+    from langqd.envs import paper_layout
+    from langqd.plan import GroundingError, RulePlanner, route
+
+    layout = paper_layout()
+    only = [EvalCase("go to the couch", None, case_id="a"), EvalCase("stop on the green square", None, case_id="b")]
+    deployment = deploy(RandomMLPPolicy(0), only, n_rollouts=2, seed=0, progress=False)
+    for case, planned in zip(deployment.cases, only, strict=True):
+        end = route(RulePlanner().plan(planned.prompt, layout), layout).points[-1]
+        np.testing.assert_allclose(case.target, end)  # BD errors are to the plan's end
+        assert case.prompt == planned.prompt and case.case_id == planned.case_id
+    with pytest.raises(InputError, match="deploy prompt-only cases and targeted cases separately"):
+        deploy(RandomMLPPolicy(0), [*only, cases[0]], n_rollouts=1, progress=False)
+    with pytest.raises(GroundingError, match="names no place"):
+        deploy(RandomMLPPolicy(0), [EvalCase("fly to the moon", None, case_id="m")], progress=False)
+    with pytest.raises(InputError, match="has no target"):
+        _ = only[0].target

@@ -316,6 +316,14 @@ def test_policy_follows_a_route(policy) -> None:  # type: ignore[no-untyped-def]
         ended = float(np.linalg.norm(ann[-1] - sofa)) <= NEAR
         good += passed and ended
     assert good >= 3, f"{good} of 4 rollouts passed the wood cabinet and ended at the sofa"
+    # every robot went through its subgoals in order and stands still once at the end (hold)
+    assert (robots.leg == len(robots.routes[0].subgoals) - 1).all()
+    still = np.abs(runs.actions[:, -20:]).max(axis=(1, 2)) == 0.0
+    assert still.sum() >= 3
+    # without hold, the same robots keep moving at the end
+    moving = policy.follow(robots.routes, prompts, seed=0, hold=False)
+    again = langqd.envs.rollout(moving, langqd.envs.BatchSimulator(layout, n=4))
+    assert (np.abs(again.actions[:, -20:]).max(axis=(1, 2)) > 0.0).sum() > still.size - still.sum()
 
     explicit = policy.condition(prompts, [[500.0, 100.0]] * 4)
     assert isinstance(explicit, SteeringConditioned) and not isinstance(explicit, RouteConditioned)
