@@ -27,15 +27,17 @@ import itertools
 import json
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from langqd.envs import BatchSimulator, paper_layout, rollout
-from langqd.model import pretrained_policy
-from langqd.plan import GroundingError, Landmark, Plan, RulePlanner, route, shortest_route
+from langqd.envs import BatchSimulator, MazeLayout, rollout
+from langqd.model import SteeringPolicy, load_policy, pretrained_policy
+from langqd.plan import GroundingError, Landmark, Plan, Route, RulePlanner, route, shortest_route
+from langqd.qd import Repertoire
 
-LAYOUT = paper_layout()
-RADIUS = 30.0  # annotation units: the annotator's radius
+RADIUS = 30.0
+README_PROMPT = "Go to the sofa, then stop on the blue tile."  # annotation units: the annotator's radius
 
 # (prompt, gold end): ("object", name) | ("tile", colour) | ("corner", name)
 PROMPT_ONLY: list[tuple[str, tuple[str, str]]] = [
@@ -95,7 +97,7 @@ PROMPT_ONLY: list[tuple[str, tuple[str, str]]] = [
     ("go to the top right corner", ("corner", "north east")),
     ("head for the upper left corner", ("corner", "north west")),
     ("go to the bottom right corner", ("corner", "south east")),
-    ("go to the far corner", ("corner", "north east")),
+    ("go to the far corner", ("corner", "far")),
     ("drive to the north west corner of the maze", ("corner", "north west")),
     ("go near the bed", ("object", "bed")),
     ("finish close to the stove", ("object", "stove")),
@@ -114,152 +116,270 @@ ROUTE_WORDINGS = (
 )
 
 
-def _annotation(points: np.ndarray) -> np.ndarray:
-    return LAYOUT.to_annotation_frame(np.asarray(points, dtype=np.float64))
+class Judge:
+    """The gold-label judge of one layout: places from the set's labels, geometry from the trajectory."""
+
+    def __init__(self, layout: MazeLayout) -> None:
+        self.layout = layout
+
+    def annotation(self, points: np.ndarray) -> np.ndarray:
+        return self.layout.to_annotation_frame(np.asarray(points, dtype=np.float64))
+
+    def near(self, obj: str, points: np.ndarray) -> np.ndarray:
+        position = np.asarray(self.layout.object_named(obj).position)
+        return np.linalg.norm(self.annotation(points) - position, axis=-1) <= RADIUS
+
+    def far_corner(self) -> str:
+        a = self.annotation(np.array([self.layout.start.x, self.layout.start.y]))
+        half = self.layout.annotation_size / 2
+        return ("south" if a[1] > half else "north") + " " + ("west" if a[0] > half else "east")
+
+    def end_ok(self, gold: tuple[str, str], final: np.ndarray) -> bool:
+        kind, name = gold
+        if kind == "object":
+            return bool(self.near(name, final[None])[0])
+        a = self.annotation(final)
+        if kind == "tile":
+            return self.layout.tile_at(a) == name
+        name = self.far_corner() if name == "far" else name
+        half = self.layout.annotation_size / 2
+        return (("north" in name) == (a[1] > half)) and (("east" in name) == (a[0] > half))
+
+    def first_visit(self, obj: str, positions: np.ndarray) -> int | None:
+        hits = np.nonzero(self.near(obj, positions))[0]
+        return int(hits[0]) if len(hits) else None
 
 
-def _near(obj: str, points: np.ndarray) -> np.ndarray:
-    return np.linalg.norm(_annotation(points) - np.asarray(LAYOUT.object_named(obj).position), axis=-1) <= RADIUS
+def ndtw(path: np.ndarray, reference: np.ndarray, threshold: float = 90.0) -> float:
+    """Normalised dynamic time warping (Ilharco et al. 2019) of a trajectory against a reference path."""
+    q = path[::4]
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(reference, axis=0), axis=1))])
+    stops = np.linspace(0.0, arc[-1], max(2, int(arc[-1] // 15)))
+    r = np.stack([np.interp(stops, arc, reference[:, 0]), np.interp(stops, arc, reference[:, 1])], axis=1)
+    cost = np.linalg.norm(q[:, None, :] - r[None, :, :], axis=-1)
+    acc = np.full((len(q) + 1, len(r) + 1), np.inf)
+    acc[0, 0] = 0.0
+    for i in range(1, len(q) + 1):
+        row, prev = acc[i], acc[i - 1]
+        for j in range(1, len(r) + 1):
+            row[j] = cost[i - 1, j - 1] + min(prev[j], row[j - 1], prev[j - 1])
+    return float(np.exp(-acc[-1, -1] / (len(r) * threshold)))
 
 
-def _end_ok(gold: tuple[str, str], final: np.ndarray) -> bool:
-    kind, name = gold
-    if kind == "object":
-        return bool(_near(name, final[None])[0])
-    a = _annotation(final)
-    if kind == "tile":
-        return LAYOUT.tile_at(a) == name
-    half = LAYOUT.annotation_size / 2
-    north, east = a[1] > half, a[0] > half
-    return (("north" in name) == north) and (("east" in name) == east)
-
-
-def _first_visit(obj: str, positions: np.ndarray) -> int | None:
-    hits = np.nonzero(_near(obj, positions))[0]
-    return int(hits[0]) if len(hits) else None
-
-
-def route_pairs() -> list[tuple[str, str, str, str]]:
+def route_pairs(layout: MazeLayout, judge: Judge) -> list[tuple[str, str, str, str]]:
     """(end, waypoint a, waypoint b, wording) for pairs whose waypoints the shortest path to the end misses."""
-    names = [o.name for o in LAYOUT.objects]
-    start = np.array([LAYOUT.start.x, LAYOUT.start.y])
+    names = [o.name for o in layout.objects]
+    start = np.array([layout.start.x, layout.start.y])
     pairs = []
     for end in names:
-        direct = shortest_route(Plan("", (), Landmark("object", end)), LAYOUT)
-        off = [w for w in names if w != end and not _near(w, direct.path).any() and not _near(w, start[None]).any()]
+        direct = shortest_route(Plan("", (), Landmark("object", end)), layout)
+        off = [
+            w
+            for w in names
+            if w != end and not judge.near(w, direct.path).any() and not judge.near(w, start[None]).any()
+        ]
         feasible = []
         for w in off:
-            r = route(Plan("", (Landmark("object", w),), Landmark("object", end)), LAYOUT)
+            r = route(Plan("", (Landmark("object", w),), Landmark("object", end)), layout)
             if r.length <= 1100:  # the policy moves about 3 units a step: 400 steps
                 feasible.append(w)
         pairs += [(end, a, b) for a, b in itertools.combinations(feasible, 2)]
     return [(e, a, b, ROUTE_WORDINGS[i % len(ROUTE_WORDINGS)]) for i, (e, a, b) in enumerate(pairs)]
 
 
-def main() -> None:  # noqa: C901 - a benchmark script, read top to bottom
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--max-pairs", type=int, default=60)
-    parser.add_argument("--speed", type=float, default=3.5, help="RouteConditioned speed (world units a step)")
-    parser.add_argument("--out", default="runs/words")
-    args = parser.parse_args()
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    planner = RulePlanner()
-    policy = pretrained_policy("paper-maze", seed=args.seed)
+class Runner:
+    """Rolls out one policy (ONE rollout a prompt) in one layout, and the repertoire baselines."""
 
-    # -- the planner alone: grounding rate and time --------------------------------------
-    plans, refused, times = [], [], []
+    def __init__(self, policy: SteeringPolicy, layout: MazeLayout, seed: int, repertoire: Repertoire | None) -> None:
+        self.policy, self.layout, self.seed = policy, layout, seed
+        self.repertoire = repertoire
+
+    def follow(self, routes: list[Route], prompts: list[str]) -> list[np.ndarray]:
+        robots = self.policy.follow(routes, prompts, seed=self.seed)
+        return list(rollout(robots, BatchSimulator(self.layout, n=len(prompts))).poses[:, :, :2])
+
+    def target(self, ends: list[np.ndarray], prompts: list[str]) -> list[np.ndarray]:
+        robots = self.policy.condition(prompts, np.array(ends), seed=self.seed)
+        return list(rollout(robots, BatchSimulator(self.layout, n=len(prompts))).poses[:, :, :2])
+
+    def random_elites(self, n: int) -> list[np.ndarray]:
+        assert self.repertoire is not None
+        rows = np.random.default_rng(self.seed).integers(0, len(self.repertoire.bds), n)
+        return list(self.repertoire.poses[rows, :, :2])
+
+    def retrieval(self, routes: list[Route], judge: Judge) -> list[np.ndarray]:
+        """The elite that visits the plan's objects in order, nearest the plan's end (else the nearest end)."""
+        assert self.repertoire is not None
+        poses = self.repertoire.poses[:, :, :2]
+        finals = poses[:, -1]
+        out = []
+        for r in routes:
+            d = np.linalg.norm(finals - r.points[-1], axis=1)
+            order = np.argsort(d)[:400]
+            pick = int(order[0])
+            wanted = [w.name for w in r.plan.waypoints if w.kind == "object"]
+            for row in order:
+                visits = [judge.first_visit(w, poses[row]) for w in wanted]
+                if all(v is not None for v in visits) and visits == sorted(visits):  # type: ignore[type-var]
+                    pick = int(row)
+                    break
+            out.append(poses[pick])
+        return out
+
+
+def prompt_only(
+    runner: Runner, judge: Judge, planner: RulePlanner, layout: MazeLayout
+) -> tuple[dict[str, float], list[tuple[str, str]], float]:
+    """End success of each row on the prompt-only set; the refused prompts; the planner's median time."""
+    plans: list[Plan | None] = []
+    refused, times = [], []
     for prompt, _ in PROMPT_ONLY:
         t0 = time.perf_counter()
         try:
-            plans.append(planner.plan(prompt, LAYOUT))
+            plans.append(planner.plan(prompt, layout))
         except GroundingError as err:
             refused.append((prompt, str(err)))
             plans.append(None)
         times.append((time.perf_counter() - t0) * 1e3)
-    planner_ms = float(np.median(times[1:]))
+    kept = [(p, g, pl) for (p, g), pl in zip(PROMPT_ONLY, plans, strict=True) if pl is not None]
+    routes = [route(pl, layout) for _, _, pl in kept]
+    prompts = [p for p, _, _ in kept]
+    trajs = {
+        "planner + steering": runner.follow(routes, prompts),
+        "steering, plan's end as target": runner.target([r.points[-1] for r in routes], prompts),
+    }
+    if runner.repertoire is not None:
+        trajs["retrieval reading the plan"] = runner.retrieval(routes, judge)
+        trajs["random elites"] = runner.random_elites(len(prompts))
+    rows = {}
+    for name, ts in trajs.items():
+        ok = [judge.end_ok(g, t[-1]) for (_, g, _), t in zip(kept, ts, strict=True)]
+        rows[name] = float(np.sum(ok)) / len(PROMPT_ONLY)  # refused prompts count as failures
+    return rows, refused, float(np.median(times[1:]))
 
-    def run(routes_or_targets: list, prompts: list[str], mode: str) -> list[np.ndarray]:
-        sim = BatchSimulator(LAYOUT, n=len(prompts))
-        if mode == "route":
-            robots = policy.follow(routes_or_targets, prompts, seed=args.seed, speed=args.speed)
-        else:
-            robots = policy.condition(prompts, np.array(routes_or_targets), seed=args.seed)
-        runs = rollout(robots, sim)
-        return [runs.poses[i, :, :2] for i in range(len(prompts))]
 
-    # -- prompt-only ----------------------------------------------------------------------
-    kept = [(p, g, plan) for (p, g), plan in zip(PROMPT_ONLY, plans, strict=True) if plan is not None]
-    only_routes = [route(plan, LAYOUT) for _, _, plan in kept]
-    only_prompts = [p for p, _, _ in kept]
-    rows: dict[str, dict[str, float]] = {}
-    ours = run(only_routes, only_prompts, "route")
-    learned = run([r.points[-1] for r in only_routes], only_prompts, "target")
-    for name, trajs in (("planner + steering", ours), ("steering, plan's end as target", learned)):
-        ok = [_end_ok(g, t[-1]) for (_, g, _), t in zip(kept, trajs, strict=True)]
-        rows.setdefault(name, {})["prompt_only_end"] = float(np.sum(ok)) / len(PROMPT_ONLY)
-
-    # -- route pairs ----------------------------------------------------------------------
-    every = route_pairs()
-    pairs = [every[i] for i in np.random.default_rng(0).permutation(len(every))[: args.max_pairs]]
+def pairs_rows(
+    runner: Runner, judge: Judge, planner: RulePlanner, layout: MazeLayout, max_pairs: int
+) -> tuple[dict[str, dict[str, float]], dict[str, float]]:
+    """Route lift, ordered success, SDTW, prompt swap of each row on the route pairs."""
+    every = route_pairs(layout, judge)
+    pairs = [every[i] for i in np.random.default_rng(0).permutation(len(every))[:max_pairs]]
     prompts, goldw, golde = [], [], []
     for end, a, b, wording in pairs:
         for w in (a, b):
             prompts.append(wording.format(w=w, e=end))
             goldw.append(w)
             golde.append(end)
-    pair_plans = [planner.plan(p, LAYOUT) for p in prompts]
-    plan_ok = [
+    plans = [planner.plan(p, layout) for p in prompts]
+    reads = [
         pl.end is not None and pl.end.name == e and [x.name for x in pl.waypoints] == [w]
-        for pl, w, e in zip(pair_plans, goldw, golde, strict=True)
+        for pl, w, e in zip(plans, goldw, golde, strict=True)
     ]
-    routes = [route(pl, LAYOUT) for pl in pair_plans]
-    shortest = [shortest_route(pl, LAYOUT) for pl in pair_plans]
-    runs = {
-        "planner + steering": run(routes, prompts, "route"),
-        "shortest path (waypoints ignored)": run(shortest, prompts, "route"),
-        "steering, plan's end as target": run([r.points[-1] for r in routes], prompts, "target"),
+    routes = [route(pl, layout) for pl in plans]
+    trajs = {
+        "planner + steering": runner.follow(routes, prompts),
+        "shortest path (waypoints ignored)": runner.follow([shortest_route(pl, layout) for pl in plans], prompts),
+        "steering, plan's end as target": runner.target([r.points[-1] for r in routes], prompts),
     }
-    for name, trajs in runs.items():
-        own, other, ordered, score_own, score_swap = [], [], [], [], []
-        for i, traj in enumerate(trajs):
+    if runner.repertoire is not None:
+        trajs["retrieval reading the plan"] = runner.retrieval(routes, judge)
+        trajs["random elites"] = runner.random_elites(len(prompts))
+    rows: dict[str, dict[str, float]] = {}
+    for name, ts in trajs.items():
+        own, other, ordered, sdtw, score_own, score_swap = [], [], [], [], [], []
+        for i, traj in enumerate(ts):
             j = i + 1 if i % 2 == 0 else i - 1  # the partner prompt
-            w, e = goldw[i], golde[i]
-            visit = _first_visit(w, traj)
-            end = _end_ok(("object", e), traj[-1])
+            visit = judge.first_visit(goldw[i], traj)
+            end = judge.end_ok(("object", golde[i]), traj[-1])
             own.append(visit is not None)
-            other.append(_first_visit(goldw[j], traj) is not None)  # the partner's waypoint under this prompt
+            other.append(judge.first_visit(goldw[j], traj) is not None)  # the partner's waypoint under this prompt
             ordered.append(visit is not None and end)
+            sdtw.append(float(visit is not None and end) * ndtw(traj, routes[i].path))
             score_own.append((float(visit is not None) + float(end)) / 2)
-            partner = trajs[j]
-            score_swap.append((float(_first_visit(w, partner) is not None) + float(_end_ok(("object", e), partner[-1]))) / 2)
-        row = rows.setdefault(name, {})
-        row["route_lift"] = float(np.mean(own) - np.mean(other))
-        row["waypoint_visited"] = float(np.mean(own))
-        row["ordered_success"] = float(np.mean(ordered))
-        row["end_success_pairs"] = float(np.mean([_end_ok(("object", e), t[-1]) for e, t in zip(golde, trajs, strict=True)]))
-        row["swap_drop_median"] = float(np.median(score_own) - np.median(score_swap))
-        row["swap_drop_mean"] = float(np.mean(score_own) - np.mean(score_swap))
+            partner = ts[j]  # a rollout of the partner's prompt, judged against this prompt
+            hit = judge.first_visit(goldw[i], partner) is not None
+            score_swap.append((float(hit) + float(judge.end_ok(("object", golde[i]), partner[-1]))) / 2)
+        rows[name] = {
+            "route_lift": float(np.mean(own) - np.mean(other)),
+            "waypoint_visited": float(np.mean(own)),
+            "ordered_success": float(np.mean(ordered)),
+            "end_success": float(np.mean([judge.end_ok(("object", e), t[-1]) for e, t in zip(golde, ts, strict=True)])),
+            "sdtw": float(np.mean(sdtw)),
+            "swap_drop_median": float(np.median(score_own) - np.median(score_swap)),
+            "swap_drop_mean": float(np.mean(score_own) - np.mean(score_swap)),
+        }
+    info = {"n_pairs": len(pairs), "n_prompts": len(prompts), "planner_reads_gold": float(np.mean(reads))}
+    return rows, info
 
-    summary = {
-        "seed": args.seed,
-        "prompt_only": {"n": len(PROMPT_ONLY), "refused": refused, "planner_median_ms": planner_ms},
-        "route_pairs": {"n_pairs": len(pairs), "n_prompts": len(prompts), "planner_reads_gold": float(np.mean(plan_ok))},
-        "rows": rows,
-    }
+
+def readme_prompt(policy: SteeringPolicy, judge: Judge, prompt: str) -> int:
+    """How many of 10 seeds (one rollout each) of the README's prompt, without a target, end on the sofa's blue tile."""
+    hits = 0
+    for seed in range(10):
+        robots = policy.condition([prompt], seed=seed)
+        final = rollout(robots, BatchSimulator(judge.layout, n=1)).poses[0, -1, :2]
+        hits += judge.end_ok(("object", "sofa"), final) and judge.end_ok(("tile", "blue"), final)
+    return hits
+
+
+def _table(rows: dict[str, dict[str, float]], keys: list[str]) -> str:
+    lines = ["| row | " + " | ".join(keys) + " |", "|---|" + "---|" * len(keys)]
+    lines += [f"| {n} | " + " | ".join(f"{r[k]:.2f}" if k in r else "-" for k in keys) + " |" for n, r in rows.items()]
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--max-pairs", type=int, default=60)
+    parser.add_argument("--repertoire", help="a repertoire directory of the paper's maze, for the retrieval rows")
+    parser.add_argument("--gen-checkpoint", help="a steering checkpoint trained on a generated maze (its layout)")
+    parser.add_argument("--gen-repertoire", help="that maze's repertoire directory, for its retrieval rows")
+    parser.add_argument("--out", default="runs/words")
+    args = parser.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    planner = RulePlanner()
+    summary: dict[str, Any] = {"seed": args.seed}
+    worlds: list[tuple[str, SteeringPolicy, str | None]] = [
+        ("paper", pretrained_policy("paper-maze", seed=args.seed), args.repertoire)
+    ]
+    if args.gen_checkpoint:
+        gen = load_policy(args.gen_checkpoint, seed=args.seed)
+        assert isinstance(gen, SteeringPolicy)
+        worlds.append(("generated", gen, args.gen_repertoire))
+    for world, policy, rep_dir in worlds:
+        layout = policy.layout
+        judge = Judge(layout)
+        repertoire = Repertoire.load(rep_dir) if rep_dir else None
+        runner = Runner(policy, layout, args.seed, repertoire)
+        only, refused, ms = prompt_only(runner, judge, planner, layout)
+        pair_rows, info = pairs_rows(runner, judge, planner, layout, args.max_pairs)
+        for name, value in only.items():
+            pair_rows.setdefault(name, {})["prompt_only_end"] = value
+        entry: dict[str, Any] = {"layout": layout.name, "prompt_only_n": len(PROMPT_ONLY), "refused": refused}
+        entry.update(planner_median_ms=ms, pairs=info, rows=pair_rows)
+        if world == "paper":
+            entry["readme_prompt_10_seeds"] = readme_prompt(
+                policy, judge, "Go to the sofa, then stop on the blue tile."
+            )
+        summary[world] = entry
+        print(f"== {world} maze ({layout.name})")
+        print(f"prompt-only set: {len(PROMPT_ONLY)} prompts, refused by the planner: {len(refused)}")
+        for prompt, why in refused:
+            print(f"  refused: {prompt!r}: {why[:110]}")
+        print(f"planner: median {ms:.2f} ms a prompt")
+        print(
+            f"route pairs: {info['n_pairs']} pairs ({info['n_prompts']} prompts); "
+            f"the planner reads the gold plan of {info['planner_reads_gold']:.0%}"
+        )
+        if "readme_prompt_10_seeds" in entry:
+            hits = entry["readme_prompt_10_seeds"]
+            print(f"README prompt, no target, 10 seeds x 1 rollout: {hits}/10 on the sofa's blue tile")
+        keys = ["prompt_only_end", "route_lift", "waypoint_visited", "ordered_success", "end_success", "sdtw"]
+        print(_table(pair_rows, keys + ["swap_drop_median", "swap_drop_mean"]))
     (out / "words.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
-    print(f"prompt-only set: {len(PROMPT_ONLY)} prompts, refused by the planner: {len(refused)}")
-    for prompt, why in refused:
-        print(f"  refused: {prompt!r}: {why[:100]}")
-    print(f"planner: median {planner_ms:.2f} ms a prompt")
-    print(f"route pairs: {len(pairs)} pairs ({len(prompts)} prompts); planner reads the gold plan: {np.mean(plan_ok):.0%}")
-    keys = ["prompt_only_end", "route_lift", "waypoint_visited", "ordered_success", "end_success_pairs"]
-    keys += ["swap_drop_median", "swap_drop_mean"]
-    print("| row | " + " | ".join(keys) + " |")
-    print("|---|" + "---|" * len(keys))
-    for name, row in rows.items():
-        print(f"| {name} | " + " | ".join(f"{row.get(k, float('nan')):.2f}" for k in keys) + " |")
+    print(f"wrote {out / 'words.json'}")
 
 
 if __name__ == "__main__":
