@@ -267,6 +267,9 @@ def test_demo_quick_runs_resumes_after_an_interrupt_and_refuses_other_settings(
         assert 0.0 <= numbers["median_best_bd_error"] < 1.0
         assert 0.0 <= numbers["median_event_score"] <= 1.0 and 0.0 <= numbers["median_path_score"] <= 1.0
     assert summary["policies"]["retrieval"]["median_best_bd_error"] < 0.2  # it replays the nearest elite
+    words = summary["words"]  # the words alone: a route prompt, no target, planned and followed
+    assert words["plan"] == "pass the wood cabinet, then end at the sofa"
+    assert set(words["policies"]) == {"trained", "pretrained"} and words["policies"]["pretrained"] >= 4
     report = out / "report"
     assert (report / "report.md").read_text().startswith("# langqd demo")
     assert json.loads((report / "report.json").read_text())["format"] == "langqd.pipeline-report"
@@ -294,7 +297,7 @@ def test_demo_quick_runs_resumes_after_an_interrupt_and_refuses_other_settings(
     assert not read_manifest(interrupted).complete
     assert main(["demo", "--quick", "--out", str(interrupted), "--quiet", "--resume"]) == 0
     again = json.loads((interrupted / "summary.json").read_text())
-    for key in ("elites", "coverage", "descriptions", "best_val_error", "policies", "styles"):
+    for key in ("elites", "coverage", "descriptions", "best_val_error", "policies", "styles", "words"):
         assert again[key] == summary[key], key
     # resuming with other settings is refused
     assert main(["demo", "--quick", "--out", str(interrupted), "--quiet", "--resume", "--seed", "3"]) == 2

@@ -18,6 +18,12 @@ folder with its ``manifest.json``, on a CPU, without network, key or GPU:
 6. ``evaluate/``, ``evaluate-retrieval/``, ``evaluate-pretrained/``: the event and path judges;
 7. ``report/``: Markdown + JSON report and PNG figures.
 
+Then, first in the summary, **the words alone**: a route prompt with no target
+(:data:`WORDS_PROMPT`, a waypoint off the shortest path to its end) is grounded by the
+offline planner and followed by the pretrained policy and by the policy trained here, one
+rollout each of :data:`WORDS_ROLLOUTS` robots; the table says how many passed the waypoint
+and then ended at the place named (the annotator's radius).
+
 ``--resume`` continues an interrupted run (every stage resumes or is skipped when done) and
 ends with the same result as an uninterrupted run; ``--quick`` shrinks every budget so that
 the whole demo takes well under two minutes (what the tests run).
@@ -55,7 +61,12 @@ from langqd.pipeline import (
     run_train,
 )
 
-__all__ = ["DemoSettings", "run_demo"]
+__all__ = ["WORDS_PROMPT", "WORDS_ROLLOUTS", "DemoSettings", "run_demo"]
+
+#: The prompt of the demo's "words alone" check: no target, a waypoint the shortest path misses.
+WORDS_PROMPT = "Go to the couch, passing by the wood cabinet."
+#: Robots (one rollout each) of that check, per policy.
+WORDS_ROLLOUTS = 5
 
 
 def _bf16_fast() -> bool:
@@ -297,7 +308,41 @@ def _summary(settings: DemoSettings) -> dict[str, Any]:
         "figures": [f"report/{f}" for f in _report_figures(report.output("report"))],
         "notes": report.summary.get("notes", []),
         "stage_seconds": {name: mf.elapsed_s for name, mf in m.items()},
+        "words": _words_alone(settings, m["train"].output("checkpoint")),
     }
+
+
+def _words_alone(settings: DemoSettings, trained: Path) -> dict[str, Any]:
+    """The words alone: :data:`WORDS_PROMPT`, no target, planned and followed; how many rollouts did what it says."""
+    import numpy as np
+
+    from langqd.envs import BatchSimulator, rollout
+    from langqd.model import SteeringPolicy, load_policy, pretrained_path
+    from langqd.plan import GroundingError, RulePlanner
+
+    out: dict[str, Any] = {"prompt": WORDS_PROMPT, "rollouts": WORDS_ROLLOUTS, "plan": None, "policies": {}}
+    checkpoints = {"trained": trained}
+    if settings.pretrained_applies():
+        checkpoints["pretrained"] = pretrained_path("paper-maze")
+    for label, directory in checkpoints.items():
+        policy = load_policy(directory, seed=settings.seed)
+        if not isinstance(policy, SteeringPolicy):  # the transformer needs a target
+            continue
+        try:
+            routes = policy.routes([WORDS_PROMPT] * WORDS_ROLLOUTS, planner=RulePlanner())
+        except GroundingError as err:  # a layout without these objects: say so instead of failing the demo
+            out["note"] = str(err)
+            return out
+        robots = policy.follow(routes, seed=settings.seed)
+        plan = routes[0].plan
+        out["plan"] = plan.describe()
+        layout = policy.layout
+        paths = layout.to_annotation_frame(rollout(robots, BatchSimulator(layout, n=WORDS_ROLLOUTS)).poses[..., :2])
+        waypoint, end = (np.asarray(layout.object_named(p.name).position) for p in plan.places)
+        near_w = np.linalg.norm(paths - waypoint, axis=-1) <= 30.0
+        ended = np.linalg.norm(paths[:, -1] - end, axis=-1) <= 30.0
+        out["policies"][label] = int(np.sum(near_w.any(axis=1) & ended))
+    return out
 
 
 def _report_figures(path: Path) -> list[str]:
@@ -315,7 +360,12 @@ def _print_table(summary: dict[str, Any], seconds: float) -> None:
         selection = f"best closed-loop val error {_fmt(summary['best_val_error'], True)}"
     else:
         selection = f"best val {_fmt(summary['best_val_loss'])}"
+    words = summary["words"]
+    done = ", ".join(f"{k} {v}/{words['rollouts']}" for k, v in words["policies"].items()) or "n/a"
     rows = [
+        ("words alone (no target)", repr(words["prompt"])),
+        ("  the plan", str(words["plan"] or words.get("note", "n/a"))),
+        ("  one rollout did what it says", done),
         ("Novelty Search generations", str(summary["generations"])),
         ("elites in the archive", str(summary["elites"])),
         ("coverage of reachable 20x20 cells", f"{summary['coverage']:.1%}"),

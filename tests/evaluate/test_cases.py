@@ -110,7 +110,7 @@ def test_load_fills_ids_and_skips_blank_lines(tmp_path: Path) -> None:
         ('["prompt"]', r":2: expected a JSON object"),
         ('{"target_bd": [1, 2]}', r":2: missing field\(s\) \['prompt'\]"),
         ('{"prompt": "", "target_bd": [1, 2]}', r":2: .*non-empty"),
-        ('{"prompt": "a", "target_bd": [1]}', r":2: target_bd must be a list of two finite numbers"),
+        ('{"prompt": "a", "target_bd": [1]}', r":2: target_bd must be null or a list of two finite numbers"),
         ('{"prompt": "a", "target_bd": [1, true]}', r":2: target_bd"),
         ('{"prompt": "a", "target_bd": [1, 2], "colour": "red"}', r":2: unknown field\(s\) \['colour'\]"),
         ('{"prompt": "a", "target_bd": [700, 2]}', r":2: .*outside the world"),
