@@ -31,7 +31,9 @@ from typing import Any
 
 import numpy as np
 
-from langqd.envs import BatchSimulator, MazeLayout, rollout
+from langqd.annotate import Annotator
+from langqd.envs import BatchSimulator, MazeLayout, Trajectory, rollout
+from langqd.evaluate import EventJudge
 from langqd.model import SteeringPolicy, load_policy, pretrained_policy
 from langqd.plan import GroundingError, Landmark, Plan, Route, RulePlanner, route, shortest_route
 from langqd.qd import Repertoire
@@ -144,6 +146,19 @@ class Judge:
         name = self.far_corner() if name == "far" else name
         half = self.layout.annotation_size / 2
         return (("north" in name) == (a[1] > half)) and (("east" in name) == (a[0] > half))
+
+    def event_score(self, prompt: str, positions: np.ndarray) -> float:
+        """The event judge's score of a path for a prompt (the repository's own judge, the describer's grammar)."""
+        t = len(positions)
+        poses = np.concatenate([positions, np.zeros((t, 1))], axis=1)
+        traj = Trajectory(np.zeros((t, 5), np.float32), np.zeros((t, 2), np.float32), poses, self.layout.name)
+        return float(EventJudge(self.layout).judge(prompt, Annotator(layout=self.layout).annotate(traj)).score)
+
+    def event_reads(self, prompt: str, waypoint: str, end: str) -> bool:
+        """Whether the event judge reads ``prompt`` as the gold plan (its parser knows the describer's grammar only)."""
+        parsed = EventJudge(self.layout).parse(prompt)
+        names = [p.name for p in parsed.places]
+        return parsed.parsed and parsed.final is not None and parsed.final.name == end and waypoint in names
 
     def first_visit(self, obj: str, positions: np.ndarray) -> int | None:
         hits = np.nonzero(self.near(obj, positions))[0]
@@ -276,6 +291,7 @@ def pairs_rows(
         for pl, w, e in zip(plans, goldw, golde, strict=True)
     ]
     routes = [route(pl, layout) for pl in plans]
+    event_ok = [judge.event_reads(p, w, e) for p, w, e in zip(prompts, goldw, golde, strict=True)]
     trajs = {
         "planner + steering": runner.follow(routes, prompts),
         "shortest path (waypoints ignored)": runner.follow([shortest_route(pl, layout) for pl in plans], prompts),
@@ -287,6 +303,7 @@ def pairs_rows(
     rows: dict[str, dict[str, float]] = {}
     for name, ts in trajs.items():
         own, other, ordered, sdtw, score_own, score_swap = [], [], [], [], [], []
+        event_own, event_swap = [], []
         for i, traj in enumerate(ts):
             j = i + 1 if i % 2 == 0 else i - 1  # the partner prompt
             visit = judge.first_visit(goldw[i], traj)
@@ -299,6 +316,9 @@ def pairs_rows(
             partner = ts[j]  # a rollout of the partner's prompt, judged against this prompt
             hit = judge.first_visit(goldw[i], partner) is not None
             score_swap.append((float(hit) + float(judge.end_ok(("object", golde[i]), partner[-1]))) / 2)
+            if event_ok[i]:
+                event_own.append(judge.event_score(prompts[i], traj))
+                event_swap.append(judge.event_score(prompts[i], partner))
         rows[name] = {
             "route_lift": float(np.mean(own) - np.mean(other)),
             "waypoint_visited": float(np.mean(own)),
@@ -307,8 +327,15 @@ def pairs_rows(
             "sdtw": float(np.mean(sdtw)),
             "swap_drop_median": float(np.median(score_own) - np.median(score_swap)),
             "swap_drop_mean": float(np.mean(score_own) - np.mean(score_swap)),
+            "event_swap_drop_median": float(np.median(event_own) - np.median(event_swap)),
+            "event_swap_drop_mean": float(np.mean(event_own) - np.mean(event_swap)),
         }
-    info = {"n_pairs": len(pairs), "n_prompts": len(prompts), "planner_reads_gold": float(np.mean(reads))}
+    info = {
+        "n_pairs": len(pairs),
+        "n_prompts": len(prompts),
+        "planner_reads_gold": float(np.mean(reads)),
+        "event_judge_reads_gold": int(np.sum(event_ok)),
+    }
     return rows, info
 
 
@@ -377,7 +404,8 @@ def main() -> None:
             hits = entry["readme_prompt_10_seeds"]
             print(f"README prompt, no target, 10 seeds x 1 rollout: {hits}/10 on the sofa's blue tile")
         keys = ["prompt_only_end", "route_lift", "waypoint_visited", "ordered_success", "end_success", "sdtw"]
-        print(_table(pair_rows, keys + ["swap_drop_median", "swap_drop_mean"]))
+        print(f"event judge: reads {info['event_judge_reads_gold']} of the {info['n_prompts']} pair prompts as written")
+        print(_table(pair_rows, keys + ["swap_drop_median", "swap_drop_mean", "event_swap_drop_median"]))
     (out / "words.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
     print(f"wrote {out / 'words.json'}")
 
