@@ -370,3 +370,37 @@ def test_generate_refuses_a_prompt_naming_nothing_with_exit_code_2(
     assert "names no place of the maze" in err and "sofa" in err and "blue tile" in err
     assert err.count("\n") == 1  # one line, no traceback
     assert not (tmp_path / "g").exists()
+
+
+def test_generate_writes_standard_json_for_a_prompt_the_event_judge_cannot_score(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "g"
+    argv = ["generate", "--prompt", "Stop.", "--target", "500", "100", "--rollouts", "1", "--out", str(out)]
+    assert main(argv) == 0
+    assert "event-judge score n/a" in capsys.readouterr().out
+
+    def refuse(name: str) -> None:
+        raise ValueError(f"not standard JSON: {name}")
+
+    summary = json.loads((out / "generate.json").read_text(), parse_constant=refuse)
+    assert summary["event_score"] is None
+
+
+def test_generate_and_stages_refuse_huge_sizes_with_exit_code_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "g"
+    argv = ["generate", "--prompt", "Stop.", "--target", "500", "100", "--rollouts", str(10**8), "--out", str(out)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "n_rollouts = 100000000" in err and "of memory" in err and err.count("\n") == 1
+    assert not out.exists()
+    rep = tmp_path / "rep"
+    assert main(["repertoire", "--out", str(rep), "--config", "/dev/zero", "--quiet"]) == 2
+    assert "/dev/zero is larger than 1024 KiB" in capsys.readouterr().err
+    config = tmp_path / "big.toml"
+    config.write_text("[repertoire]\npop_size = 1e11\n")
+    assert main(["repertoire", "--out", str(rep), "--config", str(config), "--quiet"]) == 2
+    assert "TiB of memory" in capsys.readouterr().err
+    assert not rep.exists()

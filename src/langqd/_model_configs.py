@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any, Literal, Protocol
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from langqd._core._checks import check_memory
 from langqd.errors import InputError
 
 if TYPE_CHECKING:
@@ -51,6 +52,19 @@ class Schedule(Protocol):
     def warmup_steps(self) -> int: ...
     @property
     def max_steps(self) -> int: ...
+
+
+#: Bytes per parameter while training: float32 weights, gradients and AdamW's two moments.
+TRAINING_BYTES_PER_PARAMETER = 16
+
+
+def check_model_memory(parameters: int, what: str) -> None:
+    """Refuse a model whose parameters (with gradients and optimiser moments) would not fit in memory."""
+    check_memory(
+        TRAINING_BYTES_PER_PARAMETER * parameters,
+        f"a model of {what} (about {parameters:,} parameters)",
+        "use a smaller model",
+    )
 
 
 def check_schedule(config: Schedule) -> None:
@@ -141,7 +155,15 @@ class TransformerConfig(BaseModel):
             raise ValueError(f"position_table={self.position_table} must be >= max_text={self.max_text}")
         if self.timestep_table is not None and self.timestep_table < self.max_steps:
             raise ValueError(f"timestep_table={self.timestep_table} must be >= max_steps={self.max_steps}")
+        check_model_memory(self.parameter_estimate(), f"n_embd = {self.n_embd} and n_layer = {self.n_layer}")
         return self
+
+    def parameter_estimate(self) -> int:
+        """A lower estimate of the parameter count (the blocks, tables and heads; computed without building it)."""
+        e = self.n_embd
+        tables = (self.vocab_size + self.text_positions + self.timesteps + self.obs_dim + self.bd_dim + 8) * e
+        heads = sum(self.head_bins) * (e * self.cls_hidden + self.cls_hidden) + e * self.offset_hidden * 2
+        return 12 * self.n_layer * e * e + tables + heads
 
     @classmethod
     def paper(cls, vocab_size: int, **overrides: Any) -> TransformerConfig:
@@ -301,7 +323,17 @@ class SteeringConfig(BaseModel):
         if not self.obs_scale or any(not (math.isfinite(s) and s > 0) for s in self.obs_scale):
             raise ValueError(f"obs_scale must be positive numbers, got {self.obs_scale}")
         check_grid(self.max_speed, self.grid_step)  # raises if the grid does not fit
+        check_model_memory(self.parameter_estimate(), f"hidden = {self.hidden} and text_embd = {self.text_embd}")
         return self
+
+    def parameter_estimate(self) -> int:
+        """About how many parameters the model has (within a few percent; computed without building it)."""
+        h, e = self.hidden, self.text_embd
+        actions = round(2 * self.max_speed / self.grid_step) + 1  # per wheel
+        text = (self.vocab_size + self.max_text) * e + 12 * self.text_layers * e * e
+        trunk = self.n_features * h + self.n_block * 4 * h * h + len(self.cross_at) * 2 * (h * e + e * e)
+        head = 3 * h * actions + h * h
+        return text + trunk + head
 
     @property
     def obs_dim(self) -> int:

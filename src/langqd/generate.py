@@ -14,6 +14,7 @@ error, the paper's protocol) is scored by the deterministic event judge.
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,7 +40,7 @@ class GenerateResult:
     bd_errors: tuple[float, ...]  # fraction of the maze diagonal, one per rollout
     best: int
     final_position: tuple[float, float]  # of the best rollout, world frame
-    event_score: float
+    event_score: float | None  # None: the event judge could not score the prompt (e.g. it names no event)
     figure: Path | None
     summary: Path
     layout: str = "paper-maze"  # the name of the layout of the rollouts
@@ -93,7 +94,8 @@ def _figure(
     except ImportError:
         return None
     fig = plot_gallery(maze_layout, list(deployment.rollouts[0]), ncols=min(rollouts, 5), max_items=None)
-    title = f"best rollout {int(deployment.best_index[0]) + 1}: event-judge score {score:.2f}"
+    shown = f"{score:.2f}" if math.isfinite(score) else "n/a"
+    title = f"best rollout {int(deployment.best_index[0]) + 1}: event-judge score {shown}"
     if planned is not None:
         title = f"plan: {planned.plan.describe()}\n{title}"
         for ax in fig.axes[:rollouts]:
@@ -157,11 +159,13 @@ def generate(
     """
     from langqd.annotate import Annotator
     from langqd.evaluate import EvalCase, EventJudge, deploy
+    from langqd.evaluate._deploy import check_deploy_memory
     from langqd.model import checkpoint_world, load_policy, pretrained_path
 
     xy = _checked_request(prompt, target, rollouts)
     directory = checkpoint if checkpoint is not None else pretrained_path(pretrained)
     recorded, maze = checkpoint_world(directory)
+    check_deploy_memory(1, rollouts, maze)  # before the policy is loaded or anything is written
     maze_layout = _deploy_layout(directory, recorded, layout)
     policy = load_policy(directory, sampling=sampling, seed=seed, overflow="truncate", layout=maze_layout)
     planned: Route | None = None
@@ -195,7 +199,7 @@ def generate(
         bd_errors=tuple(float(e) for e in deployment.bd_errors[0]),
         best=int(deployment.best_index[0]),
         final_position=(float(final[0]), float(final[1])),
-        event_score=float(judgement.score),
+        event_score=float(judgement.score) if math.isfinite(judgement.score) else None,
         figure=png,
         summary=directory / "generate.json",
         layout=maze_layout.name,

@@ -75,3 +75,38 @@ def test_check_header() -> None:
         check_header({"format": "other", "version": 1}, kind="k", versions=(1,), source=src)
     with pytest.raises(FormatError, match="version 9"):
         check_header({"format": "k", "version": 9}, kind="k", versions=(1,), source=src)
+
+
+def test_json_artefacts_are_strict_json(tmp_path: Path) -> None:
+    """NaN is not JSON: refused (nothing written), None writes null."""
+    target = tmp_path / "out.json"
+    with pytest.raises(ValueError, match="standard JSON"):
+        atomic_write_json(target, {"event_score": float("nan")})
+    assert not target.exists()
+    atomic_write_json(target, {"event_score": None})
+    assert json.loads(target.read_text()) == {"event_score": None}
+
+
+def test_an_endless_text_file_is_refused_after_a_bounded_read(tmp_path: Path) -> None:
+    from langqd._core._io import read_text_limited
+    from langqd.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"/dev/zero is larger than 1024 KiB \(or never ends\)"):
+        read_text_limited("/dev/zero", what="config file")
+    small = tmp_path / "c.toml"
+    small.write_text("[x]\na = 1\n")
+    assert read_text_limited(small) == "[x]\na = 1\n"
+
+
+def test_check_memory_states_the_estimate_and_what_is_available(monkeypatch: pytest.MonkeyPatch) -> None:
+    from langqd._core import _checks
+    from langqd.errors import ConfigError, InputError
+
+    monkeypatch.setattr(_checks, "available_memory", lambda: 8 * 2**30)
+    _checks.check_memory(2**30, "one GiB")  # fits
+    with pytest.raises(ConfigError, match=r"^pop_size = 1 would need about 220.0 TiB of memory, more than the 8.0 GiB"):
+        _checks.check_memory(220 * 2**40, "pop_size = 1", "use less")
+    with pytest.raises(InputError, match=r"use less$"):
+        _checks.check_memory(9 * 2**30, "x", "use less", error=InputError)
+    assert _checks.format_bytes(512) == "512 B" and _checks.format_bytes(1536) == "1.5 KiB"
+    assert _checks.available_memory() > 0

@@ -228,3 +228,8 @@ def test_prompt_only_cases_are_planned_and_record_the_plans_end(cases: tuple[Eva
         deploy(RandomMLPPolicy(0), [EvalCase("fly to the moon", None, case_id="m")], progress=False)
     with pytest.raises(InputError, match="has no target"):
         _ = only[0].target
+
+
+def test_a_huge_n_rollouts_is_refused_with_the_estimated_memory(cases: tuple[EvalCase, ...]) -> None:
+    with pytest.raises(ConfigError, match=r"n_rollouts = 1000000000 on 4 case\(s\) of 50 steps .* would need about"):
+        deploy(RandomMLPPolicy(0), cases[:4], n_rollouts=10**9, config=CONFIG, progress=False)

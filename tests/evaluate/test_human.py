@@ -304,6 +304,46 @@ def test_bad_requests_get_json_errors(session: ScoringSession) -> None:
         assert client.get("/", headers={"Host": f"localhost:{server.port}"}).status_code == 200
 
 
+def _raw_post(port: int, head: bytes, body: bytes) -> bytes:
+    """Send ``head`` and ``body`` on a raw loopback socket, half-close it, and return the whole answer."""
+    with socket.create_connection(("127.0.0.1", port), timeout=10) as sock:
+        sock.sendall(head + body)
+        sock.shutdown(socket.SHUT_WR)
+        chunks = []
+        while chunk := sock.recv(65536):
+            chunks.append(chunk)
+    return b"".join(chunks)
+
+
+@pytest.mark.parametrize("declared", [100, None])
+def test_a_body_shorter_than_its_content_length_is_refused(session: ScoringSession, declared: int | None) -> None:
+    body = json.dumps({"rater": "alice", "item_id": "case-0", "score": 5}).encode()
+    length = len(body) + 1 if declared is None else declared  # one byte short, or far short (100)
+    with serve_scoring(session) as server:
+        head = (
+            f"POST /api/score HTTP/1.1\r\nHost: 127.0.0.1:{server.port}\r\n"
+            f"Content-Type: application/json\r\nContent-Length: {length}\r\n\r\n"
+        ).encode()
+        answer = _raw_post(server.port, head, body)
+        status = int(answer.split(b" ", 2)[1])
+        assert status == 400, answer
+        assert b"Content-Length" in answer
+        assert session.progress() == {}
+    assert read_scores(session.scores_path).n_scores == 0
+
+
+def test_a_whole_raw_post_is_saved(session: ScoringSession) -> None:
+    body = json.dumps({"rater": "alice", "item_id": "case-0", "score": 5}).encode()
+    with serve_scoring(session) as server:
+        head = (
+            f"POST /api/score HTTP/1.1\r\nHost: 127.0.0.1:{server.port}\r\n"
+            f"Content-Type: application/json\r\nContent-Length: {len(body)}\r\n\r\n"
+        ).encode()
+        answer = _raw_post(server.port, head, body)
+        assert int(answer.split(b" ", 2)[1]) == 200, answer
+    assert read_scores(session.scores_path).n_scores == 1
+
+
 def test_concurrent_scores_all_land_whole(session: ScoringSession) -> None:
     with serve_scoring(session) as server:
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -114,6 +115,51 @@ def test_write_report(tmp_path: Path) -> None:
     assert not (tmp_path / "text" / "bd_errors.png").exists()
     with pytest.raises(InputError, match="is a file"):
         write_report(report, paths["json"])
+
+
+_EVIL = "<script>alert(1)</script> go | left & <img src=x onerror=alert(2)>\nsecond [link](javascript:x)"
+
+
+def _cells(row: str) -> list[str]:
+    """The cells of a Markdown table row, split at its unescaped pipes."""
+    assert row.startswith("|") and row.endswith("|"), row
+    return re.split(r"(?<!\\)\|", row)[1:-1]
+
+
+def _assert_tables_well_formed(md: str) -> None:
+    """Every row of every Markdown table in ``md`` has as many cells as its header."""
+    width = None
+    for line in md.splitlines():
+        if not line.startswith("|"):
+            width = None
+            continue
+        if width is None:
+            width = len(_cells(line))
+        assert len(_cells(line)) == width, line
+
+
+def test_report_markdown_escapes_text_from_data(tmp_path: Path) -> None:
+    cases = (
+        EvalCase(_EVIL, np.array([0.0, 0.0]), "<b>case</b>|1", style="<i>style</i>"),
+        EvalCase("plain", np.array([10.0, 10.0]), "b", style=None),
+    )
+    poses = np.zeros((2, 1, 2, 3))
+    poses[0, 0, -1, :2] = [90.0, 0.0]
+    dep = Deployment(cases, np.zeros((2, 1, 2, 5)), np.zeros((2, 1, 2, 2)), poses, diagonal=100.0, layout_name="<u>m")
+    report = build_report(dep, {"<judge>|x": [Scored(0.5), Scored(0.7)]})
+    md = write_report(report, tmp_path, figures=False)["markdown"].read_text(encoding="utf-8")
+    for raw in ("<script", "<img", "<b>", "<i>", "<u>", "<judge>"):
+        assert raw not in md, raw
+    assert not re.search(r"(?<!\\)\]\(", md)  # no link made from data
+    assert "&lt;script&gt;alert(1)&lt;/script&gt; go \\| left &amp; &lt;img" in md
+    lines = md.splitlines()
+    worst = next(i for i, line in enumerate(lines) if line.startswith("## Worst"))
+    header, rows = lines[worst + 2], [line for line in lines[worst + 4 :] if line.startswith("|")]
+    assert len(rows) == 2 and all(len(_cells(r)) == len(_cells(header)) == 4 for r in rows)
+    assert "second" in rows[0]  # the description's newline did not end the row
+    _assert_tables_well_formed(md)
+    judges = next(i for i, line in enumerate(lines) if line == "## Judges")
+    assert len(_cells(lines[judges + 4])) == 6
 
 
 def test_write_report_without_matplotlib(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -41,6 +41,10 @@ class Reply:
     delay: float = 0.0
     finish_reason: str | None = None  # for the normal answer: override finish_reason / done_reason
     cut: bool = False  # send only the first half of the body (with a matching Content-Length)
+    content: str | None = None  # for the normal answer: this text instead of the echo
+    echo_header: str | None = None  # for the normal answer: echo this request header (e.g. authorization)
+    drip_s: float = 0.0  # > 0: send the body one byte every drip_s seconds ...
+    drip_max_s: float = 10.0  # ... for at most this long, then hang up (a bounded hostile server)
 
 
 #: The faults a :class:`FaultMix` draws from.
@@ -113,23 +117,27 @@ def echo_text(body: Any) -> str:
     return "echo: " + str(body["messages"][-1]["content"])
 
 
-def openai_answer(body: Any, finish_reason: str = "stop") -> dict[str, Any]:
+def openai_answer(body: Any, finish_reason: str = "stop", content: str | None = None) -> dict[str, Any]:
     return {
         "id": "chatcmpl-1",
         "object": "chat.completion",
         "model": body.get("model", "?") + "-served",
         "choices": [
-            {"index": 0, "message": {"role": "assistant", "content": echo_text(body)}, "finish_reason": finish_reason}
+            {
+                "index": 0,
+                "message": {"role": "assistant", "content": echo_text(body) if content is None else content},
+                "finish_reason": finish_reason,
+            }
         ],
         "usage": {"prompt_tokens": 11, "completion_tokens": 3, "total_tokens": 14, "details": {"cached": 0}},
     }
 
 
-def ollama_answer(body: Any, done_reason: str = "stop") -> dict[str, Any]:
+def ollama_answer(body: Any, done_reason: str = "stop", content: str | None = None) -> dict[str, Any]:
     return {
         "model": body.get("model", "?"),
         "created_at": "2024-01-01T00:00:00Z",
-        "message": {"role": "assistant", "content": echo_text(body)},
+        "message": {"role": "assistant", "content": echo_text(body) if content is None else content},
         "done": True,
         "done_reason": done_reason,
         "prompt_eval_count": 21,
@@ -206,14 +214,17 @@ class _Handler(BaseHTTPRequestHandler):
                 state.in_flight -= 1
 
     def _send(self, reply: Reply, body: Any) -> None:
+        content = reply.content
+        if reply.echo_header is not None:
+            content = f"{reply.echo_header}: {self.headers.get(reply.echo_header, '')}"
         if reply.raw is not None:
             payload = reply.raw
         elif reply.json is not None:
             payload = json.dumps(reply.json).encode()
         elif self.path == OPENAI_PATH:
-            payload = json.dumps(openai_answer(body, reply.finish_reason or "stop")).encode()
+            payload = json.dumps(openai_answer(body, reply.finish_reason or "stop", content)).encode()
         elif self.path == OLLAMA_PATH:
-            payload = json.dumps(ollama_answer(body, reply.finish_reason or "stop")).encode()
+            payload = json.dumps(ollama_answer(body, reply.finish_reason or "stop", content)).encode()
         else:
             reply = Reply(status=404)
             payload = json.dumps({"error": {"message": f"no route {self.path}"}}).encode()
@@ -226,9 +237,24 @@ class _Handler(BaseHTTPRequestHandler):
             for name, value in reply.headers.items():
                 self.send_header(name, value)
             self.end_headers()
-            self.wfile.write(payload)
+            if reply.drip_s > 0:
+                self._drip(payload, reply)
+            else:
+                self.wfile.write(payload)
         except (BrokenPipeError, ConnectionResetError):  # the client gave up (read timeout tests)
             self.close_connection = True
+
+    def _drip(self, payload: bytes, reply: Reply) -> None:
+        """One byte every ``drip_s`` seconds, for at most ``drip_max_s`` seconds, then hang up."""
+        self.wfile.flush()
+        end = time.monotonic() + reply.drip_max_s
+        for i in range(len(payload)):
+            if time.monotonic() >= end:
+                self.close_connection = True
+                return
+            self.wfile.write(payload[i : i + 1])
+            self.wfile.flush()
+            time.sleep(reply.drip_s)
 
 
 class _Server(ThreadingHTTPServer):

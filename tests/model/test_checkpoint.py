@@ -196,3 +196,39 @@ def test_conditioning_options_round_trip(parts: Any, tmp_path: Path) -> None:
     back = load_checkpoint(save_checkpoint(tmp_path / "c", model, tok, codec, normalisation=train.normalisation))
     assert back.model.config.action_inputs is False and back.model.config.bd_frequencies == 4
     assert back.model.bd_embedding.fc1.in_features == 2 * 9
+
+
+def test_an_unknown_model_class_is_named_with_the_known_ones(saved: Path) -> None:
+    from langqd.model import checkpoint_kind
+
+    _rewrite_manifest(saved, model_class="GPT5")
+    for read in (load_checkpoint, checkpoint_kind):
+        with pytest.raises(FormatError, match=r"unknown model_class 'GPT5'.*'LanguageBDTransformer', 'SteeringModel'"):
+            read(saved)
+
+
+def test_a_checkpoint_recording_huge_episodes_is_refused_with_the_estimated_memory(parts: Any, tmp_path: Path) -> None:
+    from langqd.envs import MazeConfig
+    from langqd.model import checkpoint_world
+
+    model, tok, codec, _ = parts
+    saved = save_checkpoint(tmp_path / "c", model, tok, codec, maze=MazeConfig())
+    manifest = json.loads((saved / "checkpoint.json").read_text())
+    manifest["maze"]["episode_steps"] = 1e12
+    (saved / "checkpoint.json").write_text(json.dumps(manifest))
+    with pytest.raises(FormatError, match=r"episode_steps = 1000000000000 would need about [\d.]+ TiB of memory"):
+        checkpoint_world(saved)
+
+
+def test_huge_models_are_refused_before_they_are_built() -> None:
+    from langqd.errors import ConfigError
+    from langqd.model import SteeringConfig, TransformerConfig
+    from langqd.pipeline import TrainStageConfig
+
+    with pytest.raises(ValueError, match=r"a model of hidden = 1000000000 .* would need about [\d.]+ PiB of memory"):
+        SteeringConfig(vocab_size=100, hidden=10**9)
+    with pytest.raises(ValueError, match=r"a model of n_embd = 10000000 .* would need about"):
+        TransformerConfig(vocab_size=100, n_embd=10**7, n_head=1)
+    with pytest.raises(ConfigError, match=r"hidden = 1000000000 .* of memory"):
+        TrainStageConfig.from_toml({"train": {"model": "steering", "steering": {"hidden": 1e9}}})
+    assert SteeringConfig(vocab_size=1500).parameter_estimate() > 3_000_000  # the shipped size passes

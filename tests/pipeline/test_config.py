@@ -52,12 +52,16 @@ def test_defaults_are_the_papers_and_cpu_differs_where_documented() -> None:
 
 def test_nested_tables_override_the_preset_field_by_field(tmp_path: Path) -> None:
     path = tmp_path / "train.toml"
-    path.write_text('[train]\npreset = "cpu"\n\n[train.transformer]\nn_embd = 64\n\n[train.trainer]\nmax_steps = 700\n')
+    path.write_text(
+        '[train]\npreset = "cpu"\nmodel = "transformer"\n\n[train.transformer]\nn_embd = 64\n\n'
+        "[train.trainer]\nmax_steps = 700\n"
+    )
     config = TrainStageConfig.from_toml(path)
     assert config.transformer.n_embd == 64 and config.transformer.window == 64  # the rest: cpu preset
     assert config.trainer.max_steps == 700 and config.trainer.lr == 1e-3
-    assert load_config("train", path) == config
-    assert load_config("train", path, preset="paper").transformer.n_embd == 64
+    assert load_config("train", path) == config == load_config("train", path, preset="cpu")
+    with pytest.raises(ConfigError, match="--preset paper"):  # the file's preset and the flag's must agree
+        load_config("train", path, preset="paper")
 
 
 @pytest.mark.parametrize(

@@ -78,7 +78,11 @@ def test_resume_is_refused_for_other_settings_and_other_inputs(tmp_path: Path) -
         StageRun.prepare("report", ReportStageConfig(gallery=2), out=out, seed=0, resume=True, inputs=inputs)
     with pytest.raises(ConfigError, match="seed: 0 in the directory, 5 now"):
         StageRun.prepare("report", ReportStageConfig(), out=out, seed=5, resume=True, inputs=inputs)
-    (upstream / "data.txt").write_text("changed upstream\n")
+    (upstream / "data.txt").write_text("changed upstream\n")  # changed behind its stage's back
+    with pytest.raises(FormatError, match=r"data\.txt is not what the report stage wrote"):
+        StageRun.prepare("report", ReportStageConfig(), out=out, seed=0, resume=True, inputs=inputs)
+    rerun = StageRun.prepare("report", ReportStageConfig(), out=upstream, seed=1, resume=True)
+    rerun.complete({"data": "data.txt"}, {"answer": 42})  # the upstream stage made it again: other inputs
     with pytest.raises(ConfigError, match=r"inputs\.up\.files\.data\.txt"):
         StageRun.prepare("report", ReportStageConfig(), out=out, seed=0, resume=True, inputs=inputs)
 

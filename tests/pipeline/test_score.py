@@ -21,12 +21,19 @@ from tests.pipeline.conftest import Chain
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _serve(deployment: Path, out: Path) -> tuple[subprocess.Popen[str], str]:
-    """Start ``langqd score`` on a free loopback port; return the process and the page's address."""
+def _serve(deployment: Path, out: Path, *, ignore_sigint: bool = False) -> tuple[subprocess.Popen[str], str]:
+    """Start ``langqd score`` on a free loopback port; return the process and the page's address.
+
+    ``ignore_sigint``: start it with SIGINT ignored, as a shell does for a background job (``cmd &``
+    in a script, or pytest itself run so): what it inherits from such a parent.
+    """
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
+    command = [sys.executable, "-m", "langqd", "score", "--deployment", str(deployment), "--out", str(out)]
+    command += ["--port", "0", "--rater", "ann"]
+    if ignore_sigint:
+        command = ["sh", "-c", 'trap "" INT; exec "$@"', "sh", *command]
     proc = subprocess.Popen(
-        [sys.executable, "-m", "langqd", "score", "--deployment", str(deployment), "--out", str(out)]
-        + ["--port", "0", "--rater", "ann"],
+        command,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -42,11 +49,37 @@ def _serve(deployment: Path, out: Path) -> tuple[subprocess.Popen[str], str]:
     return proc, url
 
 
-def _stop(proc: subprocess.Popen[str]) -> str:
-    proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=30)
+def _stop(proc: subprocess.Popen[str], sig: signal.Signals = signal.SIGINT) -> str:
+    proc.send_signal(sig)
+    try:
+        out, err = proc.communicate(timeout=30)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        raise
     assert proc.returncode == 0, err[-2000:]
     return out
+
+
+@pytest.mark.parametrize(
+    ("sig", "ignore_sigint"), [(signal.SIGINT, True), (signal.SIGTERM, False)], ids=["ignored-SIGINT", "SIGTERM"]
+)
+def test_score_stops_on_sigint_even_if_inherited_ignored_and_on_sigterm(
+    chain: Chain, tmp_path: Path, sig: signal.Signals, ignore_sigint: bool
+) -> None:
+    proc, url = _serve(chain.deploy, tmp_path / "score", ignore_sigint=ignore_sigint)
+    try:
+        base = url.split("?")[0]
+        item = httpx.get(base + "api/next", params={"rater": "ann"}, timeout=10).json()["item"]["item_id"]
+        answer = httpx.post(base + "api/score", json={"rater": "ann", "item_id": item, "score": 4}, timeout=10)
+        assert answer.status_code == 200, answer.text
+    except BaseException:
+        proc.kill()
+        proc.communicate()
+        raise
+    text = _stop(proc, sig)
+    assert "stopped; scores of 1 rater(s): ann 1" in text
+    assert read_scores(tmp_path / "score" / "scores.jsonl").n_scores == 1
 
 
 def test_score_serves_on_loopback_saves_scores_and_resumes(chain: Chain, tmp_path: Path) -> None:
@@ -124,6 +157,17 @@ def test_report_with_human_scores_writes_the_agreement_table_and_figure(chain: C
     assert manifest.input_dir("human_scores") == scores.parent.resolve()
     assert list(manifest.inputs["human_scores"]["files"]) == ["scores.jsonl"]
     assert manifest.outputs["agreement"] == "agreement.json"
+
+
+def test_report_checks_the_human_scores_before_writing_anything(chain: Chain, tmp_path: Path) -> None:
+    scores = _scored(chain, tmp_path / "score")  # scores of the transformer deployment
+    out = tmp_path / "report"
+    argv = ["report", "--human-scores", str(scores), "--out", str(out), "--quiet"]
+    assert main([*argv, "--evaluation", str(chain.evaluate_retrieval)]) == 2  # another deployment's evaluation
+    assert not out.exists() or not any(out.iterdir())  # no sub-report, no "running" manifest
+    assert main([*argv, "--evaluation", str(chain.evaluate)]) == 0  # corrected: the same --out, no --resume
+    assert read_manifest(out).status == "complete"
+    assert (out / "agreement.json").is_file()
 
 
 def test_report_refuses_human_scores_of_another_deployment_or_outside_a_score_directory(

@@ -211,3 +211,62 @@ def test_stage_configs_are_checked_before_the_stage_exists(tmp_path: Path) -> No
     with pytest.raises(ConfigError, match="own configuration class"):
         run_repertoire(AnnotateStageConfig(), out=tmp_path / "r")  # type: ignore[arg-type]
     assert RepertoireStageConfig.stage == "repertoire" and not (tmp_path / "a").exists()
+
+
+def test_map_elites_in_the_repertoire_stage_spans_the_layouts_bounds(tmp_path: Path) -> None:
+    """A generated maze of world size 300: the grid covers 0..300 (not the paper's 0..600), the fill is of it."""
+    from langqd.envs import load_layout
+    from langqd.qd._grid import grid_cells
+
+    config = RepertoireStageConfig(
+        algorithm="map-elites",
+        runs=1,
+        generations=3,
+        pop_size=8,
+        offspring=8,
+        archive_add=2,
+        episode_steps=60,
+        env={"layout": "generated", "generator": {"rows": 3, "cols": 3, "seed": 2, "world_size": 300.0, "objects": 4}},
+        map_elites={"cells": (10, 10), "initial_size": 16, "batch_size": 16},
+    )
+    out = run_repertoire(config, out=tmp_path / "rep", progress=False)
+    layout = load_layout(out / "layout.json")
+    low, high = (np.asarray(b, dtype=np.float64) for b in layout.bd_bounds)
+    assert np.all(high <= 300.0)
+    state = json.loads((out / "runs" / "run-0" / "algorithm" / "state.json").read_text())
+    assert state["extra"]["bd_low"] == low.tolist() and state["extra"]["bd_high"] == high.tolist()
+    rep = Repertoire.load(out / "repertoire")
+    cells = np.unique(grid_cells(np.asarray(rep.bds, dtype=np.float64), low, high, (10, 10)))
+    assert len(cells) == len(rep)  # one elite per cell of the layout's grid
+    fill = json.loads((out / "history.json").read_text())["runs"][0]["fill"]
+    assert fill[-1] == pytest.approx(len(cells) / 100)
+
+
+def test_huge_rollouts_are_refused_before_the_deploy_stage_starts(chain: Chain, tmp_path: Path) -> None:
+    out = tmp_path / "deploy"
+    with pytest.raises(ConfigError, match=r"n_rollouts = 1000000000 .* would need about [\d.]+ TiB of memory"):
+        run_deploy(DEPLOY.model_copy(update={"n_rollouts": 10**9}), chain.train, out=out, progress=False)
+    assert not (out / "manifest.json").exists()  # no manifest left "running"
+
+
+def test_an_endless_config_file_is_refused() -> None:
+    with pytest.raises(ConfigError, match=r"config file /dev/zero is larger than 1024 KiB \(or never ends\)"):
+        RepertoireStageConfig.from_toml("/dev/zero")
+
+
+def test_deploy_with_planned_targets_grounds_the_test_prompts(chain: Chain, tmp_path: Path) -> None:
+    """The words alone: targets dropped, each held-out prompt planned; BD errors to the plan's end."""
+    from langqd.envs import paper_layout
+    from langqd.plan import RulePlanner, route
+
+    config = DEPLOY.model_copy(update={"targets": "planned", "policy": "retrieval"})
+    out = run_deploy(config, chain.train, out=tmp_path / "planned", progress=False)
+    summary = read_manifest(out).summary
+    deployment = load_deployment(out)
+    assert summary["targets"] == "planned" and deployment.n_cases + summary["refused"] == 4
+    given = {c.case_id: c for c in load_deployment(chain.deploy_retrieval).cases}
+    layout = paper_layout()
+    for case in deployment.cases:  # the recorded target is the plan's end, not the case's final position
+        end = route(RulePlanner().plan(case.prompt, layout), layout).points[-1]
+        np.testing.assert_allclose(case.target, end)
+        assert case.prompt == given[case.case_id].prompt

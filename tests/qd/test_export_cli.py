@@ -55,6 +55,25 @@ def test_export_minari_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert "neither a repertoire stage directory" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("overwrite", [False, True])
+def test_export_minari_refuses_an_id_that_leaves_the_datasets_folder(
+    stage_dir: Path,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    overwrite: bool,
+) -> None:
+    root = tmp_path / "a" / "b" / "c"
+    (tmp_path / "x" / "evil-v0").mkdir(parents=True)
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
+    before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+    command = ["export", "minari", "--repertoire", str(stage_dir), "--dataset-id", "../../../x/evil-v0", "--quiet"]
+    assert main(command + (["--overwrite"] if overwrite else [])) == 2
+    err = capsys.readouterr().err
+    assert "dataset id" in err and "Traceback" not in err
+    assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before  # nothing made or renamed
+
+
 def test_export_minari_of_a_run_on_a_relative_layout_file_from_another_directory(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -133,3 +133,30 @@ def test_same_seed_and_exact_resume(tmp_path: Path) -> None:
 def test_conforms_to_the_protocol(fitness: Literal["novelty"] | None) -> None:
     cfg = MapElitesConfig(cells=(6, 6), initial_size=5, batch_size=5, fitness=fitness)
     check_qd_algorithm(lambda seed: MapElites(cfg, seed=seed), evaluate=genome_bds)
+
+
+def test_the_bounds_come_from_the_layout_the_config_or_the_arguments(tmp_path: Path) -> None:
+    from langqd.envs import generate_maze
+
+    layout = generate_maze(3, 3, seed=0, world_size=300.0, objects=4)
+    low, high = (np.asarray(b, dtype=np.float64) for b in layout.bd_bounds)
+    from_layout = MapElites(MapElitesConfig(), seed=0, layout=layout)
+    assert all(np.array_equal(a, b) for a, b in zip(from_layout.bd_bounds, (low, high), strict=True))
+    assert MapElites(seed=0).bd_bounds[1].tolist() == [600.0, 600.0]  # no layout: the paper maze's
+    configured = MapElitesConfig(bd_bounds=((0.0, 0.0), (100.0, 50.0)))
+    assert MapElites(configured, seed=0, layout=layout).bd_bounds[1].tolist() == [100.0, 50.0]  # set: it wins
+    assert MapElites(seed=0, bd_low=(1, 2), bd_high=(3, 4)).bd_bounds[0].tolist() == [1.0, 2.0]
+    with pytest.raises(InputError, match="differ from the config's bd_bounds"):
+        MapElites(configured, seed=0, bd_low=(0, 0), bd_high=(600, 600))
+    with pytest.raises(ValueError, match="bd_bounds must be finite"):
+        MapElitesConfig(bd_bounds=((0.0, 0.0), (0.0, 50.0)))
+    # the bounds travel with the checkpoint
+    from_layout.save(tmp_path / "me")
+    assert MapElites.load(tmp_path / "me").bd_bounds[1].tolist() == high.tolist()
+
+
+def test_huge_sizes_are_refused_with_the_estimated_memory() -> None:
+    with pytest.raises(ValueError, match=r"a grid of cells = \(10000000, 10000000\) would need about 1\.\d PiB"):
+        MapElitesConfig(cells=(10**7, 10**7))
+    with pytest.raises(ValueError, match=r"initial_size = 100000000000 .* would need about [\d.]+ TiB of memory"):
+        MapElitesConfig(initial_size=10**11)

@@ -158,6 +158,65 @@ def test_overwrite_replaces_only_after_success(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["over-v0"]  # nothing left aside
 
 
+def _tree(path: Path) -> list[str]:
+    """Every path under ``path`` (relative, sorted): what a refused export must leave as it was."""
+    return sorted(str(p.relative_to(path)) for p in path.rglob("*"))
+
+
+@pytest.mark.parametrize(
+    "dataset_id",
+    [
+        "../../../x/evil-v0",
+        "../evil-v0",
+        "ns/../../evil-v0",
+        "/abs/evil-v0",
+        "ns//evil-v0",
+        "ns\\evil-v0",
+        "evil.v0",
+        "evil-v0/",
+        "evil",
+        "",
+        "ns/./evil-v0",
+        "évil-v0",
+    ],
+)
+def test_bad_dataset_ids_are_refused_before_any_file_is_made(
+    tmp_path: Path, repertoire: Repertoire, dataset_id: str
+) -> None:
+    (tmp_path / "x" / "evil-v0").mkdir(parents=True)
+    (tmp_path / "x" / "evil-v0" / "keep.txt").write_text("mine")
+    root = tmp_path / "a" / "b" / "c"
+    before = _tree(tmp_path)
+    for overwrite in (False, True):
+        with pytest.raises(ConfigError, match="dataset id"):
+            to_minari(repertoire, dataset_id, root=root, config=CONFIG, overwrite=overwrite)
+        with pytest.raises(ConfigError, match="dataset id"):
+            minari_dataset_exists(dataset_id, root=root)
+        with pytest.raises(ConfigError, match="dataset id"):
+            from_minari(dataset_id, root=root)
+        assert _tree(tmp_path) == before  # nothing created, renamed aside or removed, inside or out
+    assert (tmp_path / "x" / "evil-v0" / "keep.txt").read_text() == "mine"
+
+
+def test_a_namespace_linked_outside_the_root_is_refused(tmp_path: Path, repertoire: Repertoire) -> None:
+    outside = tmp_path / "outside"
+    (outside / "evil-v0").mkdir(parents=True)
+    root = tmp_path / "root"
+    root.mkdir()
+    (root / "ns").symlink_to(outside, target_is_directory=True)
+    before = _tree(outside)
+    with pytest.raises(ConfigError, match="outside the datasets folder"):
+        to_minari(repertoire, "ns/evil-v0", root=root, config=CONFIG, overwrite=True)
+    assert _tree(outside) == before
+
+
+def test_good_dataset_ids_are_accepted(tmp_path: Path, repertoire: Repertoire) -> None:
+    for dataset_id in ("plain-v0", "ns/name_2-v11", "a-b/c/d-e-v3", "Up_Case-v1"):
+        assert not minari_dataset_exists(dataset_id, root=tmp_path)
+    dataset = to_minari(repertoire.select([0]), "a-b/c/d-e-v3", root=tmp_path, config=CONFIG)
+    assert dataset.total_episodes == 1 and (tmp_path / "a-b" / "c" / "d-e-v3").is_dir()
+
+
 def test_foreign_datasets_are_rejected(tmp_path: Path, repertoire: Repertoire) -> None:
     dataset = to_minari(repertoire, "foreign-v0", root=tmp_path, config=CONFIG)
     dataset.storage.update_metadata({"langqd_repertoire": json.dumps({"format": "other", "version": 1})})

@@ -284,3 +284,27 @@ def test_generator_seed_and_bad_bounds() -> None:
 
 def test_conforms_to_the_protocol() -> None:
     check_qd_algorithm(lambda seed: NoveltySearch(small(), seed=seed), evaluate=genome_bds)
+
+
+def test_a_huge_population_is_refused_with_the_estimated_memory() -> None:
+    from langqd.errors import ConfigError
+    from langqd.pipeline import RepertoireStageConfig
+
+    with pytest.raises(ValueError, match=r"pop_size = 100000000000 .* would need about [\d.]+ TiB of memory"):
+        NoveltySearchConfig(pop_size=10**11)
+    with pytest.raises(ConfigError, match=r"invalid \[repertoire\] config: pop_size = 100000000000 .* TiB of memory"):
+        RepertoireStageConfig.from_toml({"repertoire": {"pop_size": 1e11}})
+    # the stored trajectories count too: a huge archive of long episodes
+    with pytest.raises(ConfigError, match=r"a novelty-search run with .*archive_max = 100000000.* would need about"):
+        RepertoireStageConfig.from_toml(
+            {"repertoire": {"archive_max": 10**8, "archive_add": 100, "generations": 10**6, "episode_steps": 4000}}
+        )
+
+
+def test_the_stats_grid_takes_the_layouts_bounds() -> None:
+    from langqd.envs import generate_maze
+
+    layout = generate_maze(3, 3, seed=0, world_size=300.0, objects=4)
+    ns = NoveltySearch(NoveltySearchConfig(), seed=0, layout=layout)
+    assert ns.bd_bounds[1].tolist() == np.asarray(layout.bd_bounds[1]).tolist()
+    assert NoveltySearch(seed=0).bd_bounds[1].tolist() == [600.0, 600.0]

@@ -8,6 +8,7 @@ their arrays: a read-only copy, so a record can never be changed behind its back
 
 from __future__ import annotations
 
+import os
 from typing import Any, Literal, TypeGuard, overload
 
 import numpy as np
@@ -15,7 +16,12 @@ import numpy.typing as npt
 
 from langqd.errors import ConfigError, InputError, LangQDError
 
-__all__ = ["check_int", "frozen", "is_int", "is_number"]
+__all__ = ["available_memory", "check_int", "check_memory", "format_bytes", "frozen", "is_int", "is_number"]
+
+#: What :func:`check_memory` compares against when the machine does not say how much memory is free.
+FALLBACK_MEMORY = 64 * 2**30
+#: Estimates up to this size are taken to fit without asking the machine (a cheap check for small sizes).
+_ALWAYS_FITS = 64 * 2**20
 
 
 @overload
@@ -107,3 +113,57 @@ def _frozen_through(value: Any, dtype: npt.DTypeLike | None) -> bool:
         return False
     base = value.base
     return base is None or (isinstance(base, np.ndarray) and not base.flags.writeable)
+
+
+def available_memory() -> int:
+    """Bytes of memory available to a new allocation: ``MemAvailable`` of ``/proc/meminfo`` where there is one.
+
+    Elsewhere the free physical pages (``os.sysconf``), and :data:`FALLBACK_MEMORY` when the
+    machine says neither.
+    """
+    try:
+        with open("/proc/meminfo", encoding="ascii") as handle:
+            for line in handle:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, OSError, ValueError):
+        return FALLBACK_MEMORY
+
+
+def format_bytes(count: float) -> str:
+    """``count`` bytes in binary units, e.g. ``"220.0 TiB"``."""
+    value = float(count)
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if abs(value) < 1024 or unit == "PiB":
+            return f"{value:.0f} {unit}" if unit == "B" else f"{value:.1f} {unit}"
+        value /= 1024
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+def check_memory(
+    bytes_needed: float,
+    what: str,
+    hint: str = "",
+    *,
+    error: type[LangQDError] = ConfigError,
+) -> None:
+    """Refuse, before anything is allocated, a size whose arrays would not fit in the available memory.
+
+    ``bytes_needed`` is the caller's estimate of the arrays ``what`` (e.g. ``"pop_size = 100000000000"``)
+    would allocate; above :func:`available_memory` raises ``error`` (a
+    :class:`~langqd.errors.ConfigError` by default) stating the estimate, what is available and
+    ``hint`` (what to change).
+    """
+    if bytes_needed <= _ALWAYS_FITS:
+        return
+    available = available_memory()
+    if bytes_needed > available:
+        advice = f"; {hint}" if hint else ""
+        raise error(
+            f"{what} would need about {format_bytes(bytes_needed)} of memory, more than the "
+            f"{format_bytes(available)} available{advice}"
+        )

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from langqd.errors import FormatError
+from langqd.errors import ConfigError, FormatError
 
 
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
@@ -39,8 +39,36 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
 
 
 def atomic_write_json(path: str | os.PathLike[str], obj: Any) -> Path:
-    """Write ``obj`` as pretty, key-sorted JSON atomically."""
-    return atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
+    """Write ``obj`` as pretty, key-sorted, standard JSON atomically.
+
+    Strict: NaN and infinities are refused (``ValueError``, nothing written), since standard JSON
+    has no such values and other readers reject them; write ``None`` (null) for a missing number.
+    """
+    try:
+        text = json.dumps(obj, indent=2, sort_keys=True, allow_nan=False)
+    except ValueError as exc:
+        raise ValueError(f"cannot write {path} as standard JSON: {exc}; write None for a missing number") from exc
+    return atomic_write_text(path, text + "\n")
+
+
+#: The largest text file :func:`read_text_limited` reads (a config file is a few KiB).
+MAX_TEXT_BYTES = 1 << 20
+
+
+def read_text_limited(path: str | os.PathLike[str], *, limit: int = MAX_TEXT_BYTES, what: str = "file") -> str:
+    """The UTF-8 text of ``path``, reading at most ``limit`` bytes: a longer (or endless) file raises ConfigError.
+
+    ``/dev/zero`` or a huge file given as a config is refused with a clear message instead of
+    exhausting the memory. ``OSError`` and ``UnicodeDecodeError`` propagate to the caller.
+    """
+    with open(path, "rb") as handle:
+        data = handle.read(limit + 1)
+    if len(data) > limit:
+        raise ConfigError(
+            f"{what} {path} is larger than {limit // 1024} KiB (or never ends); a langqd {what} is a few KiB: "
+            "pass the right file"
+        )
+    return data.decode("utf-8")
 
 
 def atomic_write_npz(path: str | os.PathLike[str], arrays: Mapping[str, np.ndarray]) -> Path:

@@ -2,13 +2,16 @@
 
 Shared by every stage that keeps a results log (the describer, the response cache, human
 scores): one writer per file (advisory lock), each record one full line, a torn last line
-ignored on read, anything else malformed refused with a clear :class:`FormatError`.
+ignored on read, anything else malformed refused with a clear :class:`FormatError`. A
+string holding a lone surrogate (which UTF-8 cannot encode) is written with U+FFFD in its
+place: a record is never refused for its text, so a job never stops on one answer.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import re
 import sys
 import threading
 from collections.abc import Iterable, Mapping
@@ -20,8 +23,20 @@ from langqd.errors import ConfigError, FormatError
 __all__ = ["DURABILITIES", "Durability", "JsonlLog", "read_jsonl"]
 
 
+_SURROGATE = re.compile(r"[\ud800-\udfff]")
+
+
 def _dumps(record: Mapping[str, Any]) -> str:
     return json.dumps(record, sort_keys=True, separators=(",", ":"), ensure_ascii=False, allow_nan=False)
+
+
+def _line(record: Mapping[str, Any]) -> bytes:
+    """One record as one UTF-8 line; lone surrogates (which UTF-8 cannot hold) become U+FFFD, never an error."""
+    text = _dumps(record)
+    try:
+        return (text + "\n").encode("utf-8")
+    except UnicodeEncodeError:
+        return (_SURROGATE.sub("\ufffd", text) + "\n").encode("utf-8")
 
 
 def _lock(fd: int, path: Path) -> None:
@@ -188,13 +203,13 @@ class JsonlLog:
 
     def append(self, record: Mapping[str, Any]) -> None:
         """Append one record as one line (written whole before returning; fsynced per :attr:`durability`)."""
-        line = (_dumps(record) + "\n").encode("utf-8")
+        line = _line(record)
         with self._mutex:
             self._write(line)
 
     def append_many(self, records: Iterable[Mapping[str, Any]]) -> None:
         """Append several records with one write and one fsync (each still a whole line)."""
-        data = "".join(_dumps(r) + "\n" for r in records).encode("utf-8")
+        data = b"".join(_line(r) for r in records)
         if data:
             with self._mutex:
                 self._write(data)

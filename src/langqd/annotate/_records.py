@@ -142,6 +142,14 @@ class AnnotatedPoint:
         return cls(int(timestep), (float(pos[0]), float(pos[1])), tuple(semantics), color)
 
 
+def _point_at(item: Any, index: int) -> AnnotatedPoint:
+    """:meth:`AnnotatedPoint.from_json` of the ``index``-th point, its errors saying which point it was."""
+    try:
+        return AnnotatedPoint.from_json(item)
+    except FormatError as exc:
+        raise FormatError(f"point {index}: {exc}") from exc
+
+
 @dataclass(frozen=True, slots=True)
 class Annotation:
     """The annotation of one trajectory: its sampled points in time order.
@@ -220,7 +228,7 @@ class Annotation:
             raise FormatError(f"an annotation must be a JSON list of point objects, got {type(data).__name__}")
         if not data:
             raise FormatError("an annotation must contain at least one point; got an empty list")
-        points = tuple(AnnotatedPoint.from_json(item) for item in data)
+        points = tuple(_point_at(item, index) for index, item in enumerate(data))
         try:
             return cls(trajectory_index, points, layout_name)
         except InputError as exc:
@@ -254,7 +262,10 @@ class Annotation:
             raise FormatError(f"'trajectory_index' must be an integer >= 0, got {index!r}")
         if not isinstance(layout, str) or not layout:
             raise FormatError(f"'layout_name' must be a non-empty string, got {layout!r}")
-        return cls.from_json(data["points"], trajectory_index=int(index), layout_name=layout)
+        points = data["points"]
+        if not isinstance(points, (list, tuple)):  # a string here is a wrong type, not JSON text to parse
+            raise FormatError(f"'points' must be a list of point objects, got {type(points).__name__} {points!r:.60}")
+        return cls.from_json(points, trajectory_index=int(index), layout_name=layout)
 
     def __repr__(self) -> str:
         first, last = self.points[0], self.points[-1]

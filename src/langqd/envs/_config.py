@@ -5,7 +5,9 @@ from __future__ import annotations
 import math
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from langqd._core._checks import check_memory
 
 __all__ = ["MazeConfig", "Perturbation"]
 
@@ -85,6 +87,17 @@ class MazeConfig(BaseModel):
         if not all(math.isfinite(a) and -360.0 <= a <= 360.0 for a in value):
             raise ValueError(f"laser angles must be finite degrees in [-360, 360], got {value}")
         return value
+
+    @model_validator(mode="after")
+    def _episode_fits(self) -> MazeConfig:
+        """Refuse an episode whose buffers alone would exhaust the memory (a clear error, before any allocation)."""
+        per_step = (self.obs_dim + 5) * 8  # one robot's observations, actions (2) and poses (3), float64
+        check_memory(
+            self.episode_steps * per_step,
+            f"one robot's episode of episode_steps = {self.episode_steps}",
+            "use fewer steps per episode",
+        )
+        return self
 
     @property
     def effective_wheel_base(self) -> float:

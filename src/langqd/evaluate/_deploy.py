@@ -22,7 +22,7 @@ from typing import Any, Literal, Protocol, cast, runtime_checkable
 import numpy as np
 from scipy.spatial import cKDTree
 
-from langqd._core._checks import frozen, is_int
+from langqd._core._checks import check_memory, frozen, is_int
 from langqd._core._progress import ProgressBar
 from langqd._core._rng import as_generator
 from langqd._core._types import Float64Array, FloatArray, IntArray
@@ -389,6 +389,7 @@ def deploy(
     if routes is not None and hasattr(policy, "follow"):
         policy = _RouteFollower(policy, {r.plan.prompt: r for r in routes})
     settings = config if config is not None else MazeConfig()
+    check_deploy_memory(len(items), reps, settings)
     check_cases_in_world(items, maze)
     total = len(items) * reps
     size = total if batch_size is None else _check_count(batch_size, "batch_size")
@@ -414,6 +415,23 @@ def deploy(
         layout_name=maze.name,
         seed=None if seed is None or isinstance(seed, np.random.Generator) else int(seed),
         seeded=seeded,
+    )
+
+
+def check_deploy_memory(n_cases: int, n_rollouts: int, config: MazeConfig | None = None) -> None:
+    """Refuse, before anything is allocated, a deployment whose (robots, T, ...) buffers would not fit in memory.
+
+    ``n_cases * n_rollouts`` robots each keep their observations, actions and poses at every
+    one of ``config.episode_steps`` steps (float64), plus their prompt and target; a
+    :class:`~langqd.errors.ConfigError` states the estimate.
+    """
+    settings = config if config is not None else MazeConfig()
+    robots = n_cases * n_rollouts
+    per_robot = settings.episode_steps * (settings.obs_dim + 2 + 3) * 8 + 64
+    check_memory(
+        robots * per_robot,
+        f"n_rollouts = {n_rollouts} on {n_cases} case(s) of {settings.episode_steps} steps ({robots:,} robots)",
+        "use fewer rollouts or cases",
     )
 
 

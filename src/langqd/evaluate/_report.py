@@ -12,10 +12,12 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
+from urllib.parse import quote
 
 import numpy as np
 
@@ -320,16 +322,40 @@ def _num(value: float) -> str:
     return "n/a" if math.isnan(value) else f"{value:.2f}"
 
 
+#: What :func:`markdown_text` replaces: HTML's specials as entities; Markdown's table pipe, escape and
+#: link brackets escaped with a backslash (so a cell stays one cell, and no link or image is made).
+_MARKDOWN_ESCAPES = str.maketrans(
+    {"&": "&amp;", "<": "&lt;", ">": "&gt;", "\\": "\\\\", "|": "\\|", "[": "\\[", "]": "\\]"}
+)
+_LINE_BREAKS = re.compile(r"[\r\n\v\f\x1c-\x1e\x85\u2028\u2029]+")
+
+
+def markdown_text(text: object) -> str:
+    """``text`` (from data: a prompt, description, judge name, case id...) safe inside Markdown, on one line.
+
+    ``<``, ``>`` and ``&`` become HTML entities (no raw HTML reaches the page), ``|``, the
+    backslash, ``[`` and ``]`` are backslash-escaped (a table cell stays one cell; no link or image is made)
+    and line breaks become spaces (a table row or list item stays one line). It renders as the
+    original text.
+    """
+    return _LINE_BREAKS.sub(" ", str(text)).translate(_MARKDOWN_ESCAPES)
+
+
+def markdown_link_target(path: str) -> str:
+    """A relative path as a Markdown link or image target: percent-encoded, ``/`` kept."""
+    return quote(path, safe="/")
+
+
 def _cell(text: str) -> str:
-    """Text safe inside a Markdown table cell."""
-    return text.replace("|", "\\|").replace("\n", " ")
+    """Text safe inside a Markdown table cell (see :func:`markdown_text`)."""
+    return markdown_text(text)
 
 
 def _markdown(report: EvalReport, *, worst: int) -> str:
     """Render ``report`` as Markdown."""
     bd, r = report.bd, report.bd.n_rollouts
     lines = [
-        f"# Evaluation report ({report.layout_name})",
+        f"# Evaluation report ({markdown_text(report.layout_name)})",
         "",
         f"{bd.n_cases} test cases x {r} rollouts; BD errors are fractions of the maze diagonal, "
         f"'best of {r}' keeps each case's rollout with the smallest BD error.",

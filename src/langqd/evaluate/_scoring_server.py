@@ -23,9 +23,11 @@ import functools
 import ipaddress
 import json
 import logging
+import signal
 import socket
 import socketserver
 import threading
+import time
 import weakref
 from collections.abc import Mapping
 from http import HTTPStatus
@@ -44,6 +46,7 @@ __all__ = ["ScoringServer", "serve_scoring"]
 logger = logging.getLogger(__name__)
 
 _MAX_BODY = 64 * 1024
+_STOP_POLL_S = 0.1  # ScoringServer.wait: how often it looks for a stop signal or a closed server
 _PAGE_FILE = "scoring_page.html"
 
 _served: weakref.WeakSet[ScoringSession] = weakref.WeakSet()  # sessions with a running server
@@ -216,7 +219,7 @@ class _Handler(BaseHTTPRequestHandler):
         if length > _MAX_BODY:
             raise _HTTPError(HTTPStatus.REQUEST_ENTITY_TOO_LARGE, f"the body is over {_MAX_BODY} bytes")
         try:
-            body = json.loads(self.rfile.read(length))
+            body = json.loads(self._read_body(length))
         except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise InputError(f"the body is not JSON ({exc})") from None
         if not isinstance(body, dict):
@@ -227,6 +230,29 @@ class _Handler(BaseHTTPRequestHandler):
         record = session.record(body["rater"], body["item_id"], body["score"])
         progress = {"scored": session.scored(record.rater), "total": len(session)}
         self._json(HTTPStatus.OK, {"ok": True, "record": record.to_json(), "progress": progress})
+
+    def _read_body(self, length: int) -> bytes:
+        """Exactly ``length`` bytes of the request body; _HTTPError 400 if the sender stops short.
+
+        A body cut short (the sender half-closed, or went silent past :attr:`timeout`) is never
+        parsed: a prefix can be valid JSON, and a score saved from it was not what was sent.
+        The connection is closed after the answer, as the stream's framing is lost.
+        """
+        try:
+            data = self.rfile.read(length)
+        except TimeoutError:
+            self.close_connection = True
+            raise _HTTPError(
+                HTTPStatus.REQUEST_TIMEOUT,
+                f"the body did not arrive within {self.timeout:g} s (Content-Length {length})",
+            ) from None
+        if len(data) != length:
+            self.close_connection = True
+            raise _HTTPError(
+                HTTPStatus.BAD_REQUEST,
+                f"the body ended after {len(data)} of the {length} bytes of its Content-Length; nothing was saved",
+            )
+        return data
 
 
 def _param(query: Mapping[str, list[str]], name: str, *, required: bool = True) -> str:
@@ -254,6 +280,24 @@ def _item_answer(session: ScoringSession, rater: str, item: ScoringItem | None) 
         "position": session.order(name).index(item.item_id) + 1,
     }
     return {"rater": name, "done": False, "item": payload, "progress": progress}
+
+
+def _catch_stop_signals(stop: list[int]) -> dict[int, Any]:
+    """Handle SIGINT and SIGTERM by appending the signal to ``stop``; the previous handlers, to restore.
+
+    Only the main thread may set handlers: elsewhere nothing is changed (``{}``) and Ctrl-C
+    reaches :meth:`ScoringServer.wait` as Python's KeyboardInterrupt, as before.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+
+    def handler(signum: int, frame: object) -> None:
+        stop.append(signum)
+
+    previous: dict[int, Any] = {}
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        previous[signum] = signal.signal(signum, handler)
+    return previous
 
 
 def _loopback(host: str) -> tuple[str, socket.AddressFamily]:
@@ -303,16 +347,29 @@ class ScoringServer:
         return self._closed
 
     def wait(self, timeout: float | None = None) -> None:
-        """Block until Ctrl-C, :meth:`close` from another thread, or ``timeout`` seconds."""
-        deadline = None if timeout is None else timeout
+        """Block until Ctrl-C (SIGINT) or SIGTERM, :meth:`close` from another thread, or ``timeout`` seconds.
+
+        Called in the main thread, it handles SIGINT and SIGTERM itself while it waits (the
+        previous handlers come back when it returns): a SIGINT stops the wait even when the
+        process inherited it ignored (a shell's background job, ``cmd &`` in a script, where
+        Python raises no KeyboardInterrupt), and a SIGTERM (``kill``) stops it as cleanly.
+        """
+        deadline = None if timeout is None else time.monotonic() + timeout
+        stop: list[int] = []
+        previous = _catch_stop_signals(stop)
         try:
-            while self._thread.is_alive() and (deadline is None or deadline > 0):
-                step = 0.5 if deadline is None else min(0.5, deadline)
-                self._thread.join(step)
-                if deadline is not None:
-                    deadline -= step
+            while self._thread.is_alive() and not stop:
+                left = _STOP_POLL_S if deadline is None else min(_STOP_POLL_S, deadline - time.monotonic())
+                if left <= 0:
+                    break
+                self._thread.join(left)
         except KeyboardInterrupt:
-            logger.info("scoring server: interrupted, closing")
+            stop.append(signal.SIGINT)
+        finally:
+            for signum, handler in previous.items():  # None: a handler set outside Python
+                signal.signal(signum, signal.SIG_DFL if handler is None else handler)
+        if stop:
+            logger.info("scoring server: %s, closing", signal.Signals(stop[0]).name)
 
     def close(self) -> None:
         """Stop serving, close the socket and release the scores file (idempotent)."""

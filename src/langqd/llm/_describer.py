@@ -48,6 +48,7 @@ from langqd.llm._errors import LLMError, LLMTruncated
 from langqd.llm._prompts import PROMPT_VERSION, STYLES, Style, build_request
 from langqd.llm._protocol import LLMBackend
 from langqd.llm._records import ChatMessage, Completion, CompletionRequest
+from langqd.llm._redact import sanitise_text
 from langqd.llm._validator import HallucinationReport, ValidationIssue, Validator, result_from_issues, summarise
 
 __all__ = [
@@ -105,6 +106,10 @@ class DescribeConfig(BaseModel):
       answers may be missing (never a corrupt line), and a resumed job asks them again.
       ``"line"`` fsyncs every line before going on (slower: one disk flush per answer on
       the thread that handles results); ``"none"`` never fsyncs.
+    * ``max_answer_chars``: the longest description kept (default 20 000 characters); a
+      longer answer is cut to it and its record flagged ``"truncated"`` (never stored whole).
+      Lone surrogates in an answer are replaced by U+FFFD and the record flagged
+      ``"sanitised"``, so one answer never stops a job (see :attr:`Description.flags`).
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
@@ -119,6 +124,7 @@ class DescribeConfig(BaseModel):
     reask_invalid: int = Field(0, ge=0, description="times an invalid description is sent back to the model")
     idle_radius: float = Field(15.0, ge=0, description="radius under which a path is idle")
     durability: Durability = Field("batch", description="fsync mode of the results log")
+    max_answer_chars: int = Field(20_000, ge=1, description="longest description kept (longer: cut and flagged)")
 
     @field_validator("styles")
     @classmethod
@@ -154,7 +160,10 @@ class Description:
     that produced it, ``seed`` that request's seed, ``attempts`` the completions it took
     (backend retries and re-asks included), ``latency_s`` the wall time of the last one,
     ``usage`` its token counts when known. ``valid`` / ``issues`` are the validator's
-    verdict (see :class:`~langqd.llm.Validator`).
+    verdict (see :class:`~langqd.llm.Validator`). ``flags`` says what was changed in the
+    answer before it was stored: ``"truncated"`` (cut at ``max_answer_chars``),
+    ``"sanitised"`` (lone surrogates replaced by U+FFFD), ``"redacted"`` (the API key masked
+    by the backend); empty (and absent from the JSON) for an answer stored as received.
     """
 
     trajectory_index: int
@@ -169,11 +178,13 @@ class Description:
     usage: Mapping[str, int] | None = None
     valid: bool = True
     issues: tuple[ValidationIssue, ...] = ()
+    flags: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.style not in STYLES:
             raise InputError(f"style must be one of {list(STYLES)}, got {self.style!r}")
         object.__setattr__(self, "issues", tuple(ValidationIssue.parse(issue) for issue in self.issues))
+        object.__setattr__(self, "flags", tuple(str(flag) for flag in self.flags))
         if self.usage is not None:
             object.__setattr__(self, "usage", dict(self.usage))
 
@@ -196,6 +207,7 @@ class Description:
             "usage": None if self.usage is None else dict(self.usage),
             "valid": self.valid,
             "issues": list(self.issues),
+            **({"flags": list(self.flags)} if self.flags else {}),
         }
 
     @classmethod
@@ -215,6 +227,7 @@ class Description:
                 usage=data.get("usage"),
                 valid=bool(data.get("valid", True)),
                 issues=tuple(data.get("issues", ())),
+                flags=tuple(data.get("flags", ())),
             )
         except (KeyError, TypeError, ValueError, InputError) as exc:
             raise FormatError(f"not a description record ({exc!r})") from None
@@ -594,9 +607,22 @@ def _clean(text: str) -> str:
     return text
 
 
+def _stored_text(text: str, limit: int, flags: Sequence[str]) -> tuple[str, tuple[str, ...]]:
+    """``text`` fit to store: lone surrogates replaced, cut at ``limit`` characters; the flags, merged."""
+    out = list(dict.fromkeys(flags))
+    text, sanitised = sanitise_text(text)
+    if sanitised and "sanitised" not in out:
+        out.append("sanitised")
+    if len(text) > limit:
+        text = text[:limit]
+        if "truncated" not in out:
+            out.append("truncated")
+    return text, tuple(out)
+
+
 def _record_completion(job: _Job, task: _Task, backend_name: str, completion: Completion) -> Description:
     assert job.validator is not None
-    text = _clean(completion.text)
+    text, flags = _stored_text(_clean(completion.text), job.config.max_answer_chars, completion.flags)
     verdict = job.validator.validate(text, task.plan.annotation)
     desc = Description(
         trajectory_index=task.plan.index,
@@ -611,6 +637,7 @@ def _record_completion(job: _Job, task: _Task, backend_name: str, completion: Co
         usage=completion.usage,
         valid=verdict.valid,
         issues=verdict.issues,
+        flags=flags,
     )
     with job.mutex:
         job.log.append({"type": "description", "round": task.round, **desc.to_json()})
@@ -623,7 +650,7 @@ def _record_failure(job: _Job, task: _Task, error: LLMError, attempts: int, note
         trajectory_index=task.plan.index,
         style=task.plan.style,
         error=type(error).__name__,
-        message=error.message + note,
+        message=_stored_text(error.message + note, job.config.max_answer_chars, ())[0],
         attempts=attempts,
         prompt_hash=task.request.hash(),
         seed=task.plan.seed,

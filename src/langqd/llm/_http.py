@@ -6,14 +6,25 @@ subclasses (an HTTP 200 body that is not JSON, e.g. cut off, is a retryable
 :class:`~langqd.llm.LLMMalformedResponse`), transient ones are retried by
 :func:`langqd.llm._retry.retry_call`, and the API key (read from an environment variable
 whose *name* is configured) goes only into the ``Authorization`` header: it is never stored
-on the backend, shown in its repr, logged, or part of an error message (server error bodies
-are scrubbed of it).
+on the backend, shown in its repr, logged, or part of an error message or answer (every
+message and answer passes through :func:`langqd.llm._redact.redact`, which masks the key in
+every form it can take); a key holding control characters or non-ASCII is refused up front
+with a :class:`~langqd.errors.ConfigError`.
+
+Hostile servers: the request ``timeout`` is also a deadline for the *whole* request
+(connect, send and every read of the body together, so a server dripping one byte a second
+fails with :class:`~langqd.llm.LLMTimeout` at about the deadline, retried like any timeout);
+bodies larger than :data:`MAX_BODY_BYTES` are refused; answers are cut at
+``max_answer_chars``, lone surrogates replaced by U+FFFD and an echoed key masked, each
+flagged in :attr:`Completion.flags <langqd.llm.Completion.flags>` (``"truncated"``,
+``"sanitised"``, ``"redacted"``).
 """
 
 from __future__ import annotations
 
 import asyncio
 import json
+import math
 import os
 import re
 import threading
@@ -40,18 +51,32 @@ from langqd.llm._errors import (
     LLMTruncated,
 )
 from langqd.llm._records import Completion, CompletionRequest
+from langqd.llm._redact import check_secret, redact, sanitise_text
 from langqd.llm._retry import RetryPolicy, aretry_call, parse_retry_after, retry_call
 
 if TYPE_CHECKING:
     from typing import Self
 
-__all__ = ["DEFAULT_OLLAMA_TIMEOUT", "DEFAULT_TIMEOUT", "OllamaBackend", "OpenAICompatibleBackend"]
+__all__ = [
+    "DEFAULT_MAX_ANSWER_CHARS",
+    "DEFAULT_OLLAMA_TIMEOUT",
+    "DEFAULT_TIMEOUT",
+    "MAX_BODY_BYTES",
+    "OllamaBackend",
+    "OpenAICompatibleBackend",
+]
 
 DEFAULT_TIMEOUT = httpx.Timeout(connect=10.0, read=120.0, write=30.0, pool=10.0)
 """Default timeouts of :class:`OpenAICompatibleBackend` (seconds; ``read`` bounds each wait for bytes)."""
 
 DEFAULT_OLLAMA_TIMEOUT = httpx.Timeout(connect=10.0, read=300.0, write=30.0, pool=10.0)
 """Default timeouts of :class:`OllamaBackend`: a longer read, since Ollama may first load the model."""
+
+#: The longest answer (characters) a backend returns by default: longer ones are cut and flagged ``"truncated"``.
+DEFAULT_MAX_ANSWER_CHARS = 20_000
+
+#: The largest response body (bytes, after content decoding) read from a server; larger ones are refused.
+MAX_BODY_BYTES = 32 * 1024 * 1024
 
 _PROBE_TIMEOUT = 5.0  # seconds probe() waits for the server: a live one lists its models at once
 
@@ -65,6 +90,59 @@ def _as_timeout(timeout: httpx.Timeout | float) -> httpx.Timeout:
     if not is_number(timeout) or not timeout > 0:
         raise ConfigError(f"timeout must be an httpx.Timeout or a positive number of seconds, got {timeout!r}")
     return httpx.Timeout(float(timeout))
+
+
+def _deadline_of(timeout: httpx.Timeout) -> float:
+    """The whole-request deadline of ``timeout``: the largest of its (set) values, in seconds."""
+    values = [v for v in (timeout.connect, timeout.read, timeout.write, timeout.pool) if v is not None]
+    return max(values) if values else math.inf
+
+
+def _clamped(timeout: httpx.Timeout, remaining: float) -> httpx.Timeout:
+    """``timeout`` with every phase cut to the ``remaining`` seconds of the deadline."""
+
+    def cut(value: float | None) -> float:
+        return max(0.001, remaining if value is None else min(value, remaining))
+
+    return httpx.Timeout(
+        connect=cut(timeout.connect), read=cut(timeout.read), write=cut(timeout.write), pool=cut(timeout.pool)
+    )
+
+
+class _DeadlinePassed(Exception):
+    """The whole-request deadline passed while the body was still arriving."""
+
+
+class _Body:
+    """A response body read chunk by chunk, refused past ``MAX_BODY_BYTES`` or past the request's deadline."""
+
+    def __init__(self, deadline: float) -> None:
+        self.deadline = deadline
+        self.parts: list[bytes] = []
+        self.size = 0
+
+    def add(self, chunk: bytes) -> None:
+        self.parts.append(chunk)
+        self.size += len(chunk)
+        if self.size > MAX_BODY_BYTES:
+            raise _BodyTooLarge
+        if time.monotonic() > self.deadline:
+            raise _DeadlinePassed
+
+    def bytes(self) -> bytes:
+        return b"".join(self.parts)
+
+
+class _BodyTooLarge(Exception):
+    """The response body passed :data:`MAX_BODY_BYTES`."""
+
+
+def _decode(body: bytes, response: httpx.Response) -> str:
+    encoding = response.charset_encoding or "utf-8"
+    try:
+        return body.decode(encoding, errors="replace")
+    except LookupError:
+        return body.decode("utf-8", errors="replace")
 
 
 def _check_base_url(base_url: str) -> str:
@@ -113,6 +191,10 @@ def _usage(values: Mapping[str, Any]) -> dict[str, int] | None:
     return usage or None
 
 
+_Parsed = tuple[str, str, str, dict[str, int] | None, tuple[str, ...]]  # text, model, finish, usage, flags
+_Received = tuple[httpx.Response, bytes]  # the (closed) streamed response and its whole body
+
+
 class _HTTPBackend:
     """What the two HTTP backends share: configuration, clients, the retried request, error mapping."""
 
@@ -134,8 +216,12 @@ class _HTTPBackend:
         async_client: httpx.AsyncClient | None,
         extra_headers: Mapping[str, str] | None,
         default_seed: int,
+        max_answer_chars: int = DEFAULT_MAX_ANSWER_CHARS,
     ) -> None:
         self._base_url = _check_base_url(base_url)
+        if not is_int(max_answer_chars) or max_answer_chars < 1:
+            raise ConfigError(f"max_answer_chars must be an int >= 1 (characters), got {max_answer_chars!r}")
+        self._max_answer_chars = int(max_answer_chars)
         if not isinstance(model, str) or not model.strip():
             raise ConfigError(f"model must be a non-empty model name, got {model!r}")
         self._model = model
@@ -146,6 +232,7 @@ class _HTTPBackend:
             )
         self._api_key_env = api_key_env
         self._timeout = _as_timeout(timeout)
+        self._deadline = _deadline_of(self._timeout)
         if retry is not None and not isinstance(retry, RetryPolicy):
             raise ConfigError(f"retry must be a RetryPolicy, got {type(retry).__name__}")
         self._retry = retry if retry is not None else RetryPolicy()
@@ -156,6 +243,14 @@ class _HTTPBackend:
         headers = dict(extra_headers or {})
         if not all(isinstance(k, str) and isinstance(v, str) for k, v in headers.items()):
             raise ConfigError("extra_headers must map header names (str) to values (str)")
+        for name, value in headers.items():
+            if any(not 0x20 <= ord(c) < 0x7F for c in name + value):
+                raise ConfigError(
+                    f"extra_headers[{name!r}] holds control characters or non-ASCII, which cannot be sent in an "
+                    "HTTP header; remove them"
+                    if name.isascii() and name.isprintable()
+                    else "an extra_headers name holds control characters or non-ASCII; remove them"
+                )
         if api_key_env is not None and any(k.lower() == "authorization" for k in headers):
             raise ConfigError(
                 "extra_headers sets Authorization while api_key_env is set; drop one (the key goes in Authorization)"
@@ -202,6 +297,20 @@ class _HTTPBackend:
     def timeout(self) -> httpx.Timeout:
         """The request timeouts."""
         return self._timeout
+
+    @property
+    def deadline_s(self) -> float:
+        """The whole-request deadline in seconds: ``timeout`` when a number, else the largest of its values.
+
+        One attempt (connect, send and every read of the answer together) never takes longer,
+        give or take one read wait; a longer one raises :class:`~langqd.llm.LLMTimeout`.
+        """
+        return self._deadline
+
+    @property
+    def max_answer_chars(self) -> int:
+        """The longest answer returned; longer ones are cut to it and flagged ``"truncated"``."""
+        return self._max_answer_chars
 
     def __repr__(self) -> str:
         return (
@@ -263,6 +372,7 @@ class _HTTPBackend:
         if self._api_key_env is None:
             return None
         key = os.environ.get(self._api_key_env, "").strip()
+        check_secret(key, self._api_key_env)  # a ConfigError naming the variable, never the key
         if not key:
             raise LLMAuthError(
                 f"{type(self).__name__}: the environment variable {self._api_key_env} is not set or empty; "
@@ -300,18 +410,34 @@ class _HTTPBackend:
 
     @staticmethod
     def _scrub(text: str, key: str | None) -> str:
-        return text.replace(key, "***") if key else text
+        """``text`` with the key masked in every form (:func:`~langqd.llm._redact.redact`) and no lone surrogates."""
+        return sanitise_text(redact(text, key))[0]
+
+    def _clean_error(self, error: LLMError, key: str | None) -> None:
+        """Mask the key in an error's message, whatever path built it (the one exit of every error)."""
+        error.args = tuple(self._scrub(a, key) if isinstance(a, str) else a for a in error.args)
 
     @contextmanager
     def _transport_errors(self, key: str | None) -> Iterator[None]:
         try:
             yield
-        except httpx.TimeoutException as exc:
+        except (httpx.TimeoutException, _DeadlinePassed, TimeoutError) as exc:
             t = self._timeout
+            what = (
+                "the whole-request deadline passed"
+                if not isinstance(exc, httpx.TimeoutException)
+                else (type(exc).__name__)
+            )
             raise LLMTimeout(
-                f"{self.name}: {type(exc).__name__} on POST {self.url} (timeouts: connect={t.connect}, "
-                f"read={t.read}, write={t.write}, pool={t.pool} s); the server may be overloaded or the model "
-                "slow to load: pass a larger timeout=httpx.Timeout(...) or check the server"
+                f"{self.name}: {what} on POST {self.url} (deadline {self._deadline:g} s; timeouts: "
+                f"connect={t.connect}, read={t.read}, write={t.write}, pool={t.pool} s); the server may be "
+                "overloaded, slow to load the model or sending its answer too slowly: pass a larger timeout "
+                "or check the server"
+            ) from None
+        except _BodyTooLarge:
+            raise LLMResponseError(
+                f"{self.name}: the answer of {self.url} is larger than {MAX_BODY_BYTES} bytes; "
+                "check that base_url points at the API and ask for a shorter answer"
             ) from None
         except httpx.TransportError as exc:
             detail = self._scrub(str(exc) or type(exc).__name__, key)
@@ -323,9 +449,11 @@ class _HTTPBackend:
             detail = self._scrub(str(exc) or type(exc).__name__, key)
             raise LLMResponseError(f"{self.name}: cannot read the answer of {self.url} ({detail})") from None
 
-    def _raise_status(self, response: httpx.Response, status: int, body: Any, text: str) -> NoReturn:
+    def _raise_status(
+        self, response: httpx.Response, status: int, body: Any, text: str, key: str | None = None
+    ) -> NoReturn:
         message, code = _error_detail(body)
-        detail = _excerpt(message or text) or response.reason_phrase
+        detail = _excerpt(self._scrub(message, key) or text) or response.reason_phrase
         where = f"{self.name}: POST {self.url} answered HTTP {status}: {detail}"
         retry_after = parse_retry_after(
             response.headers.get("retry-after"), milliseconds=response.headers.get("retry-after-ms")
@@ -367,8 +495,8 @@ class _HTTPBackend:
             status=status,
         )
 
-    def _build(self, parsed: tuple[str, str, str, dict[str, int] | None], attempts: int, started: float) -> Completion:
-        text, model, finish_reason, usage = parsed
+    def _build(self, parsed: _Parsed, attempts: int, started: float) -> Completion:
+        text, model, finish_reason, usage, flags = parsed
         return Completion(
             text=text,
             model=model,
@@ -376,19 +504,68 @@ class _HTTPBackend:
             usage=usage,
             latency_s=time.perf_counter() - started,
             attempts=attempts,
+            flags=flags,
         )
 
-    def _attempt(
-        self, response: httpx.Response, request: CompletionRequest, key: str | None
-    ) -> tuple[str, str, str, dict[str, int] | None]:
+    def _answer(self, content: str, key: str | None) -> tuple[str, tuple[str, ...]]:
+        """The answer as returned: lone surrogates replaced, the key masked, cut at ``max_answer_chars``; flags."""
+        flags: list[str] = []
+        content, sanitised = sanitise_text(content)
+        if sanitised:
+            flags.append("sanitised")
+        # cut with room for a key straddling the limit before masking, so a huge answer is masked fast
+        room = self._max_answer_chars + 4 * len(key or "") + 64
+        cut = content[:room]
+        masked = redact(cut, key)
+        if masked != cut:
+            flags.append("redacted")
+        if len(masked) > self._max_answer_chars:
+            masked = masked[: self._max_answer_chars]
+            flags.append("truncated")
+        return masked, tuple(flags)
+
+    def _read_body(self, chunks: Iterator[bytes], deadline: float) -> bytes:
+        body = _Body(deadline)
+        for chunk in chunks:
+            body.add(chunk)
+        return body.bytes()
+
+    def _post(self, client: httpx.Client, payload: Any, headers: dict[str, str], key: str | None) -> _Received:
+        """One POST under the whole-request deadline: ``(response, body)``; transport errors mapped."""
+        deadline = time.monotonic() + self._deadline
+        with self._transport_errors(key):
+            timeout = _clamped(self._timeout, self._deadline)
+            with client.stream("POST", self.url, json=payload, headers=headers, timeout=timeout) as response:
+                body = self._read_body(response.iter_bytes(), deadline)
+        return response, body
+
+    async def _apost(
+        self, client: httpx.AsyncClient, payload: Any, headers: dict[str, str], key: str | None
+    ) -> _Received:
+        """The coroutine version of :meth:`_post` (the deadline also cancels a stalled connect or header read)."""
+        deadline = time.monotonic() + self._deadline
+        with self._transport_errors(key):
+            timeout = _clamped(self._timeout, self._deadline)
+            async with asyncio.timeout(None if math.isinf(self._deadline) else self._deadline):
+                async with client.stream("POST", self.url, json=payload, headers=headers, timeout=timeout) as response:
+                    body = _Body(deadline)
+                    async for chunk in response.aiter_bytes():
+                        body.add(chunk)
+        return response, body.bytes()
+
+    def _attempt(self, received: _Received, request: CompletionRequest, key: str | None) -> _Parsed:
+        response, raw = received
         status = response.status_code
-        text = self._scrub(response.text, key)
+        # A 2xx answer is redacted (and flagged) by _answer; what goes into a message is scrubbed before it
+        # is cut to an excerpt (so no key is cut in half), and every message again on its way out.
+        text = _decode(raw, response)
         if not 200 <= status < 300:
+            text = self._scrub(text, key)
             try:
                 body: Any = json.loads(text) if text.strip() else None
             except ValueError:
                 body = None
-            self._raise_status(response, status, body, text)
+            self._raise_status(response, status, body, text, key)
         try:
             body = json.loads(text)
         except ValueError:
@@ -397,30 +574,32 @@ class _HTTPBackend:
             # A cut body (an overloaded server or proxy dropped the end) is transient: retried like a 5xx.
             raise LLMMalformedResponse(
                 f"{self.name}: the server answered HTTP {status} with a body that is not a JSON object "
-                f"({len(text)} characters: {_excerpt(text)!r}); if it persists, check that base_url points at "
-                "the API, not a web page or proxy",
+                f"({len(text)} characters: {_excerpt(self._scrub(text, key))!r}); if it persists, check that "
+                "base_url points at the API, not a web page or proxy",
                 status=status,
             )
         if body.get("error"):
             message, _code = _error_detail(body)
             raise LLMResponseError(
-                f"{self.name}: the server answered HTTP {status} with an error: {_excerpt(message or text)}"
+                f"{self.name}: the server answered HTTP {status} with an error: "
+                f"{_excerpt(self._scrub(message or text, key))}"
             )
         try:
-            parsed = self._parse(body, request)
+            content, model, finish, usage = self._parse(body, request)
         except LLMError:
             raise
         except (KeyError, IndexError, TypeError, AttributeError, ValueError) as exc:
             raise LLMResponseError(
                 f"{self.name}: the response lacks the fields of the {self._kind} wire format ({exc!r}): "
-                f"{_excerpt(text)!r}; check that base_url points at a {self._kind} server"
+                f"{_excerpt(self._scrub(text, key))!r}; check that base_url points at a {self._kind} server"
             ) from None
-        if parsed[2] == "length":
+        if finish == "length":
             raise LLMTruncated(
                 f"{self.name}: the completion stopped at max_tokens={request.max_tokens} (finish reason 'length'); "
                 "raise CompletionRequest.max_tokens or ask for a shorter answer"
             )
-        return parsed
+        answer, flags = self._answer(content, key)
+        return answer, self._scrub(model, key)[:200], self._scrub(finish, key)[:200], usage, flags
 
     def complete(self, request: CompletionRequest) -> Completion:
         """One completion for ``request``, retried per the backend's :class:`RetryPolicy`.
@@ -435,12 +614,14 @@ class _HTTPBackend:
         headers = self._headers(key)
         client = self._client()
 
-        def attempt() -> tuple[str, str, str, dict[str, int] | None]:
-            with self._transport_errors(key):
-                response = client.post(self.url, json=payload, headers=headers, timeout=self._timeout)
-            return self._attempt(response, request, key)
+        def attempt() -> _Parsed:
+            return self._attempt(self._post(client, payload, headers, key), request, key)
 
-        parsed, attempts = retry_call(attempt, self._retry, what=self.name, key=request.hash())
+        try:
+            parsed, attempts = retry_call(attempt, self._retry, what=self.name, key=request.hash())
+        except LLMError as error:
+            self._clean_error(error, key)
+            raise
         return self._build(parsed, attempts, started)
 
     async def acomplete(self, request: CompletionRequest) -> Completion:
@@ -456,12 +637,14 @@ class _HTTPBackend:
         headers = self._headers(key)
         client = self._async_client()
 
-        async def attempt() -> tuple[str, str, str, dict[str, int] | None]:
-            with self._transport_errors(key):
-                response = await client.post(self.url, json=payload, headers=headers, timeout=self._timeout)
-            return self._attempt(response, request, key)
+        async def attempt() -> _Parsed:
+            return self._attempt(await self._apost(client, payload, headers, key), request, key)
 
-        parsed, attempts = await aretry_call(attempt, self._retry, what=self.name, key=request.hash())
+        try:
+            parsed, attempts = await aretry_call(attempt, self._retry, what=self.name, key=request.hash())
+        except LLMError as error:
+            self._clean_error(error, key)
+            raise
         return self._build(parsed, attempts, started)
 
     # -- the probe --------------------------------------------------------------------------------
@@ -480,9 +663,23 @@ class _HTTPBackend:
         """
         key = self._api_key()
         try:
-            response = self._client().get(
-                self._base_url + self._models_path, headers=self._headers(key), timeout=timeout
-            )
+            self._probe(key, timeout)
+        except LLMError as error:
+            self._clean_error(error, key)
+            raise
+
+    def _probe(self, key: str | None, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        try:
+            limits = _clamped(httpx.Timeout(timeout), timeout)
+            url = self._base_url + self._models_path
+            with self._client().stream("GET", url, headers=self._headers(key), timeout=limits) as response:
+                raw = self._read_body(response.iter_bytes(), deadline)
+        except (httpx.TimeoutException, _DeadlinePassed, _BodyTooLarge):
+            raise LLMConnectionError(
+                f"the {self._kind} server at {self._base_url} did not answer {self._models_path} within "
+                f"{timeout:g} s; check the server, or fix base_url"
+            ) from None
         except httpx.TransportError as exc:
             detail = self._scrub(f"{type(exc).__name__}: {exc}", key)
             raise LLMConnectionError(
@@ -500,7 +697,7 @@ class _HTTPBackend:
         if status != 200:
             return
         try:
-            listed = self._listed_models(response.json())
+            listed = self._listed_models(json.loads(_decode(raw, response)))
         except ValueError:
             listed = []
         names = {m for name in listed for m in (name, name.split(":")[0])}
@@ -549,6 +746,10 @@ class OpenAICompatibleBackend(_HTTPBackend):
     ``Authorization: Bearer ...``. ``client`` / ``async_client`` may be your own httpx
     clients (never closed by the backend); otherwise the backend makes its own:
     ``close()`` (or a ``with`` block) releases them.
+
+    ``timeout`` is also the whole-request deadline (:attr:`deadline_s`); answers longer than
+    ``max_answer_chars`` (default 20 000) are cut and flagged ``"truncated"`` in
+    :attr:`Completion.flags <langqd.llm.Completion.flags>`.
     """
 
     _kind: ClassVar[str] = "openai-compatible"
@@ -570,6 +771,7 @@ class OpenAICompatibleBackend(_HTTPBackend):
         structured_output: Literal["json_schema", "json_object", "none"] = "json_schema",
         max_tokens_field: Literal["max_tokens", "max_completion_tokens"] = "max_tokens",
         default_seed: int = 0,
+        max_answer_chars: int = DEFAULT_MAX_ANSWER_CHARS,
     ) -> None:
         if structured_output not in ("json_schema", "json_object", "none"):
             raise ConfigError(
@@ -591,6 +793,7 @@ class OpenAICompatibleBackend(_HTTPBackend):
             async_client=async_client,
             extra_headers=extra_headers,
             default_seed=default_seed,
+            max_answer_chars=max_answer_chars,
         )
 
     def _payload(self, request: CompletionRequest) -> dict[str, Any]:
@@ -656,6 +859,8 @@ class OllamaBackend(_HTTPBackend):
     :class:`~langqd.llm.LLMTruncated`; ``prompt_eval_count`` / ``eval_count`` become
     ``usage`` (``prompt_tokens`` / ``completion_tokens``). A local Ollama needs no key
     (``api_key_env=None``, the default); ``keep_alive`` (e.g. ``"10m"``) is sent when given.
+    ``timeout`` is also the whole-request deadline and ``max_answer_chars`` the longest
+    answer returned, as for :class:`OpenAICompatibleBackend`.
     """
 
     _kind: ClassVar[str] = "ollama"
@@ -679,6 +884,7 @@ class OllamaBackend(_HTTPBackend):
         extra_options: Mapping[str, Any] | None = None,
         keep_alive: str | None = None,
         default_seed: int = 0,
+        max_answer_chars: int = DEFAULT_MAX_ANSWER_CHARS,
     ) -> None:
         if not is_int(num_ctx) or num_ctx < 1:
             raise ConfigError(f"num_ctx must be an int >= 1 (tokens of context), got {num_ctx!r}")
@@ -706,6 +912,7 @@ class OllamaBackend(_HTTPBackend):
             async_client=async_client,
             extra_headers=extra_headers,
             default_seed=default_seed,
+            max_answer_chars=max_answer_chars,
         )
 
     @property

@@ -244,7 +244,10 @@ class Completion:
     it), ``finish_reason`` why it stopped (``"stop"``, ...), ``usage`` token counts with the
     OpenAI names (``prompt_tokens``, ``completion_tokens``, ``total_tokens``) when known,
     ``latency_s`` the wall time of the whole ``complete`` call (retries and back-off
-    included) and ``attempts`` how many attempts it took.
+    included) and ``attempts`` how many attempts it took. ``flags`` says what the backend
+    changed in the answer before returning it: ``"truncated"`` (cut at its
+    ``max_answer_chars``), ``"sanitised"`` (lone surrogates replaced by U+FFFD),
+    ``"redacted"`` (the API key masked); empty for an answer returned as received.
     """
 
     text: str
@@ -253,6 +256,7 @@ class Completion:
     usage: Mapping[str, int] | None = None
     latency_s: float = 0.0
     attempts: int = 1
+    flags: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if not isinstance(self.text, str):
@@ -266,6 +270,10 @@ class Completion:
                 raise InputError(f"Completion.usage must map str to int (token counts), got {self.usage!r}")
             object.__setattr__(self, "usage", dict(self.usage))
         check_int(self.attempts, "Completion.attempts", minimum=1, error=InputError)
+        flags: Any = self.flags
+        if isinstance(flags, str) or not isinstance(flags, Sequence) or not all(isinstance(f, str) for f in flags):
+            raise InputError(f"Completion.flags must be a tuple of str, got {flags!r}")
+        object.__setattr__(self, "flags", tuple(flags))
         latency: Any = self.latency_s
         if (
             isinstance(latency, bool)
@@ -277,8 +285,8 @@ class Completion:
         object.__setattr__(self, "latency_s", float(self.latency_s))
 
     def to_json(self) -> dict[str, Any]:
-        """A JSON-ready dict of every field."""
-        return {
+        """A JSON-ready dict of every field (``flags`` only when there are any)."""
+        data: dict[str, Any] = {
             "text": self.text,
             "model": self.model,
             "finish_reason": self.finish_reason,
@@ -286,6 +294,9 @@ class Completion:
             "latency_s": self.latency_s,
             "attempts": self.attempts,
         }
+        if self.flags:
+            data["flags"] = list(self.flags)
+        return data
 
     @classmethod
     def from_json(cls, data: Mapping[str, Any]) -> Completion:
@@ -298,6 +309,7 @@ class Completion:
                 usage=data.get("usage"),
                 latency_s=data.get("latency_s", 0.0),
                 attempts=data.get("attempts", 1),
+                flags=tuple(data.get("flags", ())),
             )
         except (KeyError, TypeError) as exc:
             raise InputError(
@@ -306,4 +318,4 @@ class Completion:
 
     def __hash__(self) -> int:
         usage = None if self.usage is None else tuple(sorted(self.usage.items()))
-        return hash((self.text, self.model, self.finish_reason, usage, self.latency_s, self.attempts))
+        return hash((self.text, self.model, self.finish_reason, usage, self.latency_s, self.attempts, self.flags))

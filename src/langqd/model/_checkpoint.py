@@ -67,6 +67,10 @@ TOKENIZER = "tokenizer.json"
 CODEC = "codec.json"
 #: ``model_class`` of a :class:`~langqd.model.SteeringModel` checkpoint (no codec: its head is the action grid).
 STEERING_CLASS = "SteeringModel"
+#: ``model_class`` of a :class:`~langqd.model.LanguageBDTransformer` checkpoint.
+TRANSFORMER_CLASS = "LanguageBDTransformer"
+#: Every ``model_class`` a checkpoint may name.
+MODEL_CLASSES: tuple[str, ...] = (TRANSFORMER_CLASS, STEERING_CLASS)
 
 
 @dataclass(frozen=True, slots=True)
@@ -166,7 +170,7 @@ def save_checkpoint(
     out = Path(directory)
     payload = dict(extra or {})
     try:
-        json.dumps(payload, allow_nan=True)
+        json.dumps(payload, allow_nan=False)
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"checkpoint extra must be JSON-serialisable (str keys, plain values): {exc}") from exc
     out.mkdir(parents=True, exist_ok=True)
@@ -201,6 +205,12 @@ def read_manifest(directory: str | os.PathLike[str]) -> dict[str, Any]:
     manifest = read_versioned_json(
         source / MANIFEST, kind=CHECKPOINT_FORMAT, versions=(CHECKPOINT_VERSION,), what="checkpoint manifest"
     )
+    model_class = manifest.get("model_class", TRANSFORMER_CLASS)  # checkpoints of the first format name none
+    if model_class not in MODEL_CLASSES:
+        raise FormatError(
+            f"{source / MANIFEST} names an unknown model_class {model_class!r}; this langqd loads "
+            f"{', '.join(repr(c) for c in MODEL_CLASSES)} (a checkpoint of another program or a newer langqd?)"
+        )
     files = manifest.get("files")
     needed = (
         ("weights", "tokenizer") if manifest.get("model_class") == STEERING_CLASS else ("weights", "tokenizer", "codec")
@@ -352,7 +362,12 @@ def checkpoint_world(directory: str | os.PathLike[str]) -> tuple[MazeLayout | No
     try:
         maze = MazeConfig.model_validate(raw) if isinstance(raw, dict) and raw else None
     except ValueError as exc:
-        raise FormatError(f"{source / MANIFEST} records maze settings this langqd cannot read: {exc}") from None
+        problem = (
+            "; ".join(str(e["msg"]).removeprefix("Value error, ") for e in exc.errors())
+            if isinstance(exc, ValidationError)
+            else str(exc)
+        )
+        raise FormatError(f"{source / MANIFEST} records maze settings this langqd cannot read: {problem}") from None
     return _recorded_layout(manifest, source), maze
 
 
@@ -417,7 +432,7 @@ def save_steering_checkpoint(
     out = Path(directory)
     payload = dict(extra or {})
     try:
-        json.dumps(payload, allow_nan=True)
+        json.dumps(payload, allow_nan=False)
         json.dumps(dict(maze))
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"checkpoint extra and maze must be JSON-serialisable: {exc}") from exc

@@ -44,7 +44,25 @@ def read_annotations(path: str | os.PathLike[str]) -> list[Annotation]:
         source = require_stage(source, "annotate").output("annotations")
     if not source.is_file():
         raise FormatError(f"annotations file not found: {source}")
-    return [Annotation.from_dict(record) for record in read_jsonl(source, what="annotations file")]
+    annotations: list[Annotation] = []
+    for number, record in enumerate(read_jsonl(source, what="annotations file")):
+        try:
+            annotations.append(Annotation.from_dict(record))
+        except FormatError as exc:
+            raise FormatError(f"annotations file {source}, line {_line_of(source, number)}: {exc}") from exc
+    return annotations
+
+
+def _line_of(source: Path, index: int) -> int:
+    """The line number of the ``index``-th record (0-based) of a JSONL file, blank lines skipped as the reader does."""
+    seen = -1
+    with open(source, "rb") as handle:
+        for number, raw in enumerate(handle, start=1):
+            if raw.strip():
+                seen += 1
+                if seen == index:
+                    return number
+    return index + 1
 
 
 def run_annotate(

@@ -12,6 +12,7 @@ from typing import Any, ClassVar, Literal, Self
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from langqd._core._io import read_text_limited
 from langqd._core._toml import dumps_toml
 from langqd.errors import ConfigError
 
@@ -165,7 +166,15 @@ class StageConfig(BaseModel):
 
     @classmethod
     def from_preset(cls, name: str | None = None, **overrides: Any) -> Self:
-        """The preset ``name`` (``"paper"``, ``"cpu"``; None: the defaults) with ``overrides``."""
+        """The preset ``name`` (``"paper"``, ``"cpu"``; None: the defaults) with ``overrides``.
+
+        A ``preset`` among ``overrides`` (a stage with a ``preset`` field) must name the same one.
+        """
+        if name is not None and "preset" in overrides and overrides["preset"] != name:
+            raise ConfigError(
+                f"[{cls.stage}] preset = {overrides['preset']!r} contradicts the preset {name!r} asked for "
+                f"(--preset {name}); keep one of them"
+            )
         if name is None:
             return cls.create(**overrides)
         if name not in PRESETS:
@@ -188,6 +197,8 @@ class StageConfig(BaseModel):
         a :class:`ConfigError` listing the tables found and read and suggesting the nearest name.
         Tables of other stages are allowed beside the stage's own, so one file can configure a
         whole pipeline. Unknown fields and invalid values raise a :class:`ConfigError` naming them.
+        ``preset = "cpu"`` in the ``[table]`` (every stage accepts it) means the same as the
+        ``preset`` argument (``--preset cpu``); the two naming different presets are refused.
         """
         name = table or cls.stage
         if isinstance(source, Mapping):
@@ -197,7 +208,7 @@ class StageConfig(BaseModel):
             path = Path(source)
             where = f"config file {path}"
             try:
-                data = tomllib.loads(path.read_text(encoding="utf-8"))
+                data = tomllib.loads(read_text_limited(path, what="config file"))
             except OSError as exc:
                 raise ConfigError(f"cannot read config file {path}: {exc.strerror or exc}") from None
             except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
@@ -207,6 +218,14 @@ class StageConfig(BaseModel):
         reads = (name, *cls.EXTRA_TABLES)
         check_tables(data, reads=reads, known=known_tables(), command=f"the {cls.stage} stage", where=where)
         values = dict(data.get(name, {}))
+        if "preset" in values:  # the table's preset is --preset's: one meaning, in every stage table
+            chosen = values["preset"] if "preset" in cls.model_fields else values.pop("preset")
+            if preset is not None and chosen != preset:
+                raise ConfigError(
+                    f"{where}: [{name}] preset = {chosen!r} but --preset {preset} (the preset argument) was "
+                    "given; they must agree: remove one of them"
+                )
+            preset = chosen
         for extra, field in cls.EXTRA_TABLES.items():
             if extra in data:
                 if field in values:

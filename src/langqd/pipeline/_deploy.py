@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 from collections.abc import Iterator
 from pathlib import Path
@@ -13,7 +14,7 @@ from pydantic import Field
 
 from langqd._core._io import atomic_write_json, atomic_write_npz, check_header, read_json, read_npz
 from langqd._core._options import Checkpoint, Sampling
-from langqd.errors import ConfigError, FormatError
+from langqd.errors import ConfigError, FormatError, InputError
 from langqd.evaluate import (
     Deployment,
     EvalCase,
@@ -25,12 +26,14 @@ from langqd.evaluate import (
     load_cases,
     save_cases,
 )
+from langqd.evaluate._deploy import check_deploy_memory
 from langqd.llm import read_descriptions
 from langqd.pipeline._annotate import load_repertoire
 from langqd.pipeline._config import StageConfig
 from langqd.pipeline._layout import RunWorld, repertoire_files, run_world
 from langqd.pipeline._manifest import StageInput, StageRun, find_upstream, require_stage
 from langqd.pipeline._train import read_split
+from langqd.plan import RulePlanner, route
 
 __all__ = ["DeployStageConfig", "load_deployment", "run_deploy"]
 
@@ -53,7 +56,12 @@ class DeployStageConfig(StageConfig):
     * ``max_cases``: deploy on at most this many test cases, evenly spaced over the test set
       (None: all; ``cpu()``: 100);
     * ``batch_size``: robots simulated at once (None: all), ``device``: where the model runs,
-      ``num_threads``: torch threads while deploying (None: torch's choice).
+      ``num_threads``: torch threads while deploying (None: torch's choice);
+    * ``targets``: ``"given"`` (each test case's final position, the paper's protocol) or
+      ``"planned"`` (the words alone: the targets are dropped, each prompt is grounded by
+      :class:`~langqd.plan.RulePlanner` and the policy follows the plan; a steering policy
+      follows its route, any other is given the plan's end; prompts the planner cannot
+      ground are left out and counted as ``refused`` in the summary).
     """
 
     stage: ClassVar[str] = "deploy"
@@ -72,6 +80,9 @@ class DeployStageConfig(StageConfig):
     batch_size: int | None = Field(None, ge=1, description="robots per simulated batch (None: all at once)")
     device: str = Field("cpu", min_length=1, description="torch device of the transformer")
     num_threads: int | None = Field(None, ge=1, description="torch threads while deploying (None: unchanged)")
+    targets: Literal["given", "planned"] = Field(
+        "given", description="the cases' own targets, or none: each prompt grounded by the rule planner"
+    )
 
 
 def _case_row(case_id: str) -> int:
@@ -142,6 +153,10 @@ def run_deploy(
     world = run_world(train_dir)  # the maze the repertoire recorded: layout, robot and sensors
     maze = world.maze.model_copy(update={"episode_steps": rep.steps})
     train_rows, cases = _test_cases(config, train_dir, describe_dir, rep)
+    refused = 0
+    if config.targets == "planned":
+        cases, refused = _prompt_only(cases, world.layout)
+    check_deploy_memory(len(cases), config.n_rollouts, maze)  # before the stage starts: no "running" manifest
     policy = _policy(config, train_dir, train_rows, seed, rep, world)
     stage.start()
     with _torch_threads(config):
@@ -154,12 +169,33 @@ def run_deploy(
             config=maze,
             batch_size=config.batch_size,
             progress=progress,
+            planner=RulePlanner() if config.targets == "planned" else None,
         )
     folder = stage.out
     _write_deployment(folder, config, deployment, seed)
-    summary = {"policy": config.policy, **deployment.summary().to_json_dict()}
+    summary: dict[str, Any] = {"policy": config.policy, **deployment.summary().to_json_dict()}
+    if config.targets == "planned":
+        summary.update(targets="planned", refused=refused)
     stage.complete({"cases": "cases.jsonl", "rollouts": "rollouts.npz", "deployment": "deployment.json"}, summary)
     return folder
+
+
+def _prompt_only(cases: tuple[EvalCase, ...], layout: Any) -> tuple[tuple[EvalCase, ...], int]:
+    """The cases without their targets, those the rule planner grounds into a route; and how many were refused."""
+    planner = RulePlanner()
+    kept = []
+    for case in cases:
+        try:
+            route(planner.plan(case.prompt, layout), layout)
+        except InputError:  # GroundingError, or a place with no reachable point ("west of" a wall-side object)
+            continue
+        kept.append(dataclasses.replace(case, target_bd=None))
+    if not kept:
+        raise ConfigError(
+            f"the rule planner grounds none of the {len(cases)} test prompts in {layout.name!r}: deploy with "
+            'targets = "given"'
+        )
+    return tuple(kept), len(cases) - len(kept)
 
 
 def _deploy_inputs(

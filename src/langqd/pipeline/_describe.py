@@ -130,6 +130,15 @@ def run_describe(
     return stage.out
 
 
+#: The longest example text (characters) the describe manifest keeps; longer ones end in "...".
+MANIFEST_EXAMPLE_CHARS = 500
+
+
+def _example(text: str) -> str:
+    """A description as the manifest shows it: at most :data:`MANIFEST_EXAMPLE_CHARS` characters."""
+    return text if len(text) <= MANIFEST_EXAMPLE_CHARS else text[: MANIFEST_EXAMPLE_CHARS - 3] + "..."
+
+
 def _describe_summary(result: DescribeResult, backend: str, layout: str) -> dict[str, Any]:
     """The describe stage's manifest summary: counts, styles, rates, examples, undescribed and errors."""
     styles: dict[str, int] = {}
@@ -147,7 +156,7 @@ def _describe_summary(result: DescribeResult, backend: str, layout: str) -> dict
         "hallucination_rate": report.hallucination_rate,
         "invalid_rate": report.invalid_rate,
         "examples": [
-            {"trajectory_index": d.trajectory_index, "style": d.style, "text": d.text}
+            {"trajectory_index": d.trajectory_index, "style": d.style, "text": _example(d.text)}
             for d in result.descriptions[:: max(1, len(result.descriptions) // 6)][:6]
         ],
     }

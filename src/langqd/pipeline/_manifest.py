@@ -39,6 +39,7 @@ __all__ = [
     "read_manifest",
     "require_stage",
     "sha256_file",
+    "verify_stage_files",
     "versions",
 ]
 
@@ -59,11 +60,99 @@ def _now() -> str:
 
 def sha256_file(path: str | os.PathLike[str]) -> str:
     """The SHA-256 hex digest of a file, read in 1 MiB blocks."""
+    return str(_file_record(Path(path))["sha256"])
+
+
+#: Line-oriented outputs: their manifest record also holds the number of complete lines.
+_LINE_FILES = (".jsonl",)
+#: Outputs a stage keeps appending to after it is complete (the human scores): never hashed.
+_LIVE_OUTPUTS: Mapping[str, tuple[str, ...]] = {"score": ("scores.jsonl",)}
+
+
+def _file_record(path: Path) -> dict[str, Any]:
+    """``{"sha256", "bytes"}`` of a file, with ``"lines"`` (newline count) for a line-oriented file."""
     digest = hashlib.sha256()
+    size = lines = 0
+    last = b"\n"
     with open(path, "rb") as handle:
         while block := handle.read(1 << 20):
             digest.update(block)
-    return digest.hexdigest()
+            size += len(block)
+            lines += block.count(b"\n")
+            last = block[-1:]
+    record: dict[str, Any] = {"sha256": digest.hexdigest(), "bytes": size}
+    if path.suffix in _LINE_FILES:
+        record["lines"] = lines
+        record["torn"] = last != b"\n"
+    return record
+
+
+def _output_records(folder: Path, stage: str, outputs: Mapping[str, str]) -> dict[str, dict[str, Any]]:
+    """The record (:func:`_file_record`) of every file an output names (a folder: every file under it)."""
+    live = set(_LIVE_OUTPUTS.get(stage, ()))
+    records: dict[str, dict[str, Any]] = {}
+    for name in outputs.values():
+        path = folder / name
+        targets = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+        for target in targets:
+            relative = target.relative_to(folder).as_posix()
+            if target.is_file() and relative not in live and relative != MANIFEST_FILE:
+                record = _file_record(target)
+                record.pop("torn", None)
+                records[relative] = record
+    return records
+
+
+def _describe_record(record: Mapping[str, Any]) -> str:
+    parts = []
+    if "lines" in record:
+        parts.append(f"{record['lines']} lines" + (" and a torn last line" if record.get("torn") else ""))
+    parts.append(f"{record['bytes']} bytes, SHA-256 {str(record['sha256'])[:12]}...")
+    return ", ".join(parts)
+
+
+def verify_stage_files(manifest: Manifest, names: Sequence[str]) -> dict[str, str]:
+    """Check the files ``names`` of a stage directory against its manifest; return their SHA-256.
+
+    ``names`` are files or folders relative to ``manifest.directory`` (a folder: every file
+    under it). Every stage that reads an upstream stage's files calls this (through
+    :class:`StageInput`) before any work: a file that is missing, or whose content differs
+    from what the producing stage recorded when it finished (its SHA-256, byte and line
+    counts in the manifest's ``files``: a torn last line, an emptied or edited file) raises a
+    :class:`~langqd.errors.FormatError` naming the file, what was recorded and what was found,
+    and saying to re-run the producing stage. A manifest written before files were recorded is
+    only checked for missing files. Returns ``{path relative to the directory: sha256}``.
+    """
+    folder = manifest.directory
+    fix = f"re-run `langqd {manifest.stage}` into a new --out (or restore the file from a copy) and pass that directory"
+    found: dict[str, str] = {}
+    for name in names:
+        path = folder / name
+        prefix = f"{Path(name).as_posix()}/"
+        recorded = [key for key in manifest.files if key == Path(name).as_posix() or key.startswith(prefix)]
+        targets = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+        for key in recorded:
+            if not (folder / key).is_file():
+                raise FormatError(
+                    f"input file {folder / key} is missing: the {manifest.stage} stage recorded it in "
+                    f"{folder / MANIFEST_FILE} ({_describe_record(manifest.files[key])}); {fix}"
+                )
+        for target in targets:
+            if not target.is_file():
+                raise FormatError(f"input file {target} is missing; {fix}")
+            key = target.relative_to(folder).as_posix()
+            record = _file_record(target)
+            expected = manifest.files.get(key)
+            if expected is not None and (
+                record["sha256"] != expected.get("sha256") or record["bytes"] != expected.get("bytes")
+            ):
+                raise FormatError(
+                    f"input file {target} is not what the {manifest.stage} stage wrote: its manifest "
+                    f"{folder / MANIFEST_FILE} records {_describe_record(expected)}, the file has "
+                    f"{_describe_record(record)} (truncated or changed after the stage finished); {fix}"
+                )
+            found[key] = str(record["sha256"])
+    return found
 
 
 def versions() -> dict[str, str]:
@@ -91,6 +180,9 @@ class Manifest:
     * ``inputs``: ``{name: {"dir": path relative to this directory, "stage": ..., "files":
       {file relative to that directory: sha256}}}``;
     * ``outputs``: ``{key: file or folder relative to this directory}``, what the next stage reads;
+    * ``files``: ``{file relative to this directory: {"sha256", "bytes", "lines" (``.jsonl``)}}``
+      of every output file when the stage finished (empty while running, and in manifests of
+      older versions); :func:`verify_stage_files` checks a later stage's inputs against it;
     * ``summary``: the stage's headline numbers (JSON);
     * ``started`` / ``finished``: ISO 8601 UTC times (``finished`` is None while running);
       ``elapsed_s``: wall seconds of the sessions that ran the stage (one that was killed is
@@ -110,6 +202,7 @@ class Manifest:
     finished: str | None
     elapsed_s: float
     directory: Path = field(compare=False)
+    files: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     @property
     def complete(self) -> bool:
@@ -150,6 +243,7 @@ class Manifest:
             "versions": self.versions,
             "inputs": self.inputs,
             "outputs": self.outputs,
+            "files": self.files,
             "summary": self.summary,
             "started": self.started,
             "finished": self.finished,
@@ -180,6 +274,7 @@ def read_manifest(directory: str | os.PathLike[str]) -> Manifest:
             finished=data["finished"],
             elapsed_s=float(data["elapsed_s"]),
             directory=folder,
+            files={str(k): dict(v) for k, v in dict(data.get("files") or {}).items()},
         )
     except (KeyError, TypeError, ValueError) as exc:
         raise FormatError(f"{path} lacks a field or has a bad value ({exc!r}); re-run the stage") from None
@@ -243,16 +338,12 @@ class StageInput:
     files: Sequence[str]
 
     def record(self, out: Path) -> dict[str, Any]:
-        """The manifest entry: relative directory, its stage, and the SHA-256 of every file."""
+        """The manifest entry: relative directory, its stage, and the SHA-256 of every file.
+
+        Every file is first checked against the input stage's manifest (:func:`verify_stage_files`).
+        """
         manifest = read_manifest(self.directory)
-        hashes: dict[str, str] = {}
-        for name in self.files:
-            path = self.directory / name
-            targets = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
-            for target in targets:
-                if not target.is_file():
-                    raise ConfigError(f"input file {target} is missing; re-run the {manifest.stage} stage")
-                hashes[target.relative_to(self.directory).as_posix()] = sha256_file(target)
+        hashes = verify_stage_files(manifest, self.files)
         return {
             "dir": os.path.relpath(self.directory.resolve(), out.resolve()),
             "stage": manifest.stage,
@@ -384,6 +475,7 @@ class StageRun:
             finished=_now() if status != "running" else None,
             elapsed_s=round(before + time.perf_counter() - self._clock, 3),
             directory=self.out,
+            files=_output_records(self.out, self.stage, outputs) if status != "running" else {},
         )
         self.out.mkdir(parents=True, exist_ok=True)
         atomic_write_json(self.out / MANIFEST_FILE, manifest.to_json())

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import math
 import os
 import time
 from collections.abc import Callable
@@ -13,6 +14,7 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 from pydantic import Field, field_serializer, model_validator
 
+from langqd._core._checks import check_memory
 from langqd._core._io import atomic_write_json, read_json
 from langqd.envs import MazeConfig, MazeLayout, layout_to_json, load_layout, save_layout
 from langqd.errors import ConfigError
@@ -29,6 +31,7 @@ from langqd.qd import (
     Repertoire,
     coverage,
     evaluate_genomes,
+    genome_size,
     merge,
     run,
 )
@@ -103,6 +106,43 @@ class RepertoireStageConfig(StageConfig, NoveltySearchConfig):
         check_executor(self.executor, self.scheduler, self.workers)
         return self
 
+    @model_validator(mode="after")
+    def _check_memory(self) -> RepertoireStageConfig:
+        """Refuse, before the stage starts, a run whose population and archive would not fit in memory."""
+        check_memory(self.memory_estimate(), self._size_names(), "use a smaller population, archive or grid")
+        return self
+
+    def _size_names(self) -> str:
+        """The settings that size a run's arrays, as ``name = value`` (for the memory error)."""
+        if self.algorithm == "map-elites":
+            me = self.map_elites
+            names = {"cells": me.cells, "initial_size": me.initial_size, "batch_size": me.batch_size}
+        else:
+            names = {"pop_size": self.pop_size, "offspring": self.offspring, "archive_max": self.archive_max}
+        given = ", ".join(f"{name} = {value}" for name, value in names.items())
+        return f"a {self.algorithm} run with {given} and episode_steps = {self.episode_steps}"
+
+    def memory_estimate(self) -> int:
+        """Bytes one run holds at its largest: one generation's rollouts plus the stored individuals.
+
+        A stored individual keeps its genome (float64), its observations and actions (float32)
+        and poses (float64) at every step; the stores double their buffers as they grow (factor 2).
+        Novelty Search stores its population, children and archive (at most ``archive_max``, or
+        ``archive_add`` per generation); MAP-Elites one elite per cell it can reach.
+        """
+        steps, obs_dim = self.episode_steps, self.layer_sizes[0]
+        genes = genome_size(self.layer_sizes)
+        row = 8 * genes + steps * (4 * obs_dim + 4 * 2 + 8 * 3) + 16
+        rollout = steps * (obs_dim + 2 + 3) * 8
+        if self.algorithm == "map-elites":
+            me = self.map_elites
+            batch = max(me.initial_size, me.batch_size)
+            held = min(math.prod(me.cells), me.initial_size + (self.generations - 1) * me.batch_size)
+        else:
+            batch = self.pop_size + self.offspring
+            held = batch + min(self.archive_max, self.archive_add * self.generations)
+        return batch * (rollout + 2 * row) + 2 * held * row
+
     @model_validator(mode="before")
     @classmethod
     def _reconcile(cls, data: Any) -> Any:
@@ -159,11 +199,16 @@ class RepertoireStageConfig(StageConfig, NoveltySearchConfig):
         """The layout of the episodes (``env.layout``: the paper's, a layout file's or a generated one)."""
         return self.env.build_layout()
 
-    def qd_algorithm(self, seed: int) -> QDAlgorithm:
-        """A fresh algorithm of one run: :class:`~langqd.qd.NoveltySearch` or :class:`~langqd.qd.MapElites`."""
+    def qd_algorithm(self, seed: int, layout: MazeLayout | None = None) -> QDAlgorithm:
+        """A fresh algorithm of one run: :class:`~langqd.qd.NoveltySearch` or :class:`~langqd.qd.MapElites`.
+
+        Its BD grid covers ``bd_bounds`` when set, else the bounds of ``layout`` (default: :meth:`layout`,
+        the layout of the episodes), so that every cell can be reached and the fill is of that grid.
+        """
+        maze_layout = layout if layout is not None else self.layout()
         if self.algorithm == "map-elites":
-            return MapElites(self.map_elites, seed=seed)
-        return NoveltySearch(self.novelty_search(), seed=seed)
+            return MapElites(self.map_elites, seed=seed, layout=maze_layout)
+        return NoveltySearch(self.novelty_search(), seed=seed, layout=maze_layout)
 
     def evaluations_per_run(self) -> int:
         """Episodes one run simulates (the first generation plus ``generations - 1`` batches)."""
@@ -236,7 +281,7 @@ def _run_repertoire(
         config=config.maze(),
         executor=executor(),
     )
-    repertoires, records = _run_all(config, folder, seed, evaluate, progress)
+    repertoires, records = _run_all(config, folder, seed, evaluate, progress, layout)
     merged: Repertoire = repertoires[0] if len(repertoires) == 1 else merge(repertoires, dedupe=config.dedupe)
     merged.save(folder / "repertoire")
     summary = _repertoire_summary(config, merged, layout, layout_path, repertoires, records)
@@ -256,7 +301,12 @@ def _check_resumed_layout(config: RepertoireStageConfig, folder: Path, layout_pa
 
 
 def _run_all(
-    config: RepertoireStageConfig, folder: Path, seed: int, evaluate: Callable[..., Any], progress: bool
+    config: RepertoireStageConfig,
+    folder: Path,
+    seed: int,
+    evaluate: Callable[..., Any],
+    progress: bool,
+    layout: MazeLayout,
 ) -> tuple[list[Repertoire], list[dict[str, Any]]]:
     """Run (or resume) every QD run in turn, recording each in ``history.json``; their repertoires and records."""
     history_path = folder / "history.json"
@@ -268,7 +318,7 @@ def _run_all(
     for index, run_seed in enumerate(run_seeds(seed, config.runs)):
         started = time.perf_counter()
         result = run(
-            config.qd_algorithm(run_seed),
+            config.qd_algorithm(run_seed, layout),
             generations=config.generations,
             evaluate=evaluate,
             checkpoint_dir=folder / "runs" / f"run-{index}",

@@ -16,6 +16,7 @@ from langqd._core._io import atomic_write_json, atomic_write_text
 from langqd._core._jsonl import read_jsonl
 from langqd.errors import ConfigError
 from langqd.evaluate import agreement, build_report, write_report
+from langqd.evaluate._report import markdown_link_target, markdown_text
 from langqd.evaluate.human import read_scores
 from langqd.evaluate.selection import AgreementReport
 from langqd.pipeline._annotate import load_repertoire
@@ -225,10 +226,22 @@ _AGREEMENT_COLUMNS = (
 )
 
 
-def _human_agreement(
-    config: ReportStageConfig, scores_file: Path, evaluations: Sequence[Path], labels: Sequence[str], seed: int
-) -> _HumanAgreement:
-    """Compare every judge of the evaluation of the scored deployment with the human scores."""
+class _HumanInput:
+    """The human scores matched to the evaluation of the deployment they rate (checked, nothing written)."""
+
+    def __init__(self, directory: Path, label: str, n_raters: int, scores: list[float | None]) -> None:
+        self.directory = directory
+        self.label = label
+        self.n_raters = n_raters
+        self.scores = scores
+
+
+def _human_input(scores_file: Path, evaluations: Sequence[Path], labels: Sequence[str]) -> _HumanInput:
+    """Match the human scores to the evaluation of the scored deployment; ConfigError (before any output) if none.
+
+    Refused: scores of a deployment that none of ``evaluations`` comes from, or scores of none
+    of that deployment's cases. Returns each case's human score (mean rating / 10, None if unscored).
+    """
     scored = scored_deployment(scores_file).resolve()
     matches = [
         (directory, label, find_upstream(directory, "deploy"))
@@ -247,11 +260,17 @@ def _human_agreement(
     human_scores = [means.get(case_id) for case_id in case_ids]
     if not any(v is not None for v in human_scores):
         raise ConfigError(f"{scores_file} holds no score of the cases of {deploy_dir}; score some first")
+    return _HumanInput(directory, label, len(human.raters), human_scores)
+
+
+def _human_agreement(config: ReportStageConfig, human: _HumanInput, seed: int) -> _HumanAgreement:
+    """Compare every judge of the evaluation of the scored deployment with the (already matched) human scores."""
     reports = {
-        judge: agreement(judgements, human_scores, n_boot=config.agreement_boot, seed=seed)
-        for judge, judgements in read_judgements(directory).items()
+        judge: agreement(judgements, human.scores, n_boot=config.agreement_boot, seed=seed)
+        for judge, judgements in read_judgements(human.directory).items()
     }
-    return _HumanAgreement(label, sum(v is not None for v in human_scores), len(human.raters), reports)
+    n_items = sum(v is not None for v in human.scores)
+    return _HumanAgreement(human.label, n_items, human.n_raters, reports)
 
 
 def run_report(
@@ -279,7 +298,9 @@ def run_report(
     ``human_scores``): every judge of the evaluation of the scored deployment is compared with
     the human scores (the mean rating / 10 of each case), giving ``agreement.json``, a table of
     MSE, MAE, Kendall tau-b, Pearson r and Spearman rho with bootstrap intervals in the report,
-    and ``figures/agreement.png``.
+    and ``figures/agreement.png``. Scores of another deployment (or of none of its cases) raise
+    :class:`ConfigError` before anything is written, so ``out`` is left as it was.
+    Text from the data (descriptions, prompts, labels, judge names) is escaped in ``report.md``.
     """
     dirs, world = _checked_evaluations(evaluations)
     scores_file = None if human_scores is None else Path(human_scores)
@@ -288,11 +309,13 @@ def run_report(
     if stage.done:
         return stage.out
     labels = _labels(dirs)
+    # every check before the first output: a refusal leaves --out as it was (not "running")
+    matched = None if scores_file is None else _human_input(scores_file, dirs, labels)
     stage.start()
     folder = stage.out
     draw, notes = _drawing(config)
     policies = [_policy_report(directory, label, folder, draw) for directory, label in zip(dirs, labels, strict=True)]
-    human = None if scores_file is None else _human_agreement(config, scores_file, dirs, labels, seed)
+    human = None if matched is None else _human_agreement(config, matched, seed)
     scores_rel = "" if scores_file is None else os.path.relpath(scores_file.resolve(), folder.resolve())
     if human is not None:
         atomic_write_json(folder / "agreement.json", human.to_json(scores_rel))
@@ -413,9 +436,9 @@ def _pipeline_rows(pipe: dict[str, Any]) -> list[tuple[str, str]]:
         ]
     if "describe" in pipe:
         d = pipe["describe"]
-        styles = ", ".join(f"{k} {v}" for k, v in d["styles"].items())
+        styles = ", ".join(f"{markdown_text(k)} {v}" for k, v in d["styles"].items())
         rows += [
-            ("descriptions (valid / all)", f"{d['valid']} / {d['descriptions']} ({d['backend']})"),
+            ("descriptions (valid / all)", f"{d['valid']} / {d['descriptions']} ({markdown_text(d['backend'])})"),
             ("styles", styles),
         ]
     if "train" in pipe:
@@ -423,7 +446,7 @@ def _pipeline_rows(pipe: dict[str, Any]) -> list[tuple[str, str]]:
         rows += [
             ("rows train / val / test", f"{t['train_rows']} / {t['val_rows']} / {t['test_rows']}"),
             (
-                str(t.get("model", "transformer")),
+                markdown_text(t.get("model", "transformer")),
                 f"{t['parameters']:,} parameters, {t['steps']} steps, vocabulary {t['vocab_size']}",
             ),
         ]
@@ -439,11 +462,12 @@ def _policies_markdown(policies: list[dict[str, Any]]) -> list[str]:
     """The report's policies section: one row per policy, with each judge's median."""
     judges = sorted({name for p in policies for name in p["judges"]})
     header = "| policy | cases x rollouts | median BD error (best) | mean BD error (all) |"
-    header += "".join(f" median {j} |" for j in judges)
+    header += "".join(f" median {markdown_text(j)} |" for j in judges)
     lines = ["## Policies", "", header, "|---" * (4 + len(judges)) + "|"]
     for p in policies:
         row = (
-            f"| [{p['label']}]({p['report']}) | {p['cases']} x {p['rollouts']} | {_fmt_pct(p['bd']['median_best'])} "
+            f"| [{markdown_text(p['label'])}]({markdown_link_target(p['report'])}) | {p['cases']} x {p['rollouts']} "
+            f"| {_fmt_pct(p['bd']['median_best'])} "
             f"| {_fmt_pct(p['bd']['mean_all'])} |"
         )
         row += "".join(f" {_fmt_num(p['judges'].get(j, {}).get('median'))} |" for j in judges)
@@ -453,7 +477,7 @@ def _policies_markdown(policies: list[dict[str, Any]]) -> list[str]:
 
 def _markdown(config: ReportStageConfig, data: dict[str, Any]) -> str:
     """The top-level ``report.md``: pipeline, policies, examples, agreement, figures and notes."""
-    lines = [f"# {config.title}", ""]
+    lines = [f"# {markdown_text(config.title)}", ""]
     pipe = data["pipeline"]
     rows = _pipeline_rows(pipe)
     if rows:
@@ -465,18 +489,31 @@ def _markdown(config: ReportStageConfig, data: dict[str, Any]) -> str:
     if "describe" in pipe and pipe["describe"].get("examples"):
         lines += ["## Example descriptions", ""]
         lines += [
-            f"- *{e['style']}* (trajectory {e['trajectory_index']}): {e['text']}" for e in pipe["describe"]["examples"]
+            f"- *{markdown_text(e['style'])}* (trajectory {markdown_text(e['trajectory_index'])}): "
+            f"{markdown_text(e['text'])}"
+            for e in pipe["describe"]["examples"]
         ]
         lines.append("")
     if data.get("human_agreement"):
         lines += _agreement_markdown(data["human_agreement"])
     if data["figures"]:
         lines += ["## Figures", ""]
-        lines += [f"![{Path(f).stem}]({f})" for f in data["figures"]]
+        lines += [f"![{markdown_text(Path(f).stem)}]({markdown_link_target(f)})" for f in data["figures"]]
         lines.append("")
     for note in data["notes"]:
-        lines += [f"> {note}", ""]
+        lines += [f"> {note}", ""]  # the stage's own words, not data
     return "\n".join(lines)
+
+
+def _code(text: str) -> str:
+    """``text`` as a Markdown code span, or as escaped text when it holds anything a code span cannot show safely.
+
+    Entities are not decoded inside a code span, so text that needs escaping (see
+    :func:`~langqd.evaluate._report.markdown_text`) or holds a backtick is written as plain text.
+    """
+    if "`" in text or markdown_text(text) != text:
+        return markdown_text(text)
+    return f"`{text}`"
 
 
 def _agreement_markdown(human: dict[str, Any]) -> list[str]:
@@ -486,8 +523,9 @@ def _agreement_markdown(human: dict[str, Any]) -> list[str]:
     lines = [
         "## Agreement with human scores",
         "",
-        f"Policy {human['policy']}: {human['scored_cases']} cases scored by {human['raters']} rater(s) "
-        f"(`{human['human_scores']}`; human score = mean rating / 10). Values with {level} bootstrap intervals.",
+        f"Policy {markdown_text(human['policy'])}: {human['scored_cases']} cases scored by {human['raters']} "
+        f"rater(s) ({_code(human['human_scores'])}; human score = mean rating / 10). "
+        f"Values with {level} bootstrap intervals.",
         "",
         "| judge | pairs | " + " | ".join(name for _, name in _AGREEMENT_COLUMNS) + " |",
         "|---" * (2 + len(_AGREEMENT_COLUMNS)) + "|",
@@ -502,6 +540,6 @@ def _agreement_markdown(human: dict[str, Any]) -> list[str]:
                 cells.append(f"{est['value']:.3f}")
             else:
                 cells.append(f"{est['value']:.3f} [{est['ci_low']:.3f}, {est['ci_high']:.3f}]")
-        lines.append(f"| {judge} | {report['n']} | " + " | ".join(cells) + " |")
+        lines.append(f"| {markdown_text(judge)} | {report['n']} | " + " | ".join(cells) + " |")
     lines.append("")
     return lines

@@ -69,6 +69,27 @@ _TABLES: dict[str, tuple[type[BaseModel], Callable[[Preset], dict[str, Any]], tu
 }
 
 
+#: The policy each library-config table configures: a table of the other policy would be ignored.
+_TABLE_MODEL: dict[str, str] = {
+    "transformer": "transformer",
+    "trainer": "transformer",
+    "steering": "steering",
+    "steering_trainer": "steering",
+}
+
+
+def _refuse_unused_table(key: str, given: Mapping[str, Any], table: BaseModel, default: BaseModel, chosen: str) -> None:
+    """Refuse a ``[train.key]`` that sets values (other than the preset's) for the policy not trained."""
+    changed = [name for name in given if getattr(table, name, None) != getattr(default, name, None)]
+    if changed:
+        wanted = _TABLE_MODEL[key]
+        raise ValueError(
+            f"[train.{key}] sets {', '.join(changed[:4])}, but model = {chosen!r} trains the {chosen} policy "
+            f"(the cpu preset's model is 'steering', the paper's 'transformer'), so the table would be ignored; "
+            f'set model = "{wanted}" in [train] to train the {wanted} policy, or remove [train.{key}]'
+        )
+
+
 def _paper_table(key: str) -> Any:
     """The paper preset's config of field ``key`` (the data's fields at their placeholders)."""
     model, defaults, _, extra = _TABLES[key]
@@ -101,9 +122,10 @@ def _check_table(name: str, values: Mapping[str, Any], model: type[_M], fixed: t
 class TrainStageConfig(StageConfig):
     """Settings of the ``train`` stage.
 
-    * ``preset``: the model and optimiser preset (``"paper"``: SPEC section 6, 8.36 M
-      parameters; ``"cpu"``: a ~1 M-parameter model with a 64-step window that trains in
-      minutes on a CPU);
+    * ``preset``: the preset the other fields start from, the same as ``--preset`` (``"paper"``:
+      SPEC section 6, the 8.36 M-parameter transformer; ``"cpu"``: every value of
+      :meth:`cpu`, the steering policy, and a ~1 M-parameter transformer with a 64-step window
+      for ``model = "transformer"``); a field given explicitly (``model``) overrides it;
     * ``transformer``: the :class:`~langqd.model.TransformerConfig`, filled from the preset;
       TOML table ``[train.transformer]``, where any field overrides the preset, but
       ``vocab_size``, ``head_bins`` and ``obs_dim`` (they come from the tokenizer, the codec and
@@ -127,6 +149,9 @@ class TrainStageConfig(StageConfig):
     * ``steering``: the :class:`~langqd.model.SteeringConfig`, but the fields that come from the
       tokenizer and the maze, TOML ``[train.steering]``; ``steering_trainer``: the
       :class:`~langqd.model.SteeringTrainConfig`, but ``seed``, ``[train.steering_trainer]``;
+      a table of the policy that ``model`` does not train (``[train.transformer]`` or
+      ``[train.trainer]`` with the steering policy, and vice versa) is refused unless it only
+      repeats the preset's values (as ``langqd config show`` prints it);
     * ``relabel``, ``text_dropout``, ``relabel_text``, ``goal_noise``: the hindsight batches of
       :meth:`langqd.model.GoalDataset.build`.
     """
@@ -174,6 +199,10 @@ class TrainStageConfig(StageConfig):
             return data
         values = dict(data)
         preset = values.get("preset", "paper")
+        if preset in PRESETS:  # `preset` means the whole preset, its model too: the same as --preset
+            for name, value in (cls.CPU_PRESET if preset == "cpu" else cls.PAPER_PRESET).items():
+                values.setdefault(name, value)
+        chosen = values.get("model", "transformer")
         for key, (model, defaults, fixed, extra) in _TABLES.items():
             if preset not in PRESETS:  # the field validator reports it; the tables wait for a valid preset
                 values[key] = _paper_table(key)
@@ -184,6 +213,9 @@ class TrainStageConfig(StageConfig):
             if not isinstance(given, Mapping):
                 raise ValueError(f"{key} must be a table of {model.__name__} fields, got {type(given).__name__}")
             values[key] = _check_table(key, {**defaults(preset), **given}, model, fixed, **extra)
+            if given and chosen in _TABLE_MODEL.values() and _TABLE_MODEL[key] != chosen:
+                default = _check_table(key, defaults(preset), model, fixed, **extra)
+                _refuse_unused_table(key, given, values[key], default, str(chosen))
         return values
 
     @field_serializer("transformer", "trainer", "steering", "steering_trainer", mode="wrap")

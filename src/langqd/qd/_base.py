@@ -21,7 +21,7 @@ from pydantic import BaseModel
 from langqd._core._io import atomic_write_json, atomic_write_npz, read_npz, read_versioned_json
 from langqd._core._rng import as_generator
 from langqd._core._types import Float64Array, FloatArray
-from langqd.envs import Rollouts
+from langqd.envs import MazeLayout, Rollouts
 from langqd.errors import ConfigError, FormatError, InputError
 from langqd.qd._grid import grid_fill
 from langqd.qd._mlp_policy import genome_size
@@ -40,6 +40,8 @@ _CHECKPOINT_VERSION = 1
 _STATE_FILE = "state.json"
 _ARRAYS_PREFIX = "arrays-"
 _BIT_GENERATORS = ("PCG64", "PCG64DXSM", "MT19937", "Philox", "SFC64")
+#: The behaviour space of the paper's maze, the bounds of an algorithm given neither bounds nor a layout.
+PAPER_BD_BOUNDS: tuple[tuple[float, float], tuple[float, float]] = ((0.0, 0.0), (600.0, 600.0))
 
 
 def rng_state_to_json(rng: np.random.Generator) -> dict[str, Any]:
@@ -117,6 +119,11 @@ class AskTellSettings(Protocol):
         """Whether novelty ignores an individual's zero distance to itself."""
         ...
 
+    @property
+    def bd_bounds(self) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
+        """``(low, high)`` of the behaviour space the grid covers (None: the layout's)."""
+        ...
+
     def model_dump(self, *, mode: str = ...) -> dict[str, Any]:
         """The settings as a dict (pydantic's ``model_dump``; ``mode="json"`` for checkpoints)."""
         ...
@@ -149,8 +156,9 @@ class AskTellBase(ABC, Generic[C]):
         config: C,
         seed: int | np.random.Generator | None,
         *,
-        bd_low: Sequence[float],
-        bd_high: Sequence[float],
+        bd_low: Sequence[float] | None,
+        bd_high: Sequence[float] | None,
+        layout: MazeLayout | None = None,
     ) -> None:
         given: object = config  # checked as an object: a caller may pass any config, typed or not
         if not isinstance(given, self._CONFIG):
@@ -169,7 +177,32 @@ class AskTellBase(ABC, Generic[C]):
         self._episode: tuple[int, int] | None = None  # (steps, obs_dim) fixed by the first tell
         self._layout_name: str | None = None
         self._stats = GenerationStats(0, 0, 0.0, math.nan, math.nan, 0)
-        self._bd_low, self._bd_high = self._check_bd_bounds(bd_low, bd_high)
+        self._bd_low, self._bd_high = self._check_bd_bounds(*self._chosen_bd_bounds(bd_low, bd_high, layout))
+
+    def _chosen_bd_bounds(
+        self, bd_low: Sequence[float] | None, bd_high: Sequence[float] | None, layout: MazeLayout | None
+    ) -> tuple[Sequence[float], Sequence[float]]:
+        """The BD box: ``bd_low``/``bd_high`` if given, else ``config.bd_bounds``, the layout's, the paper maze's.
+
+        Explicit bounds that differ from a set ``config.bd_bounds`` are refused (two answers to one question).
+        """
+        configured = self._config.bd_bounds
+        if (bd_low is None) != (bd_high is None):
+            raise InputError("give both bd_low and bd_high, or neither (then the config's or the layout's bounds)")
+        if bd_low is not None and bd_high is not None:
+            given = (tuple(float(v) for v in bd_low), tuple(float(v) for v in bd_high))
+            if configured is not None and given != (tuple(configured[0]), tuple(configured[1])):
+                raise InputError(
+                    f"bd_low={given[0]} and bd_high={given[1]} differ from the config's bd_bounds={configured}; "
+                    "set the bounds in one place"
+                )
+            return bd_low, bd_high
+        if configured is not None:
+            return configured
+        if layout is not None:
+            low, high = layout.bd_bounds
+            return tuple(float(v) for v in low), tuple(float(v) for v in high)
+        return PAPER_BD_BOUNDS
 
     def _check_bd_bounds(self, bd_low: Sequence[float], bd_high: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
         """``bd_low`` and ``bd_high`` as arrays, checked to be a finite box with one side per grid dimension."""
@@ -189,6 +222,11 @@ class AskTellBase(ABC, Generic[C]):
         return low, high
 
     # -- public API ---------------------------------------------------------------------------
+    @property
+    def bd_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of the lower and upper BD bounds of the grid (MAP-Elites' cells, Novelty Search's fill)."""
+        return self._bd_low.copy(), self._bd_high.copy()
+
     @property
     def config(self) -> C:
         """The (frozen) configuration."""

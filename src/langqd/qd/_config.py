@@ -7,7 +7,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from langqd.qd._mlp_policy import DEFAULT_LAYER_SIZES
+from langqd._core._checks import check_memory
+from langqd.qd._mlp_policy import DEFAULT_LAYER_SIZES, genome_size
 
 __all__ = ["MapElitesConfig", "NoveltySearchConfig"]
 
@@ -25,6 +26,34 @@ def _check_genome_bounds(value: tuple[float, float]) -> tuple[float, float]:
     if not (math.isfinite(low) and math.isfinite(high) and low < high):
         raise ValueError(f"genome_bounds must be finite (low, high) with low < high, got {value}")
     return value
+
+
+BDBounds = tuple[tuple[float, ...], tuple[float, ...]]
+
+
+def _check_bd_bounds(value: BDBounds | None, cells: tuple[int, ...], name: str) -> None:
+    """``bd_bounds`` (when set) is a finite box ``(low, high)`` with one side per grid dimension of ``name``."""
+    if value is None:
+        return
+    low, high = value
+    if (
+        len(low) != len(cells)
+        or len(high) != len(cells)
+        or not all(math.isfinite(a) and math.isfinite(b) and a < b for a, b in zip(low, high, strict=True))
+    ):
+        raise ValueError(
+            f"bd_bounds must be finite (low, high) with one value per dimension of {name} = {cells} and "
+            f"low < high, got {value}"
+        )
+
+
+def _check_generation_memory(individuals: int, layer_sizes: tuple[int, ...], what: str) -> None:
+    """Refuse a generation whose genomes alone (float64, several copies while mutating) would exhaust the memory."""
+    check_memory(
+        4 * 8 * individuals * genome_size(layer_sizes),
+        what,
+        "the genomes of one generation must fit in memory; use a smaller population",
+    )
 
 
 class _EvolutionSettings(BaseModel):
@@ -91,6 +120,13 @@ class NoveltySearchConfig(_EvolutionSettings):
     stats_cells: tuple[int, ...] = Field(
         (50, 50), description="grid used only to report the archive's fill (fraction of cells holding a BD)"
     )
+    bd_bounds: BDBounds | None = Field(
+        None,
+        description=(
+            "(low, high) of the behaviour space the stats grid covers; None: the layout's bd_bounds "
+            "(the paper maze's [0, 600]^2 when no layout is given)"
+        ),
+    )
 
     @field_validator("stats_cells")
     @classmethod
@@ -106,6 +142,12 @@ class NoveltySearchConfig(_EvolutionSettings):
                 f"archive_add={self.archive_add} exceeds pop_size + offspring = {self.pop_size + self.offspring}: "
                 "the archive candidates are drawn from the parents and children"
             )
+        _check_bd_bounds(self.bd_bounds, self.stats_cells, "stats_cells")
+        _check_generation_memory(
+            self.pop_size + self.offspring,
+            self.layer_sizes,
+            f"pop_size = {self.pop_size} and offspring = {self.offspring}",
+        )
         return self
 
 
@@ -129,6 +171,13 @@ class MapElitesConfig(_EvolutionSettings):
     )
     k: int = Field(15, ge=1, description="nearest neighbours in the novelty estimate (stats and fitness)")
     exclude_self: bool = Field(True, description="novelty ignores the individual's zero distance to itself")
+    bd_bounds: BDBounds | None = Field(
+        None,
+        description=(
+            "(low, high) of the behaviour space the grid covers; None: the layout's bd_bounds "
+            "(the paper maze's [0, 600]^2 when no layout is given)"
+        ),
+    )
 
     @field_validator("cells")
     @classmethod
@@ -136,3 +185,18 @@ class MapElitesConfig(_EvolutionSettings):
         if len(value) < 1 or any(c < 1 for c in value):
             raise ValueError(f"cells must be >= 1 per behaviour dimension, got {value}")
         return value
+
+    @model_validator(mode="after")
+    def _sizes(self) -> MapElitesConfig:
+        _check_bd_bounds(self.bd_bounds, self.cells, "cells")
+        _check_generation_memory(
+            max(self.initial_size, self.batch_size),
+            self.layer_sizes,
+            f"initial_size = {self.initial_size} and batch_size = {self.batch_size}",
+        )
+        check_memory(
+            2 * 8 * math.prod(self.cells),
+            f"a grid of cells = {self.cells}",
+            "the grid's cell table must fit in memory; use fewer cells",
+        )
+        return self

@@ -9,6 +9,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from langqd._core._checks import check_int, is_int
 from langqd._core._io import atomic_write_json, read_versioned_json
 from langqd._core._progress import ProgressBar
@@ -114,6 +116,17 @@ def _read_checkpoint(directory: Path, algorithm: QDAlgorithm) -> tuple[QDAlgorit
         raise ConfigError(
             f"{directory} holds a checkpoint made with another configuration ({theirs!r}); "
             "resume with the same configuration, or use a fresh checkpoint_dir"
+        )
+    mine_bounds, theirs_bounds = getattr(algorithm, "bd_bounds", None), getattr(restored, "bd_bounds", None)
+    if (
+        mine_bounds is not None
+        and theirs_bounds is not None
+        and not all(np.array_equal(a, b) for a, b in zip(mine_bounds, theirs_bounds, strict=True))
+    ):
+        raise ConfigError(
+            f"{directory} holds a checkpoint whose BD grid covers {[b.tolist() for b in theirs_bounds]}, but the "
+            f"algorithm given covers {[b.tolist() for b in mine_bounds]}; resume with the same bounds (or layout), "
+            "or use a fresh checkpoint_dir"
         )
     try:
         history = [GenerationStats.from_json(h) for h in meta["history"]]

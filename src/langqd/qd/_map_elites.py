@@ -7,7 +7,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from langqd._core._types import IntArray
-from langqd.envs import Rollouts
+from langqd.envs import MazeLayout, Rollouts
 from langqd.errors import FormatError
 from langqd.qd._base import AskTellBase
 from langqd.qd._config import MapElitesConfig
@@ -31,8 +31,10 @@ class MapElites(AskTellBase[MapElitesConfig]):
 
     The repertoire holds the elites in the order their cells were first filled; each row
     keeps the generation it was evaluated in and its novelty when it entered the grid.
-    ``stats().fill`` is the fraction of occupied cells. The bounds default to the paper
-    maze's behaviour space [0, 600]^2.
+    ``stats().fill`` is the fraction of occupied cells. The bounds are ``bd_low`` /
+    ``bd_high`` when given, else ``config.bd_bounds``, else those of ``layout``
+    (:attr:`~langqd.envs.MazeLayout.bd_bounds`: pass the layout the genomes are evaluated on,
+    as the ``repertoire`` stage does), else the paper maze's behaviour space [0, 600]^2.
     """
 
     _KIND = "langqd.map-elites-state"
@@ -45,19 +47,17 @@ class MapElites(AskTellBase[MapElitesConfig]):
         config: MapElitesConfig | None = None,
         *,
         seed: int | np.random.Generator | None = None,
-        bd_low: Sequence[float] = (0.0, 0.0),
-        bd_high: Sequence[float] = (600.0, 600.0),
+        bd_low: Sequence[float] | None = None,
+        bd_high: Sequence[float] | None = None,
+        layout: MazeLayout | None = None,
     ) -> None:
-        super().__init__(config if config is not None else MapElitesConfig(), seed, bd_low=bd_low, bd_high=bd_high)
+        super().__init__(
+            config if config is not None else MapElitesConfig(), seed, bd_low=bd_low, bd_high=bd_high, layout=layout
+        )
         self._n_cells = int(np.prod(self._config.cells))
         self._row_of_cell = np.full(self._n_cells, -1, dtype=np.int64)  # elite row per cell, -1 if empty
         self._cell_of_row = np.zeros(0, dtype=np.int64)
         self._elites_store: ColumnStore | None = None
-
-    @property
-    def bd_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """Copies of the grid's lower and upper BD bounds."""
-        return self._bd_low.copy(), self._bd_high.copy()
 
     def cell_index(self, bds: Sequence[Sequence[float]] | np.ndarray) -> IntArray:
         """Flat (row-major) grid cell of each BD (n, d).

@@ -25,6 +25,7 @@ import dataclasses
 import importlib
 import json
 import os
+import re
 import shutil
 import warnings
 from collections.abc import Iterator, Sequence
@@ -48,6 +49,9 @@ _EMPTY_FIELD_WARNINGS = (
     r"env_spec is None, no environment spec",
 )
 _POLICY_ACTIONS = "policy_actions"
+_ID_SEGMENT = r"[A-Za-z0-9_-]+"
+# Minari's ``(namespace/)name-vN``, in ASCII: segments of [A-Za-z0-9_-] joined by single slashes.
+_DATASET_ID_RE = re.compile(rf"(?:{_ID_SEGMENT}/)*{_ID_SEGMENT}-v[0-9]+")
 
 
 def _minari() -> Any:
@@ -127,8 +131,45 @@ def _env_spec(layout: MazeLayout, config: MazeConfig) -> Any:
     return dataclasses.replace(spec, kwargs={"config": config.model_dump(mode="json")})
 
 
+def _check_dataset_id(dataset_id: object) -> str:
+    """``dataset_id`` if it is a Minari id ``[namespace/]name-vN`` that names a folder under the root; else ConfigError.
+
+    The grammar is Minari's, kept to ASCII: the name and each namespace segment are made of
+    ``[A-Za-z0-9_-]``, the version is a non-negative integer, and segments are joined by single
+    ``/`` (Minari allows nested namespaces). So no ``..`` or ``.``, no absolute path, no
+    backslash and no empty segment can reach the file system. Checked before any file is made.
+    """
+    if not isinstance(dataset_id, str) or not _DATASET_ID_RE.fullmatch(dataset_id):
+        raise ConfigError(
+            f"invalid Minari dataset id {dataset_id!r}: use [namespace/]name-vN (e.g. langqd/maze-v0), the name and "
+            "namespace made of letters A-Z a-z, digits, '_' and '-' (no '.', no absolute path, no backslash)"
+        )
+    return dataset_id
+
+
+def _datasets_folder() -> Path:
+    """Minari's datasets folder (``$MINARI_DATASETS_PATH``, else ``~/.minari/datasets``), as Minari finds it.
+
+    The same rule as ``minari.storage.get_dataset_path``, without its side effect of creating the folder.
+    """
+    root = os.environ.get("MINARI_DATASETS_PATH")
+    return Path(root) if root is not None else Path.home() / ".minari" / "datasets"
+
+
 def _dataset_path(dataset_id: str) -> Path:
-    """Where Minari keeps (or would keep) ``dataset_id`` under the current ``MINARI_DATASETS_PATH``."""
+    """Where Minari keeps (or would keep) ``dataset_id`` under the current ``MINARI_DATASETS_PATH``.
+
+    ConfigError, before any file is made, for an id outside Minari's grammar or one whose folder
+    would resolve (through a symbolic link, say) outside the datasets folder.
+    """
+    _check_dataset_id(dataset_id)
+    root = _datasets_folder().resolve()
+    target = (root / dataset_id).resolve()
+    if target == root or not target.is_relative_to(root):
+        raise ConfigError(
+            f"Minari dataset id {dataset_id!r} resolves to {target}, outside the datasets folder {root} "
+            "(a namespace folder links elsewhere?); choose another dataset id"
+        )
     root_mod = importlib.import_module("minari.storage.datasets_root_dir")
     return Path(root_mod.get_dataset_path(dataset_id))
 
@@ -294,15 +335,19 @@ def to_minari(
     datasets folder (default: Minari's, ``$MINARI_DATASETS_PATH`` or ``~/.minari/datasets``).
     ``layout`` and ``config`` must be those the repertoire was made with (default: the paper's
     maze and settings); they give the spaces (those of :class:`~langqd.envs.SemanticMazeEnv`),
-    the clip of the stored actions, the final observations and the recorded ``env_spec``. An
-    existing ``dataset_id`` raises :class:`ConfigError` unless ``overwrite`` (the old dataset is
-    deleted only once the new one is written). ``progress`` shows a bar over the episodes.
+    the clip of the stored actions, the final observations and the recorded ``env_spec``.
+    ``dataset_id`` is Minari's ``[namespace/]name-vN`` (letters, digits, ``_`` and ``-``); any
+    other id, or one whose folder would fall outside the datasets folder, raises
+    :class:`ConfigError` before any file is made. An existing ``dataset_id`` raises
+    :class:`ConfigError` unless ``overwrite`` (the old dataset is deleted only once the new one
+    is written). ``progress`` shows a bar over the episodes.
     Read episode metadata back with ``dataset.storage.get_episode_metadata(indices)``. Needs
     ``minari`` (an optional extra) and a Minari storage backend (``h5py``, the default).
     """
     # Long only with its docstring and keyword signature: the code itself is 34 lines.
     minari = _minari()
     buffers_mod = importlib.import_module("minari.data_collector")
+    _check_dataset_id(dataset_id)  # before any work; where it resolves is checked with the root set, below
     layout, cfg = _check_export(repertoire, descriptions, layout, config)
     n = len(repertoire)
     final_obs = _final_observations(repertoire, layout, cfg)
@@ -345,6 +390,7 @@ def from_minari(dataset: Any, *, root: str | os.PathLike[str] | None = None) -> 
     minari = _minari()
     if isinstance(dataset, str):
         with _datasets_root(root):
+            _dataset_path(dataset)  # the id's checks, before Minari looks for it
             try:
                 dataset = minari.load_dataset(dataset)
             except FileNotFoundError as exc:

@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from langqd.envs import Rollouts
+from langqd.envs import MazeLayout, Rollouts
 from langqd.qd._base import AskTellBase
 from langqd.qd._config import NoveltySearchConfig
 from langqd.qd._store import ColumnStore
@@ -29,8 +29,10 @@ class NoveltySearch(AskTellBase[NoveltySearchConfig]):
       first, then in order).
 
     The repertoire is the archive; each row keeps the generation it was evaluated in and its
-    novelty when it entered the archive. ``bd_low`` / ``bd_high`` only set the grid used to
-    report the archive's ``fill`` in :meth:`stats` (default: the paper maze's [0, 600]^2).
+    novelty when it entered the archive. The BD bounds only set the grid used to report the
+    archive's ``fill`` in :meth:`stats`: ``bd_low`` / ``bd_high`` when given, else
+    ``config.bd_bounds``, else those of ``layout`` (the layout the genomes are evaluated on),
+    else the paper maze's [0, 600]^2.
 
     >>> from langqd.qd import NoveltySearchConfig, evaluate_genomes
     >>> from langqd.envs import MazeConfig
@@ -52,10 +54,13 @@ class NoveltySearch(AskTellBase[NoveltySearchConfig]):
         config: NoveltySearchConfig | None = None,
         *,
         seed: int | np.random.Generator | None = None,
-        bd_low: Sequence[float] = (0.0, 0.0),
-        bd_high: Sequence[float] = (600.0, 600.0),
+        bd_low: Sequence[float] | None = None,
+        bd_high: Sequence[float] | None = None,
+        layout: MazeLayout | None = None,
     ) -> None:
-        super().__init__(config if config is not None else NoveltySearchConfig(), seed, bd_low=bd_low, bd_high=bd_high)
+        super().__init__(
+            config if config is not None else NoveltySearchConfig(), seed, bd_low=bd_low, bd_high=bd_high, layout=layout
+        )
         self._population: ColumnStore | None = None
         self._archive: ColumnStore | None = None
 
