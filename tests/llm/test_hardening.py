@@ -225,3 +225,50 @@ def test_llm_errors_never_carry_the_key_on_a_refused_connection(closed_port: int
     ):
         backend.complete(CompletionRequest.from_prompt("hi"))
     assert api_key not in str(caught.value)
+
+
+def test_timeout_bounds_a_server_dripping_its_status_line(api_key: str) -> None:
+    """The sync path too: a server that drips its status line and headers (not only the body) times out."""
+    import socket
+    import threading
+
+    listener = socket.socket()
+    listener.bind(("127.0.0.1", 0))
+    listener.listen(1)
+    stop = threading.Event()
+
+    def serve() -> None:
+        listener.settimeout(5.0)
+        try:
+            conn, _ = listener.accept()
+        except OSError:
+            return
+        with conn:
+            conn.settimeout(5.0)
+            conn.recv(65536)  # the request
+            end = time.monotonic() + 4.0  # bounded: at most 4 s of dripping
+            for byte in b"HTTP/1.1 200 OK\r\nContent-Type: application/json\r\n":
+                if stop.is_set() or time.monotonic() > end:
+                    return
+                try:
+                    conn.sendall(bytes([byte]))
+                except OSError:
+                    return
+                time.sleep(0.05)
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    try:
+        url = f"http://127.0.0.1:{listener.getsockname()[1]}/v1"
+        backend = OpenAICompatibleBackend(
+            url, "m", api_key_env=TEST_KEY_ENV, timeout=0.6, retry=RetryPolicy(max_attempts=1)
+        )
+        started = time.monotonic()
+        with pytest.raises(LLMTimeout, match="whole-request deadline"):
+            backend.complete(CompletionRequest.from_prompt("hi"))
+        assert time.monotonic() - started < 1.5
+        backend.close()
+    finally:
+        stop.set()
+        listener.close()
+        thread.join(timeout=6.0)

@@ -341,3 +341,15 @@ def test_metrics_reader_skips_a_cut_last_line(tmp_path: Path) -> None:
     (tmp_path / "metrics.jsonl").write_text(json.dumps({"step": 1}) + "\n" + '{"step": 2, "lo', encoding="utf-8")
     assert read_metrics(tmp_path) == [{"step": 1}]
     assert read_metrics(tmp_path / "missing") == []
+
+
+def test_metrics_lines_are_standard_json_even_with_a_nan_loss(tmp_path: Path) -> None:
+    import json as _json
+    import math as _math
+
+    from langqd.model._run_dir import append_metrics, read_metrics
+
+    append_metrics(tmp_path, {"step": 1, "loss": _math.nan, "parts": [1.0, _math.inf]})
+    line = (tmp_path / "metrics.jsonl").read_text().strip()
+    _json.loads(line, parse_constant=lambda c: (_ for _ in ()).throw(ValueError(c)))  # no NaN/Infinity tokens
+    assert read_metrics(tmp_path) == [{"step": 1, "loss": None, "parts": [1.0, None]}]

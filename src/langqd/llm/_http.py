@@ -531,13 +531,43 @@ class _HTTPBackend:
         return body.bytes()
 
     def _post(self, client: httpx.Client, payload: Any, headers: dict[str, str], key: str | None) -> _Received:
-        """One POST under the whole-request deadline: ``(response, body)``; transport errors mapped."""
+        """One POST under the whole-request deadline: ``(response, body)``; transport errors mapped.
+
+        httpx bounds each read, not the request: a server dripping its status line or headers
+        one byte at a time would outlast any ``timeout``. So with a finite deadline the request
+        runs in a daemon thread and the caller waits for it until the deadline only; a request
+        still running then is abandoned (its thread ends when the server or a read timeout
+        ends it) and the call raises :class:`~langqd.llm.LLMTimeout`.
+        """
         deadline = time.monotonic() + self._deadline
-        with self._transport_errors(key):
-            timeout = _clamped(self._timeout, self._deadline)
+        timeout = _clamped(self._timeout, self._deadline)
+
+        def send() -> _Received:
             with client.stream("POST", self.url, json=payload, headers=headers, timeout=timeout) as response:
                 body = self._read_body(response.iter_bytes(), deadline)
-        return response, body
+            return response, body
+
+        with self._transport_errors(key):
+            if math.isinf(self._deadline):
+                return send()
+            outcome: dict[str, Any] = {}
+            finished = threading.Event()
+
+            def work() -> None:
+                try:
+                    outcome["value"] = send()
+                except BaseException as exc:  # handed to the caller's thread, mapped there
+                    outcome["error"] = exc
+                finally:
+                    finished.set()
+
+            threading.Thread(target=work, name="langqd-llm-request", daemon=True).start()
+            if not finished.wait(max(0.0, deadline - time.monotonic()) + 0.05):
+                raise _DeadlinePassed
+            if "error" in outcome:
+                raise outcome["error"]
+            received: _Received = outcome["value"]
+            return received
 
     async def _apost(
         self, client: httpx.AsyncClient, payload: Any, headers: dict[str, str], key: str | None

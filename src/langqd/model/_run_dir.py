@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import shutil
 from collections.abc import Callable, Collection, Mapping
@@ -61,10 +62,21 @@ def read_metrics(out_dir: str | os.PathLike[str]) -> list[dict[str, Any]]:
     return rows
 
 
+def _strict(value: Any) -> Any:
+    """``value`` with every non-finite float (a NaN loss, say) as None, so each line is standard JSON."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, Mapping):
+        return {k: _strict(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_strict(v) for v in value]
+    return value
+
+
 def append_metrics(out_dir: Path, obj: Mapping[str, Any]) -> None:
-    """Append ``obj`` as one line of ``out_dir/metrics.jsonl`` (flushed)."""
+    """Append ``obj`` as one line of ``out_dir/metrics.jsonl`` (flushed); non-finite numbers are written as null."""
     with open(out_dir / METRICS, "a", encoding="utf-8") as handle:
-        handle.write(json.dumps(dict(obj), sort_keys=True, allow_nan=True) + "\n")
+        handle.write(json.dumps(_strict(dict(obj)), sort_keys=True, allow_nan=False) + "\n")
         handle.flush()
 
 
