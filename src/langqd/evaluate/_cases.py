@@ -221,7 +221,9 @@ def save_cases(cases: Sequence[EvalCase], path: str | os.PathLike[str]) -> Path:
     if not items or not all(isinstance(c, EvalCase) for c in items):
         raise InputError("save_cases needs a non-empty sequence of EvalCase records")
     check_unique_ids(items)
-    text = "".join(json.dumps(c.to_json_dict(), ensure_ascii=False, sort_keys=True) + "\n" for c in items)
+    text = "".join(
+        json.dumps(c.to_json_dict(), ensure_ascii=False, sort_keys=True, allow_nan=False) + "\n" for c in items
+    )
     return atomic_write_text(path, text)
 
 

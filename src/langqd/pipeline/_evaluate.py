@@ -174,7 +174,9 @@ def run_evaluate(
     folder = stage.out
     write_annotations(folder / "annotations.jsonl", annotations)
     lines = [
-        json.dumps({"case_id": case.case_id, "judge": name, "judgement": items[i].to_json()}, sort_keys=True)
+        json.dumps(
+            {"case_id": case.case_id, "judge": name, "judgement": items[i].to_json()}, sort_keys=True, allow_nan=False
+        )
         for i, case in enumerate(dep.cases)
         for name, items in judgements.items()
     ]

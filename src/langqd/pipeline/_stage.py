@@ -14,7 +14,9 @@ __all__ = ["close_backend", "write_annotations"]
 
 def write_annotations(path: Path, annotations: Iterable[Annotation]) -> None:
     """Write ``annotations`` to ``path`` atomically: one compact, key-sorted JSON envelope per line."""
-    text = "".join(json.dumps(a.to_dict(), sort_keys=True, separators=(",", ":")) + "\n" for a in annotations)
+    text = "".join(
+        json.dumps(a.to_dict(), sort_keys=True, separators=(",", ":"), allow_nan=False) + "\n" for a in annotations
+    )
     atomic_write_text(path, text)
 
 
