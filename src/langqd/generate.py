@@ -117,17 +117,6 @@ def _figure(
     return save_png(fig, path, dpi=110, tight=False)
 
 
-class _RouteFollower:
-    """Deploys a steering policy along one route for every robot (what ``deploy`` conditions)."""
-
-    def __init__(self, policy: Any, planned: Route) -> None:
-        self.policy = policy
-        self.planned = planned
-
-    def condition(self, prompts: Any, target_bds: Any, *, seed: int | None = None) -> Any:
-        return self.policy.follow([self.planned] * len(prompts), list(prompts), seed=seed)
-
-
 def generate(
     prompt: str,
     target: tuple[float, float] | list[float] | np.ndarray | None = None,
@@ -159,7 +148,7 @@ def generate(
     """
     from langqd.annotate import Annotator
     from langqd.evaluate import EvalCase, EventJudge, deploy
-    from langqd.evaluate._deploy import check_deploy_memory
+    from langqd.evaluate._deploy import RouteFollower, check_deploy_memory
     from langqd.model import checkpoint_world, load_policy, pretrained_path
 
     xy = _checked_request(prompt, target, rollouts)
@@ -178,7 +167,7 @@ def generate(
             )
         planned = policy.routes([prompt], planner=planner)[0]
         xy = np.asarray(planned.points[-1], dtype=np.float64)
-        deployed = _RouteFollower(policy, planned)
+        deployed = RouteFollower(policy, {prompt: planned})
     case = EvalCase(prompt, xy, case_id="prompt")
     deployment = deploy(
         deployed, [case], n_rollouts=rollouts, seed=seed, layout=maze_layout, config=maze, progress=False

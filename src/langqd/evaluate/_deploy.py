@@ -387,7 +387,7 @@ def deploy(
     maze = layout_or_paper(layout)
     items, routes = _planned(items, maze, planner)
     if routes is not None and hasattr(policy, "follow"):
-        policy = _RouteFollower(policy, {r.plan.prompt: r for r in routes})
+        policy = RouteFollower(policy, {r.plan.prompt: r for r in routes})
     settings = config if config is not None else MazeConfig()
     check_deploy_memory(len(items), reps, settings)
     check_cases_in_world(items, maze)
@@ -458,7 +458,7 @@ def _planned(
     return planned, routes
 
 
-class _RouteFollower:
+class RouteFollower:
     """A policy with ``follow`` conditioned on each prompt's route (what :func:`deploy` rolls out)."""
 
     def __init__(self, policy: Any, routes: dict[str, Route]) -> None:

@@ -24,7 +24,7 @@ from langqd.errors import ConfigError, InputError
 from langqd.model._policy import ConditionedRobots, Overflow, check_targets, encode_prompts
 from langqd.model._steering import PromptMemory, SteeringModel, goal_features
 from langqd.model._tokenizer import TextTokenizer
-from langqd.plan import Planner, Route
+from langqd.plan import Planner, Route, RulePlanner, route
 
 if TYPE_CHECKING:
     from langqd.model._checkpoint import LoadedSteering
@@ -133,8 +133,6 @@ class SteeringPolicy:
 
     def routes(self, prompts: Sequence[str], *, planner: Planner | None = None, spacing: float = 60.0) -> list[Route]:
         """The :class:`~langqd.plan.Route` of each prompt in this policy's layout (grounded by ``planner``)."""
-        from langqd.plan import RulePlanner, route
-
         chosen: Planner = planner if planner is not None else RulePlanner()
         if isinstance(prompts, str):
             raise InputError("prompts must be a sequence of strings (wrap one prompt in a list)")
@@ -242,6 +240,7 @@ class SteeringConditioned(ConditionedRobots):
         obs = self._observations(observations, policy.model.config.obs_dim)
         if self._prev is not None:
             self.odometry.update(self._prev, obs)
+        self._update_goals()
         cfg = policy.model.config
         autocast = torch.autocast(self.policy.device.type, dtype=torch.bfloat16, enabled=policy.bf16)
         with torch.inference_mode(), autocast:
@@ -263,6 +262,9 @@ class SteeringConditioned(ConditionedRobots):
         self._prev = action
         self._t += 1
         return action
+
+    def _update_goals(self) -> None:
+        """Called each step once the odometry is up to date, before the goal features: the goals stay fixed here."""
 
     def _steps_left(self) -> torch.Tensor:
         """(B,) the steps-remaining input: the episode's rest."""
@@ -341,14 +343,7 @@ class RouteConditioned(SteeringConditioned):
         self.goals = torch.from_numpy(self._subgoals[:, 0].copy()).to(self.policy.device)
 
     def act(self, observations: FloatArray) -> FloatArray:
-        """Advance the robots that reached their subgoal (or spent its budget), then steer as the base class."""
-        if self._memory is not None and self._prev is not None:
-            obs = self._observations(observations, self.policy.model.config.obs_dim)
-            self.odometry.update(self._prev, obs)
-            self._prev = None  # the odometry is up to date: the base class must not update it again
-            self._advance()
-        elif self._memory is not None:
-            self._advance()
+        """Steer as the base class (which advances the robots that reached their subgoal); hold still at the end."""
         action = super().act(observations)
         self._leg_t += 1
         if self.hold and self._arrived.any():
@@ -357,7 +352,8 @@ class RouteConditioned(SteeringConditioned):
             self._prev = action
         return action
 
-    def _advance(self) -> None:
+    def _update_goals(self) -> None:
+        """Move each robot that reached its subgoal (or spent its budget) on to the next one."""
         rows = np.arange(self.batch_size)
         while True:
             current = self._subgoals[rows, self._leg]
