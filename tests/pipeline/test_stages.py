@@ -270,3 +270,8 @@ def test_deploy_with_planned_targets_grounds_the_test_prompts(chain: Chain, tmp_
         end = route(RulePlanner().plan(case.prompt, layout), layout).points[-1]
         np.testing.assert_allclose(case.target, end)
         assert case.prompt == given[case.case_id].prompt
+
+
+def test_deploy_refuses_an_unknown_targets_mode() -> None:
+    with pytest.raises(ConfigError, match=r"deploy\.targets = 'guessed': Input should be 'given' or 'planned'"):
+        DeployStageConfig.cpu(targets="guessed")
