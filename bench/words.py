@@ -17,7 +17,10 @@ prompt, never by the planner's own reading):
 
 Rows, one rollout per prompt, same seed: the planner + steering policy (ours), the shortest
 path to the plan's end followed by the same policy (waypoints ignored), and the learned policy
-alone given the prompt and the plan's end as its target (the route left to the model).
+alone given the prompt and the plan's end as its target (the route left to the model). With
+``--reader DIR`` (a :func:`langqd.model.save_route_reader` directory; ``--reader pretrained``
+for the shipped one), the learned route reader + steering policy, given the plan's end only:
+the words of the route are read by the learned reader, nothing else of the plan is used.
 """
 
 from __future__ import annotations
@@ -34,11 +37,19 @@ import numpy as np
 from langqd.annotate import Annotator
 from langqd.envs import BatchSimulator, MazeLayout, Trajectory, rollout
 from langqd.evaluate import EventJudge
-from langqd.model import SteeringPolicy, load_policy, pretrained_policy
+from langqd.model import (
+    LoadedReader,
+    SteeringPolicy,
+    load_policy,
+    load_route_reader,
+    pretrained_policy,
+    pretrained_reader,
+)
 from langqd.plan import GroundingError, Landmark, Plan, Route, RulePlanner, route, shortest_route
 from langqd.qd import Repertoire
 
 RADIUS = 30.0
+READER_ROW = "learned reader + steering, plan's end only"
 README_PROMPT = "Go to the sofa, then stop on the blue tile."  # annotation units: the annotator's radius
 
 # (prompt, gold end): ("object", name) | ("tile", colour) | ("corner", name)
@@ -205,9 +216,22 @@ def route_pairs(layout: MazeLayout, judge: Judge) -> list[tuple[str, str, str, s
 class Runner:
     """Rolls out one policy (ONE rollout a prompt) in one layout, and the repertoire baselines."""
 
-    def __init__(self, policy: SteeringPolicy, layout: MazeLayout, seed: int, repertoire: Repertoire | None) -> None:
+    def __init__(
+        self,
+        policy: SteeringPolicy,
+        layout: MazeLayout,
+        seed: int,
+        repertoire: Repertoire | None,
+        reader: LoadedReader | None = None,
+    ) -> None:
         self.policy, self.layout, self.seed = policy, layout, seed
         self.repertoire = repertoire
+        self.reader = reader
+
+    def read(self, ends: list[np.ndarray], prompts: list[str]) -> list[np.ndarray]:
+        """The learned reader sets the waypoints, the steering policy drives; only the plan's end is given."""
+        robots = self.policy.condition(prompts, np.array(ends), seed=self.seed, reader=self.reader)
+        return list(rollout(robots, BatchSimulator(self.layout, n=len(prompts))).poses[:, :, :2])
 
     def follow(self, routes: list[Route], prompts: list[str]) -> list[np.ndarray]:
         robots = self.policy.follow(routes, prompts, seed=self.seed)
@@ -263,6 +287,8 @@ def prompt_only(
         "planner + steering": runner.follow(routes, prompts),
         "steering, plan's end as target": runner.target([r.points[-1] for r in routes], prompts),
     }
+    if runner.reader is not None:
+        trajs[READER_ROW] = runner.read([r.points[-1] for r in routes], prompts)
     if runner.repertoire is not None:
         trajs["retrieval reading the plan"] = runner.retrieval(routes, judge)
         trajs["random elites"] = runner.random_elites(len(prompts))
@@ -297,6 +323,8 @@ def pairs_rows(
         "shortest path (waypoints ignored)": runner.follow([shortest_route(pl, layout) for pl in plans], prompts),
         "steering, plan's end as target": runner.target([r.points[-1] for r in routes], prompts),
     }
+    if runner.reader is not None:
+        trajs[READER_ROW] = runner.read([r.points[-1] for r in routes], prompts)
     if runner.repertoire is not None:
         trajs["retrieval reading the plan"] = runner.retrieval(routes, judge)
         trajs["random elites"] = runner.random_elites(len(prompts))
@@ -362,6 +390,7 @@ def main() -> None:
     parser.add_argument("--repertoire", help="a repertoire directory of the paper's maze, for the retrieval rows")
     parser.add_argument("--gen-checkpoint", help="a steering checkpoint trained on a generated maze (its layout)")
     parser.add_argument("--gen-repertoire", help="that maze's repertoire directory, for its retrieval rows")
+    parser.add_argument("--reader", help="a route reader directory, or 'pretrained', for the learned-reader row")
     parser.add_argument("--out", default="runs/words")
     args = parser.parse_args()
     out = Path(args.out)
@@ -379,7 +408,10 @@ def main() -> None:
         layout = policy.layout
         judge = Judge(layout)
         repertoire = Repertoire.load(rep_dir) if rep_dir else None
-        runner = Runner(policy, layout, args.seed, repertoire)
+        reader = None
+        if args.reader and world == "paper":
+            reader = pretrained_reader() if args.reader == "pretrained" else load_route_reader(args.reader)
+        runner = Runner(policy, layout, args.seed, repertoire, reader)
         only, refused, ms = prompt_only(runner, judge, planner, layout)
         pair_rows, info = pairs_rows(runner, judge, planner, layout, args.max_pairs)
         for name, value in only.items():

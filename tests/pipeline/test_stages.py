@@ -215,8 +215,8 @@ def test_stage_configs_are_checked_before_the_stage_exists(tmp_path: Path) -> No
 
 def test_map_elites_in_the_repertoire_stage_spans_the_layouts_bounds(tmp_path: Path) -> None:
     """A generated maze of world size 300: the grid covers 0..300 (not the paper's 0..600), the fill is of it."""
+    from langqd._core._grid import grid_cells
     from langqd.envs import load_layout
-    from langqd.qd._grid import grid_cells
 
     config = RepertoireStageConfig(
         algorithm="map-elites",

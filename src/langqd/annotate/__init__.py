@@ -13,12 +13,15 @@ records feed the describers (``langqd.llm``) and the judges (``langqd.evaluate``
   compass relations with an alignment tolerance.
 * :func:`event_program`, :class:`EventProgram`, :class:`Event`: the ordered places a
   trajectory visits, read from its annotation (what describers and judges talk about).
+* :func:`route_counts`, :class:`RouteCounts`, :func:`route_of`: distinct routes per end place,
+  the information a description's waypoints carry.
 """
 
 from langqd.annotate._annotator import Annotator, AnnotatorConfig, HasTrajectories, sample_timesteps
 from langqd.annotate._directions import RELATIONS, parse_semantic, relation, relation_codes
 from langqd.annotate._events import Event, EventProgram, event_program
 from langqd.annotate._records import ANNOTATION_FORMAT, ANNOTATION_VERSION, AnnotatedPoint, Annotation
+from langqd.annotate._routes import RouteCounts, route_counts, route_of
 from langqd.annotate._synthetic import synthetic_annotations
 
 __all__ = [
@@ -32,10 +35,13 @@ __all__ = [
     "Event",
     "EventProgram",
     "HasTrajectories",
+    "RouteCounts",
     "event_program",
     "parse_semantic",
     "relation",
     "relation_codes",
+    "route_counts",
+    "route_of",
     "sample_timesteps",
     "synthetic_annotations",
 ]

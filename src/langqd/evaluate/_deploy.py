@@ -366,7 +366,8 @@ def deploy(
     :class:`~langqd.plan.RulePlanner`) into a route; the Deployment records each such case with
     the route's end point as its target (so BD errors are to the plan's end). A policy with a
     ``follow(routes, prompts, seed=)`` method (the steering policy) follows the routes; any
-    other is conditioned on the prompts and the plans' end points. A test set that mixes cases
+    other, and a steering policy with a route reader (``with_reader``), is conditioned on the
+    prompts and the plans' end points. A test set that mixes cases
     with and without targets is refused: deploy them separately. A prompt that names nothing of
     the maze raises :class:`~langqd.plan.GroundingError` before anything runs.
 
@@ -386,7 +387,7 @@ def deploy(
     reps = _check_count(n_rollouts, "n_rollouts")
     maze = layout_or_paper(layout)
     items, routes = _planned(items, maze, planner)
-    if routes is not None and hasattr(policy, "follow"):
+    if routes is not None and hasattr(policy, "follow") and getattr(policy, "reader", None) is None:
         policy = RouteFollower(policy, {r.plan.prompt: r for r in routes})
     settings = config if config is not None else MazeConfig()
     check_deploy_memory(len(items), reps, settings)

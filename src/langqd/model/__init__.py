@@ -79,10 +79,19 @@ from langqd.model._pretrained import (
     load_pretrained,
     pretrained_path,
     pretrained_policy,
+    pretrained_reader,
+)
+from langqd.model._route_reader import (
+    LoadedReader,
+    ReadRoute,
+    RouteReader,
+    RouteReaderConfig,
+    load_route_reader,
+    save_route_reader,
 )
 from langqd.model._run_dir import latest_checkpoint, read_metrics
 from langqd.model._steering import ActionGrid, PromptMemory, SteeringConfig, SteeringModel, goal_features
-from langqd.model._steering_policy import SteeringConditioned, SteeringPolicy
+from langqd.model._steering_policy import RouteConditioned, SteeringConditioned, SteeringPolicy
 from langqd.model._steering_train import SteeringTrainConfig, SteeringTrainer, SteeringTrainResult
 from langqd.model._tokenizer import TextTokenizer
 from langqd.model._train import Trainer
@@ -103,11 +112,16 @@ __all__ = [
     "KVCache",
     "LanguageBDTransformer",
     "LoadedCheckpoint",
+    "LoadedReader",
     "LoadedSteering",
     "LossParts",
     "ModelOutput",
     "Normalisation",
     "PromptMemory",
+    "ReadRoute",
+    "RouteConditioned",
+    "RouteReader",
+    "RouteReaderConfig",
     "SteeringConditioned",
     "SteeringConfig",
     "SteeringMeta",
@@ -137,6 +151,7 @@ __all__ = [
     "load_checkpoint",
     "load_policy",
     "load_pretrained",
+    "load_route_reader",
     "load_steering_checkpoint",
     "lookup_centres",
     "normalise_bd",
@@ -144,8 +159,10 @@ __all__ = [
     "prepare_training",
     "pretrained_path",
     "pretrained_policy",
+    "pretrained_reader",
     "read_metrics",
     "save_checkpoint",
+    "save_route_reader",
     "save_steering_checkpoint",
     "validation_criterion",
 ]

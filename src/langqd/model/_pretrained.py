@@ -23,9 +23,17 @@ from langqd.model._checkpoint import (
     load_steering_checkpoint,
 )
 from langqd.model._policy import Overflow, TransformerPolicy
+from langqd.model._route_reader import LoadedReader, load_route_reader
 from langqd.model._steering_policy import SteeringPolicy
 
-__all__ = ["available_pretrained", "load_policy", "load_pretrained", "pretrained_path", "pretrained_policy"]
+__all__ = [
+    "available_pretrained",
+    "load_policy",
+    "load_pretrained",
+    "pretrained_path",
+    "pretrained_policy",
+    "pretrained_reader",
+]
 
 _ROOT = "pretrained"
 
@@ -101,3 +109,17 @@ def pretrained_policy(name: str = "paper-maze", **policy_options: Any) -> Transf
     ``policy_options`` are :func:`load_policy`'s (``seed``, ``sampling``, ``temperature``, ...).
     """
     return load_policy(pretrained_path(name), **policy_options)
+
+
+def pretrained_reader(name: str = "paper-maze") -> LoadedReader:
+    """The learned :class:`~langqd.model.RouteReader` shipped for the pretrained policy ``name``.
+
+    It lives in ``pretrained/<name>-reader/``; pass it to ``SteeringPolicy.condition(...,
+    reader=)`` so that the words of a prompt set the route. How it was trained, and what it
+    measured, are in its ``extra`` and in ``docs/results.md``.
+    """
+    path = _root() / f"{name}-reader"
+    if not path.is_dir():
+        readers = sorted(p.name.removesuffix("-reader") for p in _root().iterdir() if p.name.endswith("-reader"))
+        raise ConfigError(f"no pretrained route reader for {name!r}; shipped for: {readers}")
+    return load_route_reader(path)

@@ -11,6 +11,7 @@ pose is never read.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -22,6 +23,7 @@ from langqd._core._types import FloatArray
 from langqd.envs import MazeConfig, MazeLayout, Odometry, layout_or_paper, layout_to_json
 from langqd.errors import ConfigError, InputError
 from langqd.model._policy import ConditionedRobots, Overflow, check_targets, encode_prompts
+from langqd.model._route_reader import LoadedReader, ReadRoute
 from langqd.model._steering import PromptMemory, SteeringModel, goal_features
 from langqd.model._tokenizer import TextTokenizer
 from langqd.plan import Planner, Route, RulePlanner, route
@@ -104,6 +106,8 @@ class SteeringPolicy:
         self.overflow: Overflow = overflow
         self.grid = cfg.grid()
         self.bf16 = bool(bf16)
+        #: The learned route reader :meth:`condition` uses when given none (see :meth:`with_reader`).
+        self.reader: LoadedReader | None = None
 
     def condition(
         self,
@@ -113,6 +117,7 @@ class SteeringPolicy:
         seed: int | None = None,
         planner: Planner | None = None,
         spacing: float = 60.0,
+        reader: LoadedReader | None = None,
     ) -> SteeringConditioned:
         """Bind B prompts, and optionally (B, 2) world-frame targets, to B robots.
 
@@ -123,13 +128,42 @@ class SteeringPolicy:
         (``spacing`` world units apart at most), one after another: see :class:`RouteConditioned`.
         A prompt that names nothing of the maze raises :class:`~langqd.plan.GroundingError`
         before anything runs.
+
+        With ``reader`` (a :class:`~langqd.model.LoadedReader`, e.g. ``pretrained_reader()``),
+        the **route is read by the learned reader**, not by the planner: robot i drives through
+        the waypoints the reader finds in ``prompts[i]``, each within the steps it predicts,
+        then to its target (``target_bds[i]``, or without targets the planner's end of the
+        prompt, and nothing else of the plan). See :meth:`RouteConditioned.from_reading`.
         """
+        chosen_seed = self.seed if seed is None else int(seed)
+        reader = reader if reader is not None else self.reader
         if target_bds is None:
-            return self.follow(self.routes(prompts, planner=planner, spacing=spacing), prompts, seed=seed)
+            routes = self.routes(prompts, planner=planner, spacing=spacing)
+            if reader is None:
+                return self.follow(routes, prompts, seed=seed)
+            target_bds = np.array([r.points[-1] for r in routes])  # the plan's end only: the route is read
         ids, mask = encode_prompts(self.tokenizer, prompts, self.model.config.max_text, self.overflow)
         size = self.layout.world_size
         goals = check_targets(target_bds, ids.shape[0], 0, size, f"[0, {size:g}]^2")
-        return SteeringConditioned(self, ids, mask, goals, self.seed if seed is None else int(seed))
+        if reader is None:
+            return SteeringConditioned(self, ids, mask, goals, chosen_seed)
+        readings = reader.read(prompts, goals)
+        return RouteConditioned.from_reading(self, ids, mask, readings, goals, chosen_seed)
+
+    def with_reader(self, reader: LoadedReader | None) -> SteeringPolicy:
+        """A copy of this policy whose :meth:`condition` reads each prompt's route with ``reader`` (None: no reader).
+
+        The copy shares the model and tokenizer; use it wherever a policy is expected
+        (``langqd.evaluate.deploy``, the CLI) so that the words set the route.
+        """
+        if reader is not None and not isinstance(reader, LoadedReader):
+            raise InputError(
+                "reader must be a LoadedReader (load_route_reader(...) or pretrained_reader()), "
+                f"got {type(reader).__name__}"
+            )
+        out = copy.copy(self)
+        out.reader = reader
+        return out
 
     def routes(self, prompts: Sequence[str], *, planner: Planner | None = None, spacing: float = 60.0) -> list[Route]:
         """The :class:`~langqd.plan.Route` of each prompt in this policy's layout (grounded by ``planner``)."""
@@ -305,21 +339,70 @@ class RouteConditioned(SteeringConditioned):
     ) -> None:
         if not routes:
             raise InputError("give at least one route")
-        b = len(routes)
-        m = max(len(r.subgoals) for r in routes)
+        start = np.array([policy.layout.start.x, policy.layout.start.y], dtype=np.float64)
+        legs = []
+        for r in routes:
+            goals = np.asarray(r.subgoals, dtype=np.float64)
+            steps = np.linalg.norm(np.diff(np.vstack([start[None], goals]), axis=0), axis=1)
+            legs.append((goals, np.ceil(steps / speed * slack).astype(np.int64) + 5))
+        self._setup(policy, text_ids, text_mask, legs, seed, reach=reach, hold=hold)
+        self.routes = tuple(routes)
+
+    @classmethod
+    def from_reading(
+        cls,
+        policy: SteeringPolicy,
+        text_ids: npt.NDArray[np.int64],
+        text_mask: npt.NDArray[np.bool_],
+        readings: Sequence[ReadRoute],
+        targets: npt.NDArray[np.float64],
+        seed: int,
+        *,
+        reach: float = 20.0,
+        hold: bool = True,
+    ) -> RouteConditioned:
+        """Robots steered through a :class:`~langqd.model.RouteReader`'s waypoints, then to their targets.
+
+        Leg ``k`` heads for ``readings[i].points[k]`` with ``steps[k] - steps[k - 1]`` steps (the
+        reader's prediction of when the robot passes it), the last leg for ``targets[i]`` with
+        the rest of the episode. :attr:`routes` is empty (no plan was made).
+        """
+        if len(readings) != len(targets):
+            raise InputError(f"{len(readings)} readings but {len(targets)} targets: give one target per reading")
+        horizon = policy.model.config.horizon
+        legs = []
+        for reading, target in zip(readings, targets, strict=True):
+            goals = np.vstack([np.asarray(reading.points, dtype=np.float64).reshape(-1, 2), target[None]])
+            arrive = np.concatenate([[0], np.asarray(reading.steps, dtype=np.int64), [horizon]])
+            legs.append((goals, np.maximum(np.diff(arrive), 5)))
+        out = cls.__new__(cls)
+        out._setup(policy, text_ids, text_mask, legs, seed, reach=reach, hold=hold)
+        out.routes = ()
+        return out
+
+    def _setup(
+        self,
+        policy: SteeringPolicy,
+        text_ids: npt.NDArray[np.int64],
+        text_mask: npt.NDArray[np.bool_],
+        legs: Sequence[tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]],
+        seed: int,
+        *,
+        reach: float,
+        hold: bool,
+    ) -> None:
+        """Pad the legs (subgoals, step budgets) of every robot to one array and start on the first."""
+        b = len(legs)
+        m = max(len(goals) for goals, _ in legs)
         subgoals = np.zeros((b, m, 2), dtype=np.float64)
         budgets = np.zeros((b, m), dtype=np.int64)
         counts = np.zeros(b, dtype=np.int64)
-        start = np.array([policy.layout.start.x, policy.layout.start.y], dtype=np.float64)
-        for i, r in enumerate(routes):
-            goals = np.asarray(r.subgoals, dtype=np.float64)
+        for i, (goals, steps) in enumerate(legs):
             counts[i] = len(goals)
             subgoals[i, : len(goals)] = goals
             subgoals[i, len(goals) :] = goals[-1]
-            steps = np.linalg.norm(np.diff(np.vstack([start[None], goals]), axis=0), axis=1)
-            budgets[i, : len(goals)] = np.ceil(steps / speed * slack).astype(np.int64) + 5
-        super().__init__(policy, text_ids, text_mask, subgoals[:, 0].copy(), seed)
-        self.routes = tuple(routes)
+            budgets[i, : len(goals)] = steps
+        SteeringConditioned.__init__(self, policy, text_ids, text_mask, subgoals[:, 0].copy(), seed)
         self.reach = float(reach)
         self.hold = bool(hold)
         self._arrived = np.zeros(b, dtype=bool)

@@ -61,7 +61,11 @@ class DeployStageConfig(StageConfig):
       ``"planned"`` (the words alone: the targets are dropped, each prompt is grounded by
       :class:`~langqd.plan.RulePlanner` and the policy follows the plan; a steering policy
       follows its route, any other is given the plan's end; prompts the planner cannot
-      ground are left out and counted as ``refused`` in the summary).
+      ground are left out and counted as ``refused`` in the summary);
+    * ``reader``: the words of each prompt set the route through the learned
+      :class:`~langqd.model.RouteReader` (the train stage's ``reader/``, written with ``[train]
+      reader = true``, or ``<pretrained>-reader`` for ``policy = "pretrained"``); with
+      ``targets = "planned"`` only the plan's end is used, the route is the reader's.
     """
 
     stage: ClassVar[str] = "deploy"
@@ -83,6 +87,9 @@ class DeployStageConfig(StageConfig):
     targets: Literal["given", "planned"] = Field(
         "given", description="the cases' own targets, or none: each prompt grounded by the rule planner"
     )
+    reader: bool = Field(
+        False, description="steering: the learned route reader sets each prompt's waypoints (train stage's reader/)"
+    )
 
 
 def _case_row(case_id: str) -> int:
@@ -103,7 +110,7 @@ def _policy(
         directory = pretrained_path(config.pretrained)
     else:
         directory = checkpoint_dir(train_dir, config.checkpoint)
-    return load_policy(
+    policy = load_policy(
         directory,
         sampling=config.sampling,
         temperature=config.temperature,
@@ -113,6 +120,20 @@ def _policy(
         overflow="truncate",
         layout=world.layout,  # a steering checkpoint of another layout is refused
     )
+    if not config.reader:
+        return policy
+    from langqd.model import SteeringPolicy, load_route_reader, pretrained_reader
+    from langqd.pipeline._reader import READER_DIR
+
+    if not isinstance(policy, SteeringPolicy):
+        raise ConfigError("[deploy] reader = true needs a steering policy (the route reader sets its goals)")
+    if config.policy == "pretrained":
+        return policy.with_reader(pretrained_reader(config.pretrained))
+    if not (train_dir / READER_DIR / "reader.json").is_file():
+        raise ConfigError(
+            f"[deploy] reader = true but {train_dir} holds no route reader; train with [train] reader = true"
+        )
+    return policy.with_reader(load_route_reader(train_dir / READER_DIR))
 
 
 def run_deploy(

@@ -116,7 +116,7 @@ class RepertoireStageConfig(StageConfig, NoveltySearchConfig):
         """The settings that size a run's arrays, as ``name = value`` (for the memory error)."""
         if self.algorithm == "map-elites":
             me = self.map_elites
-            names = {"cells": me.cells, "initial_size": me.initial_size, "batch_size": me.batch_size}
+            names = {"grid_shape": me.grid_shape, "initial_size": me.initial_size, "batch_size": me.batch_size}
         else:
             names = {"pop_size": self.pop_size, "offspring": self.offspring, "archive_max": self.archive_max}
         given = ", ".join(f"{name} = {value}" for name, value in names.items())
@@ -137,7 +137,7 @@ class RepertoireStageConfig(StageConfig, NoveltySearchConfig):
         if self.algorithm == "map-elites":
             me = self.map_elites
             batch = max(me.initial_size, me.batch_size)
-            held = min(math.prod(me.cells), me.initial_size + (self.generations - 1) * me.batch_size)
+            held = min(math.prod(me.grid_shape), me.initial_size + (self.generations - 1) * me.batch_size)
         else:
             batch = self.pop_size + self.offspring
             held = batch + min(self.archive_max, self.archive_add * self.generations)

@@ -153,7 +153,10 @@ class TrainStageConfig(StageConfig):
       ``[train.trainer]`` with the steering policy, and vice versa) is refused unless it only
       repeats the preset's values (as ``langqd config show`` prints it);
     * ``relabel``, ``text_dropout``, ``relabel_text``, ``goal_noise``: the hindsight batches of
-      :meth:`langqd.model.GoalDataset.build`.
+      :meth:`langqd.model.GoalDataset.build`;
+    * ``reader``, ``reader_steps``, ``reader_width``: with the steering policy, also fit a
+      :class:`~langqd.model.RouteReader` (the words of a prompt -> the waypoints to pass) on the
+      same training rows, written to ``reader/`` (``[deploy] reader = true`` uses it).
     """
 
     stage: ClassVar[str] = "train"
@@ -191,6 +194,9 @@ class TrainStageConfig(StageConfig):
     text_dropout: float = Field(0.1, ge=0, le=1, description="steering: final goals trained without their prompt")
     relabel_text: RelabelText = Field("drop", description="steering: the prompt of hindsight goals")
     goal_noise: float = Field(0.0, ge=0, description="steering: noise (world units) on prompted final goals")
+    reader: bool = Field(False, description="steering: also fit the learned route reader (reader/)")
+    reader_steps: int = Field(2000, ge=1, description="steering: optimiser steps of the route reader")
+    reader_width: int = Field(96, ge=16, description="steering: width (d_model) of the route reader")
 
     @model_validator(mode="before")
     @classmethod
@@ -235,6 +241,10 @@ class TrainStageConfig(StageConfig):
             raise ValueError(f"codec_mode = 'joint' takes one number of clusters, got clusters = {list(self.clusters)}")
         if any(c < 1 for c in self.clusters):
             raise ValueError(f"clusters must be >= 1, got {list(self.clusters)}")
+        if self.reader and self.model != "steering":
+            raise ValueError(
+                "reader = true needs model = 'steering' (the route reader sets the steering policy's goals)"
+            )
         return self
 
 
@@ -540,11 +550,30 @@ def _train_steering(
         "final_train_loss": last.get("loss"),
         "resumed_from": result.resumed_from,
     }
+    outputs = {"split": "split.json", "tokenizer": "tokenizer.json", **_run_outputs(result, folder)}
+    if config.reader and ctx.is_main:
+        from langqd.pipeline._reader import READER_DIR, train_reader
+
+        summary.update(
+            train_reader(
+                folder,
+                data.rep,
+                data.texts,
+                tokenizer,
+                data.layout,
+                rows[0],
+                steps=config.reader_steps,
+                width=config.reader_width,
+                seed=data.seed,
+                progress=progress,
+            )
+        )
+        outputs["reader"] = READER_DIR
     if ctx.distributed:  # every rank records its final weights; rank 0's summary says how far they differ
         digest = write_rank_report(folder, ctx, model, step=trainer_config.max_steps)
         summary.update(processes=ctx.world_size, replica_max_abs_diff=result.replica_max_abs_diff)
         summary["weights_sha256"] = digest
-    return {"split": "split.json", "tokenizer": "tokenizer.json", **_run_outputs(result, folder)}, summary
+    return outputs, summary
 
 
 def _steering_data(

@@ -31,6 +31,7 @@ from langqd._core._deprecation import moved_attribute as _moved_attribute
 from langqd.qd._checks import check_qd_algorithm
 from langqd.qd._config import MapElitesConfig, NoveltySearchConfig
 from langqd.qd._coverage import CoverageGrid, coverage, coverage_grid
+from langqd.qd._descriptors import route_descriptors, route_timesteps
 from langqd.qd._evaluate import as_executor, evaluate_genomes
 from langqd.qd._loop import RunResult, run
 from langqd.qd._map_elites import MapElites
@@ -67,6 +68,8 @@ __all__ = [
     "minari_dataset_exists",
     "novelty",
     "polynomial_bounded_mutation",
+    "route_descriptors",
+    "route_timesteps",
     "run",
     "split_rows",
     "to_minari",

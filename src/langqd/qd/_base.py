@@ -18,12 +18,13 @@ from typing import TYPE_CHECKING, Any, ClassVar, Generic, Protocol, TypeVar
 import numpy as np
 from pydantic import BaseModel
 
+from langqd._core._grid import grid_fill
 from langqd._core._io import atomic_write_json, atomic_write_npz, read_npz, read_versioned_json
 from langqd._core._rng import as_generator
 from langqd._core._types import Float64Array, FloatArray
 from langqd.envs import MazeLayout, Rollouts
 from langqd.errors import ConfigError, FormatError, InputError
-from langqd.qd._grid import grid_fill
+from langqd.qd._descriptors import Descriptor, route_descriptors
 from langqd.qd._mlp_policy import genome_size
 from langqd.qd._novelty import novelty
 from langqd.qd._operators import polynomial_bounded_mutation, uniform_genomes
@@ -117,6 +118,16 @@ class AskTellSettings(Protocol):
     @property
     def exclude_self(self) -> bool:
         """Whether novelty ignores an individual's zero distance to itself."""
+        ...
+
+    @property
+    def descriptor(self) -> Descriptor:
+        """What the search compares: ``"final"`` (the final position) or ``"route"``."""
+        ...
+
+    @property
+    def route_points(self) -> int:
+        """Positions a ``"route"`` descriptor reads."""
         ...
 
     @property
@@ -426,6 +437,12 @@ class AskTellBase(ABC, Generic[C]):
             )
         self._episode = (steps, obs_dim)
         self._layout_name = rollouts.layout_name
+
+    def _descriptors(self, store: ColumnStore) -> Float64Array:
+        """What the search compares for each row of ``store``: the final position, or positions along the route."""
+        if self._config.descriptor == "route":
+            return route_descriptors(store.column("poses"), self._config.route_points)
+        return np.asarray(store.bds, dtype=np.float64)
 
     def _novelty_of(self, bds: np.ndarray, reference: np.ndarray) -> Float64Array:
         """Novelty with the config's ``k`` and ``exclude_self``; 0 where there is nobody to compare with."""

@@ -8,6 +8,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from langqd._core._checks import check_memory
+from langqd.qd._descriptors import Descriptor
 from langqd.qd._mlp_policy import DEFAULT_LAYER_SIZES, genome_size
 
 __all__ = ["MapElitesConfig", "NoveltySearchConfig"]
@@ -67,6 +68,16 @@ class _EvolutionSettings(BaseModel):
     generations: int = Field(1000, ge=1, description="default number of generations for qd.run")
     layer_sizes: tuple[int, ...] = Field(DEFAULT_LAYER_SIZES, description="MLP layer sizes (inputs, hidden..., 2)")
     round_actions: bool = Field(True, description="round the MLP's wheel commands to one decimal (as the original)")
+    descriptor: Descriptor = Field(
+        "final",
+        description=(
+            "what the search compares: 'final' (the paper's BD, the final position) or 'route' (positions "
+            "at route_points evenly spaced times, so routes to one end place count as different behaviours)"
+        ),
+    )
+    route_points: int = Field(
+        4, ge=2, le=16, description="positions a 'route' descriptor reads (the last is the final position)"
+    )
 
     @field_validator("layer_sizes")
     @classmethod
@@ -163,7 +174,17 @@ class MapElitesConfig(_EvolutionSettings):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    cells: tuple[int, ...] = Field((50, 50), description="grid cells per behaviour dimension")
+    cells: tuple[int, ...] = Field(
+        (50, 50), description="grid cells per behaviour dimension (of the final position when descriptor='route')"
+    )
+    route_cells: int = Field(
+        4,
+        ge=1,
+        description=(
+            "descriptor='route': cells per axis of each earlier route point (the grid is route_cells^2 per "
+            "earlier point times cells for the final position)"
+        ),
+    )
     batch_size: int = Field(50, ge=1, description="children per generation")
     initial_size: int = Field(50, ge=1, description="uniform random genomes in the first generation")
     fitness: Literal["novelty"] | None = Field(
@@ -186,8 +207,17 @@ class MapElitesConfig(_EvolutionSettings):
             raise ValueError(f"cells must be >= 1 per behaviour dimension, got {value}")
         return value
 
+    @property
+    def grid_shape(self) -> tuple[int, ...]:
+        """Cells per dimension of the whole grid: ``cells``, preceded by the earlier route points' cells."""
+        if self.descriptor == "final":
+            return self.cells
+        return (self.route_cells,) * (2 * (self.route_points - 1)) + self.cells
+
     @model_validator(mode="after")
     def _sizes(self) -> MapElitesConfig:
+        if self.descriptor == "route" and len(self.cells) != 2:
+            raise ValueError(f"descriptor='route' grids the final position with cells=(nx, ny); got cells={self.cells}")
         _check_bd_bounds(self.bd_bounds, self.cells, "cells")
         _check_generation_memory(
             max(self.initial_size, self.batch_size),
@@ -195,8 +225,8 @@ class MapElitesConfig(_EvolutionSettings):
             f"initial_size = {self.initial_size} and batch_size = {self.batch_size}",
         )
         check_memory(
-            2 * 8 * math.prod(self.cells),
-            f"a grid of cells = {self.cells}",
+            2 * 8 * math.prod(self.grid_shape),
+            f"a grid of cells = {self.grid_shape}",
             "the grid's cell table must fit in memory; use fewer cells",
         )
         return self

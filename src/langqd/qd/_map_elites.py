@@ -6,12 +6,12 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from langqd._core._grid import grid_cells
 from langqd._core._types import IntArray
 from langqd.envs import MazeLayout, Rollouts
 from langqd.errors import FormatError
 from langqd.qd._base import AskTellBase
 from langqd.qd._config import MapElitesConfig
-from langqd.qd._grid import grid_cells
 from langqd.qd._store import ColumnStore
 
 __all__ = ["MapElites"]
@@ -54,19 +54,25 @@ class MapElites(AskTellBase[MapElitesConfig]):
         super().__init__(
             config if config is not None else MapElitesConfig(), seed, bd_low=bd_low, bd_high=bd_high, layout=layout
         )
-        self._n_cells = int(np.prod(self._config.cells))
+        self._n_cells = int(np.prod(self._config.grid_shape))
         self._row_of_cell = np.full(self._n_cells, -1, dtype=np.int64)  # elite row per cell, -1 if empty
         self._cell_of_row = np.zeros(0, dtype=np.int64)
         self._elites_store: ColumnStore | None = None
 
     def cell_index(self, bds: Sequence[Sequence[float]] | np.ndarray) -> IntArray:
-        """Flat (row-major) grid cell of each BD (n, d).
+        """Flat (row-major) grid cell of each descriptor (n, d): the final position, or the route's positions.
+
+        With ``descriptor="route"`` a descriptor is :func:`~langqd.qd.route_descriptors`' row and the
+        grid :attr:`MapElitesConfig.grid_shape` (each route point in the same box).
 
         Along each dimension cell ``i`` covers ``[low + i w, low + (i + 1) w)`` with
         ``w = (high - low) / cells``: a BD on an inner border belongs to the upper cell, the
         upper bound itself to the last cell, and BDs outside the bounds to the border cells.
         """
-        return grid_cells(np.asarray(bds, dtype=np.float64), self._bd_low, self._bd_high, self._config.cells)
+        shape = self._config.grid_shape
+        repeat = len(shape) // len(self._bd_low)  # descriptor="route": the same box for every route point
+        low, high = np.tile(self._bd_low, repeat), np.tile(self._bd_high, repeat)
+        return grid_cells(np.asarray(bds, dtype=np.float64), low, high, shape)
 
     # -- hooks ----------------------------------------------------------------------------------
     def _bd_cells(self) -> tuple[int, ...]:
@@ -85,10 +91,10 @@ class MapElites(AskTellBase[MapElitesConfig]):
             self._elites_store = self._new_columns()
         store = self._elites_store
         born = ColumnStore.from_rollouts(genomes, rollouts, self._generation)
-        bds = born.bds
+        bds = self._descriptors(born)
         cells = self.cell_index(bds)
         n_elites = len(store)
-        reference = np.concatenate([store.bds, bds]) if n_elites else bds
+        reference = np.concatenate([self._descriptors(store), bds]) if n_elites else bds
         if self._config.fitness == "novelty":
             scores_all = self._novelty_of(reference, reference)
             occupant_scores, scores = scores_all[:n_elites], scores_all[n_elites:]

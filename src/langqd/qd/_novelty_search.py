@@ -92,9 +92,9 @@ class NoveltySearch(AskTellBase[NoveltySearchConfig]):
         else:  # a copy: the population stays intact if anything below raises
             combined = ColumnStore.from_arrays(self._population.arrays())
             combined.append(born.arrays())
-        bds = combined.bds
-        reference = np.concatenate([bds, self._archive.bds]) if len(self._archive) else bds
-        scores = self._novelty_of(bds, reference)
+        described = self._descriptors(combined)
+        reference = np.concatenate([described, self._descriptors(self._archive)]) if len(self._archive) else described
+        scores = self._novelty_of(described, reference)
         combined.column("novelty")[:] = scores
         if self._population is not None:
             self._grow_archive(combined, scores)

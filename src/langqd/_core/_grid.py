@@ -1,8 +1,8 @@
 """Regular grids over the behaviour space: which cell a BD falls in, and how many cells are filled.
 
 MAP-Elites keeps one elite per cell of such a grid; Novelty Search reports the fill of one over
-its archive (``GenerationStats.fill``). Both go through :func:`grid_cells`, so a BD on a cell
-border lands in the same cell for either.
+its archive (``GenerationStats.fill``); ``langqd.annotate.route_counts`` counts routes per cell of
+one. All go through :func:`grid_cells`, so a BD on a cell border lands in the same cell for each.
 """
 
 from __future__ import annotations
