@@ -285,7 +285,7 @@ def test_examples_pair_each_description_with_its_trajectorys_route(
     repertoire: Repertoire, tokenizer: TextTokenizer
 ) -> None:
     layout = paper_layout()
-    rows = [0, 5, 5, 13, 43, 47, 2, 30]
+    rows = [0, 2, 5, 5, 13, 30, 43, 47]  # in row order, as build() returns them; two texts for row 5
     texts = [f"the robot wanders, path {i}" for i in range(len(rows))]
     descriptions = [describe(r, t) for r, t in zip(rows, texts, strict=True)]
     descriptions += [describe(1, "an invalid answer", valid=False), describe(3, "   ")]  # both dropped
@@ -319,8 +319,21 @@ def test_examples_pair_each_description_with_its_trajectorys_route(
     assert max(lengths) > SLOTS and min(lengths) < SLOTS  # both truncation and empty slots were exercised
 
     picked = ex.select(np.array([3, 0]))
-    assert picked.trajectory.tolist() == [13, 0] and picked.routes == (ex.routes[3], ex.routes[0])
+    assert picked.trajectory.tolist() == [rows[3], rows[0]] and picked.routes == (ex.routes[3], ex.routes[0])
     np.testing.assert_array_equal(picked.points, ex.points[[3, 0]])
+
+    # a plain mapping row -> text works too, and rows= keeps one split's descriptions only
+    mapped = RouteExamples.build(
+        repertoire,
+        {0: "a", 13: "b", 30: "c"},
+        tokenizer,
+        layout=layout,
+        rows=[13, 30],
+        slots=SLOTS,
+        annotator=ANNOTATOR,
+    )
+    assert mapped.trajectory.tolist() == [13, 30]
+    np.testing.assert_array_equal(mapped.points, ex.points[[4, 5]])
 
 
 def test_examples_refuse_descriptions_they_cannot_use(repertoire: Repertoire, tokenizer: TextTokenizer) -> None:

@@ -51,3 +51,18 @@ def test_executor_errors() -> None:
     with ThreadPoolExecutor(1) as pool, pytest.raises(ConfigError, match="not both"):
         run(NoveltySearch(CFG, seed=0), progress=False, executor=pool, evaluate=functools.partial(evaluate_genomes))
     assert as_executor(None) is None
+
+
+def test_dask_client_gives_the_local_route_repertoire() -> None:
+    """descriptor="route" scores rollouts after evaluation, so a Dask cluster gives the local repertoire too."""
+    distributed = pytest.importorskip("distributed")
+    config = CFG.model_copy(update={"descriptor": "route", "route_points": 3})
+    local = run(NoveltySearch(config, seed=3), progress=False).repertoire
+    assert not np.array_equal(local.novelty, run(NoveltySearch(CFG, seed=3), progress=False).repertoire.novelty)
+    with (
+        distributed.LocalCluster(
+            n_workers=2, processes=False, threads_per_worker=1, dashboard_address=None, silence_logs=True
+        ) as cluster,
+        distributed.Client(cluster) as client,
+    ):
+        _same(run(NoveltySearch(config, seed=3), progress=False, executor=client).repertoire, local)

@@ -15,7 +15,7 @@ by another route): the gap is how much the prediction depends on the words.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -31,6 +31,7 @@ from langqd.annotate import Annotator, AnnotatorConfig, event_program
 from langqd.envs import MazeLayout
 from langqd.errors import InputError
 from langqd.llm import Description
+from langqd.model._dataset import _pairs, described_rows
 from langqd.model._policy import encode_prompts
 from langqd.model._route_reader import RouteReader, RouteReaderConfig
 from langqd.model._schedule import set_lr
@@ -65,28 +66,36 @@ class RouteExamples:
     def build(
         cls,
         repertoire: Repertoire,
-        descriptions: Sequence[Description],
+        descriptions: Sequence[Description] | Mapping[int, str],
         tokenizer: TextTokenizer,
         *,
         layout: MazeLayout,
+        rows: Sequence[int] | npt.NDArray[np.integer] | None = None,
         slots: int = 4,
         max_text: int = 226,
         annotator: AnnotatorConfig | None = None,
     ) -> RouteExamples:
         """Annotate ``repertoire`` in ``layout`` and pair each valid description with its trajectory's route.
 
-        Routes with more than ``slots`` objects keep their first ``slots``.
+        ``descriptions`` are :class:`~langqd.llm.Description` records (invalid or empty ones are
+        left out) or a mapping ``row -> text``; ``rows`` keeps only those rows' descriptions (a
+        training split). Routes with more than ``slots`` objects keep their first ``slots``.
         """
-        usable = [d for d in descriptions if d.valid and d.text.strip()]
-        if not usable:
-            raise InputError("no valid description to learn from; describe the repertoire first")
+        if isinstance(descriptions, Mapping):
+            given: Sequence[Description] | Mapping[int, str] = {k: t for k, t in descriptions.items() if str(t).strip()}
+        else:
+            given = [d for d in descriptions if not isinstance(d, Description) or (d.valid and d.text.strip())]
         n_rows = len(repertoire)
-        bad = [d.trajectory_index for d in usable if not 0 <= d.trajectory_index < n_rows]
+        pairs = [(i, text) for i, text, _ in _pairs(given)]
+        bad = sorted({i for i, _ in pairs if not 0 <= i < n_rows})
         if bad:
             raise InputError(
                 f"descriptions refer to trajectories {bad[:5]} but the repertoire has {n_rows}: "
                 "pass the repertoire the descriptions were written for"
             )
+        pairs = [(i, text) for i, text, _ in described_rows(given, rows, n_rows)[0]]
+        if not pairs:
+            raise InputError("no valid description to learn from; describe the repertoire first")
         programs = [event_program(a) for a in Annotator(annotator, layout=layout).annotate_many(repertoire)]
         poses = repertoire.poses
         last = poses.shape[1] - 1
@@ -99,27 +108,27 @@ class RouteExamples:
                     names.append(event.name)
                     steps.append(min(event.timestep, last))
             per_row.append((names[:slots], steps[:slots]))
-        n = len(usable)
+        n = len(pairs)
         points = np.zeros((n, slots, 2))
         when = np.zeros((n, slots), dtype=np.int64)
         present = np.zeros((n, slots), dtype=bool)
-        rows = np.array([d.trajectory_index for d in usable], dtype=np.int64)
-        for i, row in enumerate(rows.tolist()):
+        index = np.array([i for i, _ in pairs], dtype=np.int64)
+        for i, row in enumerate(index.tolist()):
             _, steps = per_row[row]
             k = len(steps)
             present[i, :k] = True
             when[i, :k] = steps
             points[i, :k] = poses[row, steps, :2]
-        ids, mask = encode_prompts(tokenizer, [d.text for d in usable], max_text, "truncate")
+        ids, mask = encode_prompts(tokenizer, [text for _, text in pairs], max_text, "truncate")
         return cls(
             ids=ids,
             mask=mask,
-            targets=np.asarray(repertoire.bds, dtype=np.float64)[rows],
+            targets=np.asarray(repertoire.bds, dtype=np.float64)[index],
             points=points,
             steps=when,
             present=present,
-            trajectory=rows,
-            routes=tuple(tuple(per_row[r][0]) for r in rows.tolist()),
+            trajectory=index,
+            routes=tuple(tuple(per_row[r][0]) for r in index.tolist()),
         )
 
     def select(self, rows: npt.NDArray[np.int64]) -> RouteExamples:

@@ -99,6 +99,11 @@ def _case_row(case_id: str) -> int:
 def _policy(
     config: DeployStageConfig, train_dir: Path, train_rows: np.ndarray, seed: int, rep: Any, world: RunWorld
 ) -> GenerativePolicy:
+    if config.reader and config.policy in ("retrieval", "random"):
+        raise ConfigError(
+            f"[deploy] reader = true needs a steering policy, not policy = {config.policy!r} "
+            "(the route reader sets its goals)"
+        )
     if config.policy == "retrieval":
         return RetrievalPolicy(rep.select(train_rows))
     if config.policy == "random":

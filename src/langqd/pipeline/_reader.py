@@ -9,6 +9,7 @@ that was already written.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -44,9 +45,8 @@ def train_reader(
     if (out / "reader.json").is_file():
         extra = load_route_reader(out).extra
         return {"reader": dict(extra.get("final", {}))}
-    chosen = set(np.asarray(train_rows).tolist())
     examples = RouteExamples.build(
-        rep, [d for d in texts if d.trajectory_index in chosen], tokenizer, layout=layout, max_text=tokenizer.max_length
+        rep, texts, tokenizer, layout=layout, rows=np.asarray(train_rows), max_text=tokenizer.max_length
     )
     config = RouteReaderConfig(
         vocab_size=tokenizer.vocab_size_,
@@ -57,7 +57,8 @@ def train_reader(
     )
     trainer = RouteReaderTrainer(RouteReaderTrainConfig(max_steps=steps, seed=seed))
     result = trainer.fit(examples, config, progress=progress)
-    final = {k: v for k, v in result.final.items() if k != "lr"}
+    history = [_finite(row) for row in result.history]
+    final = {k: v for k, v in _finite(result.final).items() if k != "lr"}
     save_route_reader(
         out,
         result.reader,
@@ -65,8 +66,13 @@ def train_reader(
         extra={
             "examples": len(examples),
             "trainer": trainer.config.model_dump(mode="json"),
-            "history": list(result.history),
+            "history": history,
             "final": final,
         },
     )
     return {"reader": final}
+
+
+def _finite(row: dict[str, Any]) -> dict[str, Any]:
+    """An evaluation with its NaN / infinite numbers as None (no waypoint held out): standard JSON."""
+    return {k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in row.items()}

@@ -245,6 +245,10 @@ class TrainStageConfig(StageConfig):
             raise ValueError(
                 "reader = true needs model = 'steering' (the route reader sets the steering policy's goals)"
             )
+        if self.reader_width % 4:  # the route reader's 4 attention heads must divide it (else: after the training)
+            raise ValueError(
+                f"reader_width must be a multiple of 4 (the route reader's heads), got {self.reader_width}"
+            )
         return self
 
 
