@@ -19,7 +19,7 @@ ALLOWED: dict[str, str] = {
     "pipeline/_layout.py": "the configuration default [env] layout = 'paper', and old repertoires without a layout",
     "evaluate/_checks.py": "the judges' self-check is a hand-made trajectory through the paper maze's objects "
     "(fridge, bathtub, fan, sofa waypoints): it is the paper's maze by construction",
-    "qd/_minari.py": "the Minari export names the paper maze's dataset id (under rework by the Minari worker)",
+    "qd/_minari.py": "compares with the paper's maze to leave it out of the dataset's env_spec",
 }
 
 

@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+import langqd.qd._minari as minari_module
 from langqd.envs import SEMANTIC_MAZE_ID, MazeConfig, SemanticMazeEnv, generate_maze
 from langqd.errors import ConfigError, FormatError, InputError
 from langqd.qd import Repertoire, evaluate_genomes, from_minari, genome_size, merge, minari_dataset_exists, to_minari
@@ -144,14 +145,13 @@ def test_overwrite_replaces_only_after_success(
     to_minari(repertoire.select([0, 1]), "over-v0", config=CONFIG)
     assert minari_dataset_exists("over-v0") and not minari_dataset_exists("other-v0")
 
-    class Broken(list[str | None]):
-        """Descriptions that fail once the new dataset's episodes are written (inside the replacement)."""
+    def broken(*args: Any) -> None:
+        """Fails once the new dataset's episodes are written (inside the replacement)."""
+        raise RuntimeError("disk full")
 
-        def __getitem__(self, index: Any) -> Any:
-            raise RuntimeError("disk full")
-
-    with pytest.raises(RuntimeError, match="disk full"):  # a failed overwrite keeps the old dataset
-        to_minari(repertoire, "over-v0", descriptions=Broken([None] * len(repertoire)), config=CONFIG, overwrite=True)
+    with monkeypatch.context() as patch, pytest.raises(RuntimeError, match="disk full"):
+        patch.setattr(minari_module, "_write_metadata", broken)  # a failed overwrite keeps the old dataset
+        to_minari(repertoire, "over-v0", config=CONFIG, overwrite=True)
     assert from_minari("over-v0").genomes.shape[0] == 2
     dataset = to_minari(repertoire, "over-v0", config=CONFIG, overwrite=True)
     assert dataset.total_episodes == len(repertoire) and len(from_minari("over-v0")) == len(repertoire)

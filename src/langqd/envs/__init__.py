@@ -8,7 +8,9 @@
 * :class:`Odometry`, :func:`dead_reckon`, :func:`odometry_drift`: where a robot believes it is, from its
   own actions and bumpers (and the map), the same way in training and deployment.
 * :func:`rollout`, :class:`Policy`, :class:`Trajectory`, :class:`Rollouts`: episodes and records.
-* :class:`SemanticMazeEnv`, :class:`SemanticMazeVectorEnv`, :func:`register_envs`: the Gymnasium API.
+* :class:`SemanticMazeEnv`, :class:`SemanticMazeVectorEnv`, :func:`register_envs`: the Gymnasium API;
+  :class:`GoalMazeEnv` (``"langqd/SemanticMazeGoal-v0"``): its goal-conditioned form (``Dict`` observation,
+  ``compute_reward``, a mission text), as gymnasium-robotics' goal envs.
 * :class:`SemanticLayout` (with :class:`SemanticTiles`), :class:`SemanticEnv`, :func:`check_semantic_env`,
   :func:`check_semantic_layout`: extension points (every stage after the simulator reads a layout
   through ``SemanticLayout`` only).
@@ -24,12 +26,13 @@ from langqd.envs._checks import check_semantic_env, check_semantic_layout
 from langqd.envs._config import MazeConfig, Perturbation
 from langqd.envs._generator import generate_maze, reachable_mask
 from langqd.envs._geometry import RayCaster, ray_box_distance, wrap_angle
+from langqd.envs._goal_env import GoalMazeEnv
 from langqd.envs._layout import MazeLayout, Pose, SemanticObject, TileGrid, layout_or_paper, paper_layout
 from langqd.envs._layout_file import LAYOUT_FORMAT, layout_from_json, layout_to_json, load_layout, save_layout
 from langqd.envs._maze_env import SemanticMazeEnv
 from langqd.envs._odometry import Odometry, dead_reckon, odometry_drift
 from langqd.envs._protocols import SemanticEnv, SemanticLayout, SemanticTiles
-from langqd.envs._registration import SEMANTIC_MAZE_ID, register_envs
+from langqd.envs._registration import SEMANTIC_MAZE_GOAL_ID, SEMANTIC_MAZE_ID, register_envs
 from langqd.envs._render import render_layout
 from langqd.envs._rollout import Policy, Rollouts, Trajectory, rollout
 from langqd.envs._sim import BatchSimulator
@@ -37,8 +40,10 @@ from langqd.envs._vector_env import SemanticMazeVectorEnv
 
 __all__ = [
     "LAYOUT_FORMAT",
+    "SEMANTIC_MAZE_GOAL_ID",
     "SEMANTIC_MAZE_ID",
     "BatchSimulator",
+    "GoalMazeEnv",
     "MazeConfig",
     "MazeLayout",
     "Odometry",

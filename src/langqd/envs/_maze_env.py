@@ -12,6 +12,7 @@ from pydantic import ValidationError
 from langqd._core._types import Float32Array, Float64Array, FloatArray
 from langqd.envs._config import MazeConfig
 from langqd.envs._layout import MazeLayout
+from langqd.envs._layout_file import layout_from_json
 from langqd.envs._render import render_layout
 from langqd.envs._sim import BatchSimulator
 from langqd.errors import ConfigError, InputError
@@ -63,6 +64,18 @@ def _maze_config(config: MazeConfig | Mapping[str, Any] | None) -> MazeConfig | 
         raise ConfigError(f"invalid maze config: {exc}") from None
 
 
+def _maze_layout(layout: MazeLayout | Mapping[str, Any] | None) -> MazeLayout | None:
+    """``layout`` as a :class:`MazeLayout`: a mapping is read as a layout file's JSON (:func:`layout_to_json`).
+
+    Like ``config``, a layout must be plain data to travel in the JSON kwargs of an ``EnvSpec``
+    (a Minari dataset's ``env_spec``): ``gymnasium.make(SEMANTIC_MAZE_ID, layout=layout_to_json(l))``
+    builds the maze of ``l``, checked as a layout file is (a bad one raises :class:`LayoutError`).
+    """
+    if not isinstance(layout, Mapping):
+        return layout  # a MazeLayout, None (the paper's maze) or anything else: the simulator's to judge, as before
+    return layout_from_json(dict(layout), source="layout")
+
+
 class SemanticMazeEnv(Env[Float32Array, Float32Array]):
     """One differential-drive robot in a semantic maze, with the Gymnasium API.
 
@@ -72,6 +85,8 @@ class SemanticMazeEnv(Env[Float32Array, Float32Array]):
     Episodes never terminate and are truncated after ``config.episode_steps`` steps.
     ``info["pose"]`` is the world pose ``[x, y, theta]`` (y down) after the reset or step.
     The dynamics are deterministic; ``reset(seed=...)`` still seeds :attr:`np_random`.
+    ``layout`` and ``config`` may also be plain data (a layout file's JSON, :func:`layout_to_json`,
+    and a mapping of :class:`MazeConfig` fields), what the JSON kwargs of an ``EnvSpec`` hold.
 
     >>> env = SemanticMazeEnv()
     >>> obs, info = env.reset(seed=0)
@@ -84,12 +99,12 @@ class SemanticMazeEnv(Env[Float32Array, Float32Array]):
 
     def __init__(
         self,
-        layout: MazeLayout | None = None,
+        layout: MazeLayout | Mapping[str, Any] | None = None,
         config: MazeConfig | Mapping[str, Any] | None = None,
         render_mode: str | None = None,
     ) -> None:
         self.render_mode = check_render_mode(render_mode)
-        self._sim = BatchSimulator(layout, _maze_config(config), n=1)
+        self._sim = BatchSimulator(_maze_layout(layout), _maze_config(config), n=1)
         self.observation_space = maze_observation_space(self._sim.config)
         self.action_space = maze_action_space(self._sim.config)
         self._last_obs: Float32Array = self._sim.reset()

@@ -35,7 +35,7 @@ from langqd.qd._descriptors import route_descriptors, route_timesteps
 from langqd.qd._evaluate import as_executor, evaluate_genomes
 from langqd.qd._loop import RunResult, run
 from langqd.qd._map_elites import MapElites
-from langqd.qd._minari import from_minari, minari_dataset_exists, to_minari
+from langqd.qd._minari import from_minari, minari_dataset_exists, minari_descriptions, to_minari
 from langqd.qd._mlp_policy import DEFAULT_LAYER_SIZES, MLPPolicy, genome_size
 from langqd.qd._novelty import novelty
 from langqd.qd._novelty_search import NoveltySearch
@@ -66,6 +66,7 @@ __all__ = [
     "genome_size",
     "merge",
     "minari_dataset_exists",
+    "minari_descriptions",
     "novelty",
     "polynomial_bounded_mutation",
     "route_descriptors",

@@ -6,16 +6,20 @@ step, recomputed exactly by re-simulating that step), ``actions`` the T commands
 applied (the policy's outputs clipped to the env's ``action_space``, so every stored action
 lies in the declared space), zero ``rewards`` (QD has no reward), no terminations and a
 truncation at the last step, and ``infos["pose"]`` the T + 1 world poses (start pose first).
-Per-episode metadata holds ``bd``, ``genome``, ``generation``, ``novelty``, ``source``, when
-given ``description``, and, for an elite whose policy asked for more than the simulator
+Per-episode metadata holds ``bd``, ``genome``, ``generation``, ``novelty``, ``source``, for an
+elite with a description its text (``description``) and, when known, the description's
+``description_style``, ``description_backend``, ``description_model`` and
+``description_prompt_hash``, and, for an elite whose policy asked for more than the simulator
 applies, ``policy_actions`` (the unclipped outputs); the repertoire's provenance goes into the
 dataset metadata under ``langqd_repertoire``, so that :func:`from_minari` rebuilds the exact
-:class:`Repertoire`.
+:class:`Repertoire` and :func:`minari_descriptions` gives back the texts.
 
-The dataset records an ``env_spec``: the registered ``langqd/SemanticMaze-v0`` with the maze
-settings as JSON kwargs (``config``), so ``dataset.recover_environment()`` builds the very env
-the episodes came from; the maze is deterministic (no observation noise, no random start), so
-``reset()`` and then stepping an episode's ``actions`` gives back its ``observations`` exactly.
+The dataset records an ``env_spec``: the registered ``langqd/SemanticMaze-v0`` with the maze as
+JSON kwargs: the settings (``config``) and, for any layout but the paper's, the layout itself
+(``layout``, a layout file's JSON), so ``dataset.recover_environment()`` builds the very env the
+episodes came from, a generated or hand-made maze included; the maze is deterministic (no
+observation noise, no random start), so ``reset()`` and then stepping an episode's ``actions``
+gives back its ``observations`` exactly.
 """
 
 from __future__ import annotations
@@ -28,27 +32,41 @@ import os
 import re
 import shutil
 import warnings
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from numbers import Integral
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, TypeAlias, runtime_checkable
 
 import numpy as np
 
 from langqd._core._progress import ProgressBar
-from langqd.envs import BatchSimulator, MazeConfig, MazeLayout, SemanticMazeEnv, paper_layout
+from langqd.envs import (
+    BatchSimulator,
+    MazeConfig,
+    MazeLayout,
+    SemanticMazeEnv,
+    layout_or_paper,
+    layout_to_json,
+    paper_layout,
+)
 from langqd.errors import ConfigError, FormatError, InputError
 from langqd.qd._repertoire import FORMAT_NAME, FORMAT_VERSION, Repertoire, provenance_json, provenance_kwargs
 
-__all__ = ["from_minari", "minari_dataset_exists", "to_minari"]
+__all__ = ["from_minari", "minari_dataset_exists", "minari_descriptions", "to_minari"]
 
 _METADATA_KEY = "langqd_repertoire"
 _INSTALL_HINT = "pip install 'langqd[minari]' (or: pip install 'minari[hdf5]')"
 # Minari warns about every optional field left empty; these are the ones we may leave empty on purpose.
-_EMPTY_FIELD_WARNINGS = (
-    r"`(code_permalink|author|author_email|eval_env)` is set to None",
-    r"env_spec is None, no environment spec",
-)
+_EMPTY_FIELD_WARNINGS = (r"`(code_permalink|author|author_email|eval_env)` is set to None",)
 _POLICY_ACTIONS = "policy_actions"
+_DESCRIPTION = "description"
+#: Fields of a description record (``langqd.llm.Description``) kept beside its text, by episode-metadata key.
+_DESCRIPTION_FIELDS = {
+    "description_style": "style",
+    "description_backend": "backend",
+    "description_model": "model",
+    "description_prompt_hash": "prompt_hash",
+}
 _ID_SEGMENT = r"[A-Za-z0-9_-]+"
 # Minari's ``(namespace/)name-vN``, in ASCII: segments of [A-Za-z0-9_-] joined by single slashes.
 _DATASET_ID_RE = re.compile(rf"(?:{_ID_SEGMENT}/)*{_ID_SEGMENT}-v[0-9]+")
@@ -111,24 +129,20 @@ def _final_observations(repertoire: Repertoire, layout: MazeLayout, config: Maze
 
 
 def _env_spec(layout: MazeLayout, config: MazeConfig) -> Any:
-    """The registered ``langqd/SemanticMaze-v0`` spec with ``config`` as JSON kwargs, or None for another layout.
+    """The registered ``langqd/SemanticMaze-v0`` spec with the maze as JSON kwargs, for any layout.
 
-    Minari stores the spec as JSON, so only plain data can go in its kwargs: the maze settings
-    do (the env validates a mapping as a :class:`MazeConfig`); a layout object does not, so an
-    export on another layout than the paper's records no spec (with a warning).
+    Minari stores the spec as JSON, so only plain data goes in its kwargs: the maze settings
+    (``config``: the env validates a mapping as a :class:`MazeConfig`) and, unless the layout is
+    the paper's (the env's default; those datasets stay as they were), the layout as a layout
+    file's JSON (``layout``: the env reads a mapping with :func:`~langqd.envs.layout_from_json`).
     """
     from langqd.envs import register_envs
 
-    if layout.name != paper_layout().name:
-        warnings.warn(
-            f"the repertoire was made on layout {layout.name!r}, not the paper's: the Minari dataset records no "
-            "env_spec, so dataset.recover_environment() is not available (build SemanticMazeEnv(layout, config))",
-            UserWarning,
-            stacklevel=3,
-        )
-        return None
-    spec = register_envs()
-    return dataclasses.replace(spec, kwargs={"config": config.model_dump(mode="json")})
+    kwargs: dict[str, Any] = {"config": config.model_dump(mode="json")}
+    data = layout_to_json(layout)
+    if data != layout_to_json(paper_layout()):  # compared whole: a custom maze may reuse the paper's name
+        kwargs["layout"] = data
+    return dataclasses.replace(register_envs(), kwargs=kwargs)
 
 
 def _check_dataset_id(dataset_id: object) -> str:
@@ -211,22 +225,101 @@ def minari_dataset_exists(dataset_id: str, *, root: str | os.PathLike[str] | Non
         return _dataset_path(dataset_id).exists()
 
 
+@runtime_checkable
+class _TextRecord(Protocol):
+    """A description record: ``langqd.llm.Description`` or anything with its ``trajectory_index`` and ``text``."""
+
+    @property
+    def trajectory_index(self) -> int: ...
+
+    @property
+    def text(self) -> str: ...
+
+
+#: What :func:`to_minari` takes as ``descriptions``.
+Descriptions: TypeAlias = Sequence[str | None] | Sequence[_TextRecord] | Mapping[int, str | None]
+#: One episode's description entries (``description`` and the record's fields), or None for an elite without one.
+_EpisodeText: TypeAlias = dict[str, str] | None
+_DESCRIPTIONS_HELP = (
+    "pass one text (str, or None) per elite, langqd.llm.Description records (matched to rows by "
+    "trajectory_index), or a mapping row -> text"
+)
+
+
+def _text(value: object, where: str) -> str:
+    """``value`` as a stored text: a non-empty str (InputError otherwise: never a repr)."""
+    if not isinstance(value, str):
+        raise InputError(f"{where} is a {type(value).__name__}, not a text; {_DESCRIPTIONS_HELP}")
+    if not value.strip():
+        raise InputError(f"{where} is an empty text; pass None for an elite without a description")
+    return str(value)  # a plain str, also for a subclass (numpy.str_)
+
+
+def _row(value: object, n: int, where: str) -> int:
+    """``value`` as a repertoire row in ``[0, n)`` (InputError otherwise)."""
+    if isinstance(value, bool) or not isinstance(value, Integral):
+        raise InputError(f"{where} must be an integer row of the repertoire, got {value!r}")
+    if not 0 <= int(value) < n:
+        raise InputError(f"{where} is {int(value)}, outside the repertoire's rows 0..{n - 1}")
+    return int(value)
+
+
+def _record_entries(record: _TextRecord, where: str) -> dict[str, str]:
+    """A description record's episode-metadata entries: its text and, when they are texts, its known fields."""
+    entries = {_DESCRIPTION: _text(record.text, f"{where}.text")}
+    for key, name in _DESCRIPTION_FIELDS.items():
+        value = getattr(record, name, None)
+        if isinstance(value, str) and value:
+            entries[key] = str(value)
+    return entries
+
+
+def _episode_texts(descriptions: object, n: int) -> list[_EpisodeText]:
+    """Each of the ``n`` elites' description entries from any form :func:`to_minari` takes; InputError otherwise."""
+    if descriptions is None:
+        return [None] * n
+    out: list[_EpisodeText] = [None] * n
+    if isinstance(descriptions, Mapping):
+        for key, value in descriptions.items():
+            row = _row(key, n, f"descriptions key {key!r}")
+            out[row] = None if value is None else {_DESCRIPTION: _text(value, f"descriptions[{row}]")}
+        return out
+    if isinstance(descriptions, str | bytes) or not isinstance(descriptions, Sequence | np.ndarray):
+        raise InputError(
+            f"descriptions must be a sequence or a mapping, got {type(descriptions).__name__}; {_DESCRIPTIONS_HELP}"
+        )
+    items = list(descriptions)
+    if any(isinstance(item, _TextRecord) for item in items):  # records: matched by trajectory_index
+        for i, item in enumerate(items):
+            if not isinstance(item, _TextRecord):
+                raise InputError(
+                    f"descriptions[{i}] is a {type(item).__name__} among description records; give records only "
+                    "(an elite without one has no record)"
+                )
+            row = _row(item.trajectory_index, n, f"descriptions[{i}].trajectory_index")
+            if out[row] is not None:
+                raise InputError(f"two descriptions have trajectory_index {row}; give one per elite")
+            out[row] = _record_entries(item, f"descriptions[{i}]")
+        return out
+    if len(items) != n:
+        raise InputError(f"descriptions must have one entry per elite ({n}), got {len(items)}")
+    return [None if item is None else {_DESCRIPTION: _text(item, f"descriptions[{i}]")} for i, item in enumerate(items)]
+
+
 def _check_export(
     repertoire: Repertoire,
-    descriptions: Sequence[str | None] | None,
+    descriptions: object,
     layout: MazeLayout | None,
     config: MazeConfig | None,
-) -> tuple[MazeLayout, MazeConfig]:
-    """Validate :func:`to_minari`'s inputs; the layout and config to export with (defaults filled in)."""
+) -> tuple[MazeLayout, MazeConfig, list[_EpisodeText]]:
+    """Validate :func:`to_minari`'s inputs; the layout and config to export with (defaults filled in), the texts."""
     if not isinstance(repertoire, Repertoire):
         raise InputError(f"to_minari takes a Repertoire, got {type(repertoire).__name__}")
     n = len(repertoire)
     if n == 0:
         raise InputError("cannot export an empty repertoire: Minari datasets need at least one episode")
-    if descriptions is not None and len(descriptions) != n:
-        raise InputError(f"descriptions must have one entry per elite ({n}), got {len(descriptions)}")
-    if layout is None:
-        layout = paper_layout()
+    texts = _episode_texts(descriptions, n)
+    layout = layout_or_paper(layout)
     if layout.name != repertoire.layout_name:
         raise ConfigError(
             f"the repertoire was made on layout {repertoire.layout_name!r} but layout is {layout.name!r}; "
@@ -240,7 +333,7 @@ def _check_export(
             f"config has episode_steps = {cfg.episode_steps} but the repertoire's episodes have {repertoire.steps} "
             "steps; pass the MazeConfig the repertoire was made with"
         )
-    return layout, cfg
+    return layout, cfg, texts
 
 
 def _env_spaces(layout: MazeLayout, config: MazeConfig) -> tuple[Any, Any]:
@@ -286,14 +379,14 @@ def _episode_buffers(
 def _write_metadata(
     dataset: Any,
     repertoire: Repertoire,
-    descriptions: Sequence[str | None] | None,
+    texts: Sequence[_EpisodeText],
     policy_actions: np.ndarray,
     applied: np.ndarray,
 ) -> None:
     """Write the repertoire's provenance as dataset metadata, and each elite's as its episode's.
 
-    An episode's metadata: BD, genome, generation, novelty, source, the description (where
-    given) and the policy's unclipped actions (where the simulator clipped them).
+    An episode's metadata: BD, genome, generation, novelty, source, the description's entries
+    (where given) and the policy's unclipped actions (where the simulator clipped them).
     """
     provenance = {"format": FORMAT_NAME, "version": FORMAT_VERSION, **provenance_json(repertoire)}
     dataset.storage.update_metadata({_METADATA_KEY: json.dumps(provenance, sort_keys=True)})
@@ -307,8 +400,7 @@ def _write_metadata(
             "novelty": float(repertoire.novelty[i]),
             "source": int(repertoire.source[i]),
         }
-        if descriptions is not None and descriptions[i] is not None:
-            meta["description"] = str(descriptions[i])
+        meta.update(texts[i] or {})
         if clipped[i]:
             meta[_POLICY_ACTIONS] = np.array(policy_actions[i])
         metadatas.append(meta)
@@ -319,7 +411,7 @@ def to_minari(
     repertoire: Repertoire,
     dataset_id: str,
     *,
-    descriptions: Sequence[str | None] | None = None,
+    descriptions: Descriptions | None = None,
     root: str | os.PathLike[str] | None = None,
     layout: MazeLayout | None = None,
     config: MazeConfig | None = None,
@@ -331,11 +423,16 @@ def to_minari(
 ) -> Any:
     """Write ``repertoire`` as the local Minari dataset ``dataset_id`` and return the ``MinariDataset``.
 
-    ``descriptions`` (one text, or None, per elite) become episode metadata. ``root`` is the
+    ``descriptions`` become episode metadata (``description``, the text itself): one text (or
+    None) per elite in row order, ``langqd.llm.Description`` records (as ``read_descriptions``
+    gives them, matched to rows by ``trajectory_index``, their style, backend, model and prompt
+    hash kept too) or a mapping row -> text; anything else (a record's repr, an empty text)
+    raises :class:`InputError`. :func:`minari_descriptions` reads the texts back. ``root`` is the
     datasets folder (default: Minari's, ``$MINARI_DATASETS_PATH`` or ``~/.minari/datasets``).
     ``layout`` and ``config`` must be those the repertoire was made with (default: the paper's
     maze and settings); they give the spaces (those of :class:`~langqd.envs.SemanticMazeEnv`),
-    the clip of the stored actions, the final observations and the recorded ``env_spec``.
+    the clip of the stored actions, the final observations and the recorded ``env_spec`` (the
+    layout embedded, so ``dataset.recover_environment()`` rebuilds any maze).
     ``dataset_id`` is Minari's ``[namespace/]name-vN`` (letters, digits, ``_`` and ``-``); any
     other id, or one whose folder would fall outside the datasets folder, raises
     :class:`ConfigError` before any file is made. An existing ``dataset_id`` raises
@@ -348,13 +445,13 @@ def to_minari(
     minari = _minari()
     buffers_mod = importlib.import_module("minari.data_collector")
     _check_dataset_id(dataset_id)  # before any work; where it resolves is checked with the root set, below
-    layout, cfg = _check_export(repertoire, descriptions, layout, config)
+    layout, cfg, texts = _check_export(repertoire, descriptions, layout, config)
     n = len(repertoire)
     final_obs = _final_observations(repertoire, layout, cfg)
     observation_space, action_space = _env_spaces(layout, cfg)
     policy_actions = np.asarray(repertoire.actions)
     applied = np.clip(policy_actions, action_space.low, action_space.high).astype(action_space.dtype)
-    env_spec = _env_spec(layout, cfg)  # here, not in a helper: its warning's stacklevel points at our caller
+    env_spec = _env_spec(layout, cfg)
     with _datasets_root(root), warnings.catch_warnings():
         for pattern in _EMPTY_FIELD_WARNINGS:
             warnings.filterwarnings("ignore", message=pattern, category=UserWarning)
@@ -378,8 +475,37 @@ def to_minari(
                     )
             except ValueError as exc:  # e.g. a malformed id; Minari's message says why
                 raise ConfigError(f"Minari refused to create {dataset_id!r}: {exc}") from exc
-            _write_metadata(dataset, repertoire, descriptions, policy_actions, applied)
+            _write_metadata(dataset, repertoire, texts, policy_actions, applied)
     return dataset
+
+
+def _load(dataset: Any, root: str | os.PathLike[str] | None) -> Any:
+    """``dataset`` itself, or the local Minari dataset of that id (FormatError when there is none)."""
+    minari = _minari()
+    if isinstance(dataset, str):
+        with _datasets_root(root):
+            _dataset_path(dataset)  # the id's checks, before Minari looks for it
+            try:
+                return minari.load_dataset(dataset)
+            except FileNotFoundError as exc:
+                raise FormatError(f"Minari dataset {dataset!r} not found locally (root={root!r}): {exc}") from exc
+    return dataset
+
+
+def minari_descriptions(dataset: Any, *, root: str | os.PathLike[str] | None = None) -> list[str | None]:
+    """The description text of every episode of a :func:`to_minari` dataset (an id or a ``MinariDataset``).
+
+    In episode order (the repertoire's rows); None for an episode exported without one. The
+    description's style, backend, model and prompt hash, where known, are in the same episode
+    metadata (``dataset.storage.get_episode_metadata``) under ``description_style`` and so on.
+    """
+    dataset = _load(dataset, root)
+    indices = [int(i) for i in dataset.episode_indices]
+    texts: list[str | None] = []
+    for meta in dataset.storage.get_episode_metadata(indices):
+        value = meta.get(_DESCRIPTION)
+        texts.append(None if value is None else value.decode() if isinstance(value, bytes) else str(value))
+    return texts
 
 
 def from_minari(dataset: Any, *, root: str | os.PathLike[str] | None = None) -> Repertoire:
@@ -387,14 +513,7 @@ def from_minari(dataset: Any, *, root: str | os.PathLike[str] | None = None) -> 
 
     Raises FormatError for a Minari dataset that langqd did not write (no genomes or provenance).
     """
-    minari = _minari()
-    if isinstance(dataset, str):
-        with _datasets_root(root):
-            _dataset_path(dataset)  # the id's checks, before Minari looks for it
-            try:
-                dataset = minari.load_dataset(dataset)
-            except FileNotFoundError as exc:
-                raise FormatError(f"Minari dataset {dataset!r} not found locally (root={root!r}): {exc}") from exc
+    dataset = _load(dataset, root)
     storage = dataset.storage
     raw = storage.metadata.get(_METADATA_KEY)
     if not isinstance(raw, str):
