@@ -6,6 +6,12 @@ annotated path as JSON), never the structured context that the offline `Template
 uses; so it stands exactly where an HTTP model would. It is validated with `check_backend`,
 then used by the resumable `describe` job over a Novelty Search repertoire; the validator
 checks its answers and a figure shows trajectories titled with their descriptions.
+The pipeline's describe stage takes it by name, from this folder:
+    [describe]
+    backend = "custom_backend:RuleBasedBackend"      # in describe.toml
+    langqd describe --annotations runs/x/annotate --out runs/x/describe --config describe.toml
+    langqd describe --annotations runs/x/annotate --out runs/x/describe --backend custom_backend:RuleBasedBackend
+(docs/extending/llm_backend.md: the request format, factory options, entry points).
 Install: pip install -e ".[plot,fast]"
 Run: python examples/custom_backend.py [--quick] [--out DIR]
 Runtime: about 15 s on 2 cores (--quick: about 5 s).
@@ -119,12 +125,12 @@ def main() -> None:
 
     backend = RuleBasedBackend()
     assert isinstance(backend, LLMBackend)  # the protocol is runtime-checkable
-    # The contract: a name, a Completion from complete(), an LLMError on bad input, the same text twice.
-    # Our backend needs a describer's request (a path in the user message): pass one.
-    probe = build_request(annotations[0], event_program(annotations[0]), "narrative", layout=layout, seed=0)
-    check_backend(backend, request=probe)  # raises InputError naming the broken rule
+    # The contract: a name, a Completion from complete(), an LLMError on bad input, the same text twice;
+    # check_backend sends a describer's request (a path in the user message) unless given another one.
+    check_backend(backend)  # raises InputError naming the broken rule
     print(f"check_backend: {backend.name} follows the LLMBackend contract")
-    print("  its answer to the probe:", backend.complete(probe).text)
+    probe = build_request(annotations[0], event_program(annotations[0]), "narrative", layout=layout, seed=0)
+    print("  its answer to a describer's request:", backend.complete(probe).text)
     result = describe(annotations, backend, log_path=out / "descriptions.jsonl", seed=0, layout=layout, progress=False)
     stats = result.stats
     print(f"described {stats.n_described} trajectories with {backend.name} ({stats.n_failed} failed)")

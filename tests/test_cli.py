@@ -60,7 +60,9 @@ def test_config_show_of_the_repertoire_holds_the_novelty_search(capsys: pytest.C
     assert "episode_steps: the [repertoire] table's (400)" in text
     assert main(["config", "show", "map-elites"]) == 0
     text = capsys.readouterr().out
-    assert tomllib.loads(text) == {"map-elites": {"cells": [50, 50], "batch_size": 50, "initial_size": 50}}
+    assert tomllib.loads(text) == {
+        "map-elites": {"cells": [50, 50], "route_cells": 4, "batch_size": 50, "initial_size": 50}
+    }
     assert 'algorithm = "map-elites"' in text
 
 
@@ -317,7 +319,19 @@ def test_generate_rolls_out_the_pretrained_policy_and_saves_the_figure(
     assert "BD error of the 2 rollouts" in text and "event-judge score" in text
     summary = json.loads((out / "generate.json").read_text())
     assert summary["target"] == [500.0, 100.0] and len(summary["bd_errors"]) == 2
-    assert summary["bd_errors"][summary["best"]] == min(summary["bd_errors"])
+    # rollouts are numbered from 1, on the screen as in generate.json
+    assert summary["bd_errors"][summary["best_rollout"] - 1] == min(summary["bd_errors"])
+    assert f"best rollout {summary['best_rollout']}:" in text and "best" not in summary
+    records = summary["rollouts"]
+    assert [r["rollout"] for r in records] == [1, 2] and [r["bd_error"] for r in records] == summary["bd_errors"]
+    names = {o.name for o in paper_layout().objects}
+    for record in records:  # each rollout's path (world frame, 0.1) and the objects it passed, in order
+        path = np.asarray(record["path"])
+        assert path.ndim == 2 and path.shape[1] == 2 and len(path) > 100
+        np.testing.assert_array_equal(path, np.round(path, 1))
+        assert set(record["passed"]) <= names and len(set(record["passed"])) == len(record["passed"])
+    best_path = records[summary["best_rollout"] - 1]["path"]
+    np.testing.assert_allclose(best_path[-1], summary["final_position"], atol=0.051)
     assert 0.0 <= summary["event_score"] <= 1.0
     assert (out / "generate.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # the same seed, the same rollouts
@@ -354,6 +368,9 @@ def test_generate_without_a_target_follows_the_plan(tmp_path: Path, capsys: pyte
     summary = json.loads((out / "generate.json").read_text())
     assert summary["plan"]["end"] == {"kind": "object", "name": "sofa", "relation": "near"}
     assert [w["name"] for w in summary["plan"]["waypoints"]] == ["statue"] and len(summary["waypoints"]) == 1
+    best = summary["rollouts"][summary["best_rollout"] - 1]
+    assert "statue" in best["passed"]  # "did it pass the statue?" is answered by generate.json
+    assert f"best rollout {summary['best_rollout']}:" in text and "passed statue" in text
     layout = paper_layout()
     sofa = np.asarray(layout.object_named("sofa").position)
     end = layout.to_annotation_frame(np.asarray(summary["final_position"]))

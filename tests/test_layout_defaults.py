@@ -20,6 +20,9 @@ ALLOWED: dict[str, str] = {
     "evaluate/_checks.py": "the judges' self-check is a hand-made trajectory through the paper maze's objects "
     "(fridge, bathtub, fan, sofa waypoints): it is the paper's maze by construction",
     "qd/_minari.py": "compares with the paper's maze to leave it out of the dataset's env_spec",
+    "llm/_prompts.py": "describe_request(), check_backend's default, describes synthetic_annotations' walk, "
+    "which is through the paper maze by construction",
+    "cli.py": "`langqd layout show paper`: the name 'paper' means the paper's maze, as [env] layout = 'paper'",
 }
 
 

@@ -167,11 +167,35 @@ def _runner(stage: str) -> Callable[..., Path]:
     return runner
 
 
+#: The plugin flags of each stage command: ``(flag, config field, help)`` (a spec: a built-in name,
+#: ``package.module:Attr`` or an installed entry point; see docs/extending/).
+_PLUGIN_FLAGS: dict[str, tuple[tuple[str, str, str], ...]] = {
+    "repertoire": (("--algorithm", "algorithm", "the QD algorithm: novelty-search, map-elites or a plugin"),),
+    "describe": (("--backend", "backend", "the LLM backend: offline, openai-compatible, ollama or a plugin"),),
+    "deploy": (("--planner", "planner", "who grounds the prompts of targets = 'planned': rule or a plugin"),),
+    "evaluate": (
+        ("--backend", "backend", "the LLM judge's backend: openai-compatible, ollama or a plugin"),
+        ("--judge", "judges", "a judge, repeated for several: event, path, llm or a plugin"),
+    ),
+}
+
+
+def _plugin_path() -> None:
+    """Put the current directory first on ``sys.path``, as ``python -m langqd`` does, for ``module:Attr`` plugins."""
+    import os
+
+    here = os.getcwd()
+    if here not in sys.path and "" not in sys.path:
+        sys.path.insert(0, here)
+
+
 def _load_stage_config(stage: str, args: argparse.Namespace) -> Any:
     from langqd.pipeline import STAGES, load_config
 
     config = load_config(stage, Path(args.config) if args.config else None, preset=args.preset)
-    overrides = {"generations": getattr(args, "generations", None)}
+    overrides: dict[str, Any] = {"generations": getattr(args, "generations", None)}
+    for flag, field, _ in _PLUGIN_FLAGS.get(stage, ()):
+        overrides[field] = getattr(args, flag.lstrip("-"), None)
     overrides = {k: v for k, v in overrides.items() if v is not None}
     if overrides:
         config = STAGES[stage].create(**{**config.to_json(), **overrides})
@@ -191,6 +215,7 @@ def _print_summary(stage: str, out: Path) -> None:
 
 
 def _cmd_stage(command: StageCommand, args: argparse.Namespace) -> int:
+    _plugin_path()
     config = _load_stage_config(command.stage, args)  # every value checked before any work
     if command.stage == "train":  # --nproc N: torchrun runs N `langqd train` workers (see langqd.pipeline._ddp)
         from langqd.pipeline._ddp import check_processes, join_torchrun, launch_train, launched_by_torchrun
@@ -269,7 +294,11 @@ def _cmd_generate(args: argparse.Namespace) -> int:
             print(f"target: ({result.target[0]:g}, {result.target[1]:g}), world frame")
         print(f"BD error of the {len(result.bd_errors)} rollouts (fraction of the diagonal): {errors}")
         score = "n/a" if result.event_score is None else f"{result.event_score:.2f}"
-        print(f"best rollout {result.best + 1}: ends at ({x:.0f}, {y:.0f}), event-judge score {score}")
+        passed = ", ".join(result.rollouts[result.best].passed) if result.rollouts else ""
+        print(
+            f"best rollout {result.best + 1}: ends at ({x:.0f}, {y:.0f}), "
+            f"passed {passed or 'no object'}, event-judge score {score}"
+        )
         print(f"figure: {result.figure}" if result.figure else "figure skipped: pip install 'langqd[plot]'")
         print(f"summary: {result.summary}")
     return 0
@@ -322,7 +351,7 @@ def _cmd_config_show(args: argparse.Namespace) -> int:
 
 
 def _cmd_layout(args: argparse.Namespace) -> int:
-    from langqd.envs import generate_maze, load_layout, save_layout
+    from langqd.envs import generate_maze, load_layout, paper_layout, save_layout
 
     if args.layout_command == "generate":
         spec = str(args.objects)
@@ -332,7 +361,7 @@ def _cmd_layout(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(f"{layout!r}\nlayout file: {out}")
         return 0
-    layout = load_layout(args.file)
+    layout = paper_layout() if args.file == "paper" else load_layout(args.file)  # "paper": as [env] layout
     try:
         from langqd.envs.plots import plot_layout
     except ImportError:  # pragma: no cover - matplotlib is an optional extra
@@ -541,6 +570,9 @@ def _add_stage_command(sub: _Subparsers, command: StageCommand) -> None:
     p.add_argument("--preset", choices=("paper", "cpu"), default=None, help="start from this preset (default: paper)")
     if command.stage == "repertoire":
         p.add_argument("--generations", type=int, default=None, help="override the config's generations")
+    for flag, field, text in _PLUGIN_FLAGS.get(command.stage, ()):
+        action = "append" if field == "judges" else "store"
+        p.add_argument(flag, metavar="SPEC", action=action, default=None, help=f"override the config's {field}: {text}")
     if command.stage == "train":
         p.add_argument(
             "--nproc",
@@ -570,7 +602,7 @@ def _add_generate(sub: _Subparsers) -> None:
         epilog="examples:\n"
         '  langqd generate --prompt "Go to the sofa, passing by the statue." --out runs/g\n'
         '  langqd generate --prompt "Go to the sofa, then stop on the blue tile." --target 500 100 --out runs/g\n'
-        '  langqd generate --prompt "Stop near the fridge." --target 120 480 --checkpoint runs/x/train/best '
+        '  langqd generate --prompt "Stop near the fridge." --target 120 480 --checkpoint runs/x/train/run/best '
         "--rollouts 3 --out runs/g2\n\n"
         "targets are world-frame positions (x, y in [0, 600]; y grows downwards, the start is at (60, 450))",
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -581,7 +613,9 @@ def _add_generate(sub: _Subparsers) -> None:
     )
     gen.add_argument("--out", required=True, help="directory for generate.png and generate.json")
     gen.add_argument("--model", default="paper-maze", help="a pretrained checkpoint name (default paper-maze)")
-    gen.add_argument("--checkpoint", metavar="DIR", help="a checkpoint directory instead (e.g. a train stage's best)")
+    gen.add_argument(
+        "--checkpoint", metavar="DIR", help="a checkpoint directory instead (a train stage's: <train>/run/best)"
+    )
     gen.add_argument(
         "--layout",
         metavar="FILE",
@@ -635,11 +669,11 @@ def _add_layout(sub: _Subparsers) -> None:
     lgen.add_argument("--quiet", action="store_true", help="print nothing")
     lshow = lay_sub.add_parser(
         "show",
-        help="draw a layout file: walls, tiles, named objects, start (world frame)",
-        epilog="example:\n  langqd layout show maze.json --out maze.png",
+        help="draw a layout file (or the paper's maze: paper): walls, tiles, named objects, start (world frame)",
+        epilog="examples:\n  langqd layout show maze.json --out maze.png\n  langqd layout show paper --out paper.png",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    lshow.add_argument("file", metavar="FILE.json", help="a layout file")
+    lshow.add_argument("file", metavar="FILE.json", help="a layout file, or paper (the paper's maze)")
     lshow.add_argument("--out", required=True, metavar="FILE.png", help="the figure to write")
     lshow.add_argument("--quiet", action="store_true", help="print nothing")
     lay.set_defaults(func=_cmd_layout)

@@ -351,11 +351,21 @@ def _report_figures(path: Path) -> list[str]:
     return [str(f) for f in json.loads(path.read_text(encoding="utf-8")).get("figures", [])]
 
 
+#: The policy columns of the summary table, in order: (key in ``summary["policies"]``, heading).
+_COLUMNS = (("trained", "trained here"), ("retrieval", "retrieval"), ("pretrained", "pretrained"))
+#: The numbers of each policy column.
+_NUMBERS = ("median_best_bd_error", "mean_all_bd_error", "success_one", "median_event_score", "median_path_score")
+
+
 def _print_table(summary: dict[str, Any], seconds: float) -> None:
-    na = dict.fromkeys(("median_best_bd_error", "mean_all_bd_error", "success_one"))
-    na.update(median_event_score=None, median_path_score=None)
-    t, r = summary["policies"]["trained"], summary["policies"]["retrieval"]
-    p = summary["policies"].get("pretrained", na)  # skipped on another layout: n/a
+    t = summary["policies"]["trained"]
+    # a column that is n/a in every row (the pretrained policy, skipped on another layout) is left out
+    shown = [
+        (head, summary["policies"][key])
+        for key, head in _COLUMNS
+        if key in summary["policies"] and any(summary["policies"][key].get(n) is not None for n in _NUMBERS)
+    ]
+    columns = [c for _, c in shown]
     if summary["model"] == "steering":
         selection = f"best closed-loop val error {_fmt(summary['best_val_error'], True)}"
     else:
@@ -376,15 +386,15 @@ def _print_table(summary: dict[str, Any], seconds: float) -> None:
             f"{summary['parameters']:,} parameters, {summary['train_steps']} steps, {selection}",
         ),
         ("held-out test cases", f"{t['cases']} x {t['rollouts']} rollouts"),
-        ("", "trained here | retrieval | pretrained"),
+        ("", " | ".join(head for head, _ in shown)),
         (
             f"median BD error, best of {t['rollouts']}",
-            " | ".join(_fmt(x["median_best_bd_error"], True) for x in (t, r, p)),
+            " | ".join(_fmt(x.get("median_best_bd_error"), True) for x in columns),
         ),
-        ("mean BD error, all rollouts", " | ".join(_fmt(x["mean_all_bd_error"], True) for x in (t, r, p))),
-        ("success in one rollout (<= 5 %)", " | ".join(_fmt(x["success_one"], True) for x in (t, r, p))),
-        ("median event-judge score", " | ".join(_fmt(x["median_event_score"]) for x in (t, r, p))),
-        ("median path-judge score", " | ".join(_fmt(x["median_path_score"]) for x in (t, r, p))),
+        ("mean BD error, all rollouts", " | ".join(_fmt(x.get("mean_all_bd_error"), True) for x in columns)),
+        ("success in one rollout (<= 5 %)", " | ".join(_fmt(x.get("success_one"), True) for x in columns)),
+        ("median event-judge score", " | ".join(_fmt(x.get("median_event_score")) for x in columns)),
+        ("median path-judge score", " | ".join(_fmt(x.get("median_path_score")) for x in columns)),
         ("wall time of this session", f"{seconds:.0f} s"),
     ]
     width = max(len(k) for k, _ in rows)

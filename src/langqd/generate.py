@@ -18,7 +18,7 @@ import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -28,17 +28,52 @@ from langqd.envs import MazeLayout, layout_to_json, load_layout
 from langqd.errors import ConfigError, InputError
 from langqd.plan import Plan, Planner, Route
 
-__all__ = ["GenerateResult", "generate"]
+if TYPE_CHECKING:
+    from langqd.annotate import Annotator
+    from langqd.evaluate import RolloutResult
+
+__all__ = ["GenerateResult", "GeneratedRollout", "generate"]
+
+#: The file a checkpoint directory holds (``langqd.model.save_checkpoint``).
+_CHECKPOINT_FILE = "checkpoint.json"
+
+
+@dataclass(frozen=True, slots=True)
+class GeneratedRollout:
+    """One rollout of :func:`generate`: its path, the objects it passed and its BD error.
+
+    ``path`` is every world-frame position (x, y; y down) of the rollout, rounded to 0.1 world
+    unit; ``passed`` the objects it passes, in order of first visit (the annotator's radius;
+    :func:`~langqd.annotate.route_of` of its :func:`~langqd.annotate.event_program`, the start
+    and end places excluded).
+    """
+
+    path: tuple[tuple[float, float], ...]
+    passed: tuple[str, ...]
+    bd_error: float
+
+    def to_json_dict(self, number: int) -> dict[str, Any]:
+        """The record as JSON-ready values; ``number`` is the rollout's number, counted from 1."""
+        return {
+            "rollout": number,
+            "bd_error": self.bd_error,
+            "passed": list(self.passed),
+            "path": [list(p) for p in self.path],
+        }
 
 
 @dataclass(frozen=True, slots=True)
 class GenerateResult:
-    """What :func:`generate` produced: the BD error of every rollout, the best one's event-judge score, files."""
+    """What :func:`generate` produced: the BD error of every rollout, the best one's event-judge score, files.
+
+    ``best`` is the best rollout's 0-based index into ``bd_errors`` and ``rollouts``; the screen,
+    the figure and ``generate.json`` (``best_rollout``) number rollouts from 1, so they show ``best + 1``.
+    """
 
     prompt: str
     target: tuple[float, float]  # the given target, or the plan's end point (world frame)
     bd_errors: tuple[float, ...]  # fraction of the maze diagonal, one per rollout
-    best: int
+    best: int  # 0-based index of the best rollout (the smallest BD error)
     final_position: tuple[float, float]  # of the best rollout, world frame
     event_score: float | None  # None: the event judge could not score the prompt (e.g. it names no event)
     figure: Path | None
@@ -46,20 +81,22 @@ class GenerateResult:
     layout: str = "paper-maze"  # the name of the layout of the rollouts
     plan: Plan | None = None  # the grounded plan, when no target was given
     waypoints: tuple[tuple[float, float], ...] = ()  # the plan's points before the end, world frame
+    rollouts: tuple[GeneratedRollout, ...] = ()  # every rollout's path and the objects it passed, in order
 
     def to_json_dict(self) -> dict[str, Any]:
-        """The record as JSON-ready values (paths as strings)."""
+        """The record as JSON-ready values (paths as strings); rollouts are numbered from 1 (``best_rollout``)."""
         return {
             "prompt": self.prompt,
             "target": list(self.target),
             "bd_errors": list(self.bd_errors),
-            "best": self.best,
+            "best_rollout": self.best + 1,
             "final_position": list(self.final_position),
             "event_score": self.event_score,
             "figure": None if self.figure is None else str(self.figure),
             "layout": self.layout,
             "plan": None if self.plan is None else self.plan.to_json(),
             "waypoints": [list(w) for w in self.waypoints],
+            "rollouts": [r.to_json_dict(k) for k, r in enumerate(self.rollouts, start=1)],
         }
 
 
@@ -93,7 +130,9 @@ def _figure(
         from langqd.evaluate.plots import plot_gallery, save_png
     except ImportError:
         return None
-    fig = plot_gallery(maze_layout, list(deployment.rollouts[0]), ncols=min(rollouts, 5), max_items=None)
+    results = list(deployment.rollouts[0])
+    prompts = [f"rollout {k}: {r.case.prompt}" for k, r in enumerate(results, start=1)]  # numbered as on screen
+    fig = plot_gallery(maze_layout, results, prompts, ncols=min(rollouts, 5), max_items=None)
     shown = f"{score:.2f}" if math.isfinite(score) else "n/a"
     title = f"best rollout {int(deployment.best_index[0]) + 1}: event-judge score {shown}"
     if planned is not None:
@@ -138,8 +177,11 @@ def generate(
     :class:`~langqd.plan.GroundingError` (the ``langqd`` command exits 2) before anything runs;
     this needs a steering checkpoint (the shipped ``paper-maze``), the transformer needs a target.
 
-    ``checkpoint``: a checkpoint directory of :func:`~langqd.model.save_checkpoint` (e.g. a
-    training run's ``best``); None uses the shipped ``pretrained`` one. ``figure=False`` (or
+    ``checkpoint``: a checkpoint directory of :func:`~langqd.model.save_checkpoint` (the one
+    holding ``checkpoint.json``: a train stage's is ``<train>/run/best``; any other directory is
+    refused with a :class:`~langqd.errors.ConfigError` before any work); None uses the shipped
+    ``pretrained`` one. ``generate.json`` numbers rollouts from 1 (``best_rollout``) and holds
+    every rollout's path and the objects it passed (see ``docs/formats.md``). ``figure=False`` (or
     no matplotlib) writes only the JSON summary. ``layout`` (a :class:`~langqd.envs.MazeLayout`
     or a layout file's path; None: the checkpoint's) must be the layout the checkpoint was
     trained on: another one is refused with a :class:`~langqd.errors.ConfigError` (a
@@ -152,6 +194,8 @@ def generate(
     from langqd.model import checkpoint_world, load_policy, pretrained_path
 
     xy = _checked_request(prompt, target, rollouts)
+    if checkpoint is not None:
+        _check_checkpoint_dir(Path(checkpoint))
     directory = checkpoint if checkpoint is not None else pretrained_path(pretrained)
     recorded, maze = checkpoint_world(directory)
     check_deploy_memory(1, rollouts, maze)  # before the policy is loaded or anything is written
@@ -182,6 +226,7 @@ def generate(
         else None
     )
     final = best.trajectory.positions[-1]
+    annotator = Annotator(layout=maze_layout)
     result = GenerateResult(
         prompt=prompt,
         target=(float(xy[0]), float(xy[1])),
@@ -194,9 +239,43 @@ def generate(
         layout=maze_layout.name,
         plan=None if planned is None else planned.plan,
         waypoints=() if planned is None else tuple((float(x), float(y)) for x, y in planned.points[:-1]),
+        rollouts=tuple(_rollout_record(annotator, r) for r in deployment.rollouts[0]),
     )
     atomic_write_json(result.summary, result.to_json_dict())
     return result
+
+
+def _rollout_record(annotator: Annotator, result: RolloutResult) -> GeneratedRollout:
+    """A :class:`GeneratedRollout` of one :class:`~langqd.evaluate.RolloutResult`: path (0.1), passed objects."""
+    from langqd.annotate import event_program, route_of
+
+    program = event_program(annotator.annotate(result.trajectory))
+    path = np.round(np.asarray(result.trajectory.positions, dtype=np.float64), 1)
+    return GeneratedRollout(
+        path=tuple((float(x), float(y)) for x, y in path),
+        passed=route_of(program),
+        bd_error=float(result.bd_error),
+    )
+
+
+def _check_checkpoint_dir(directory: Path) -> None:
+    """:class:`ConfigError` (one line, exit 2) unless ``directory`` holds a checkpoint (its ``checkpoint.json``)."""
+    if (directory / _CHECKPOINT_FILE).is_file():
+        return
+    if not directory.exists():
+        problem = "does not exist"
+    elif not directory.is_dir():
+        problem = "is not a directory"
+    else:
+        problem = f"holds no checkpoint (no {_CHECKPOINT_FILE})"
+    nearby = next(
+        (d for d in (directory / "run" / "best", directory / "best") if (d / _CHECKPOINT_FILE).is_file()), None
+    )
+    hint = f"; did you mean {nearby}?" if nearby is not None else ""
+    raise ConfigError(
+        f"the checkpoint directory {directory} {problem}: a train stage puts its checkpoints in "
+        f"<train>/run/best (and <train>/run/final){hint}"
+    )
 
 
 def _deploy_layout(

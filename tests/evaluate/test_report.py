@@ -104,8 +104,9 @@ def test_write_report(tmp_path: Path) -> None:
     assert data["cases"][1]["scores"] == {"event": None}  # missing score -> null
     assert data["judges"][0]["n_unparsed"] == 1
     md = paths["markdown"].read_text(encoding="utf-8")
-    assert "| median BD error, best of 2 | 5.0 % | ≈ 7 % |" in md
-    assert "| median judge score (event) | 0.70 | ≈ 0.74 |" in md
+    # the toy layout is not the paper's maze: no paper column (that is tests/test_small_fixes.py's)
+    assert "| median BD error, best of 2 | 5.0 % |\n" in md
+    assert "| median judge score (event) | 0.70 |\n" in md and "≈ 7 %" not in md
     assert "visit \\| the bed" in md  # table cells are escaped
     assert "## By style" in md and "## Worst 3 cases" in md
     for key in ("bd_errors", "judge_scores"):

@@ -52,13 +52,10 @@ def test_async_path_overlaps_requests_and_keeps_order(llm_server: LLMServer) -> 
     llm_server.latency = LATENCY
     seen: list[int] = []
     with OpenAICompatibleBackend(llm_server.openai_url, "m", api_key_env=None, retry=FAST, timeout=TIMEOUT) as backend:
-        start = time.perf_counter()
-        results = complete_many(
+        results = complete_many(  # overlap: the server counts the requests in flight (no time limit: loaded CI)
             backend, _requests(), concurrency=16, progress=False, on_result=lambda i, r: seen.append(i)
         )
-        elapsed = time.perf_counter() - start
     assert _texts(results) == [f"echo: prompt {i}" for i in range(N)]
-    assert elapsed < N * LATENCY / 2, f"{elapsed:.2f} s: requests did not overlap"
     assert llm_server.max_in_flight > 1
     assert llm_server.max_in_flight <= 16
     assert sorted(seen) == list(range(N))
@@ -67,11 +64,8 @@ def test_async_path_overlaps_requests_and_keeps_order(llm_server: LLMServer) -> 
 def test_thread_path_overlaps_requests_and_keeps_order(llm_server: LLMServer) -> None:
     llm_server.latency = LATENCY
     with OpenAICompatibleBackend(llm_server.openai_url, "m", api_key_env=None, retry=FAST, timeout=TIMEOUT) as backend:
-        start = time.perf_counter()
         results = complete_many(_SyncOnly(backend), _requests(), concurrency=16, progress=False)
-        elapsed = time.perf_counter() - start
     assert _texts(results) == [f"echo: prompt {i}" for i in range(N)]
-    assert elapsed < N * LATENCY / 2, f"{elapsed:.2f} s: requests did not overlap"
     assert 1 < llm_server.max_in_flight <= 16
 
 

@@ -58,6 +58,8 @@ def test_build_request_carries_annotation_and_context() -> None:
     assert context is not None
     assert context["style"] == "narrative" and context["task"] == "describe"
     assert EventProgram.from_json(context["events"]) == events
+    assert context["events"] == events.to_json()  # a dict, as the LLM judge's context has it (not JSON text)
+    assert user.content.startswith("The robot's path:\n[")
     assert context["annotation"] == annotation.to_json_str()
     assert context["prompt_version"] == PROMPT_VERSION
     assert set(context["aliases"]) <= set(events.objects)

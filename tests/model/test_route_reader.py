@@ -13,7 +13,7 @@ from pydantic import ValidationError
 
 import langqd.model
 import langqd.model.training
-from langqd.annotate import Annotator, AnnotatorConfig, event_program, route_of
+from langqd.annotate import Annotator, AnnotatorConfig, event_program, parse_semantic, route_of
 from langqd.envs import BatchSimulator, paper_layout, rollout
 from langqd.errors import ConfigError, FormatError, InputError
 from langqd.llm import Description
@@ -289,7 +289,9 @@ def test_examples_pair_each_description_with_its_trajectorys_route(
     texts = [f"the robot wanders, path {i}" for i in range(len(rows))]
     descriptions = [describe(r, t) for r, t in zip(rows, texts, strict=True)]
     descriptions += [describe(1, "an invalid answer", valid=False), describe(3, "   ")]  # both dropped
-    ex = RouteExamples.build(repertoire, descriptions, tokenizer, layout=layout, slots=SLOTS, annotator=ANNOTATOR)
+    ex = RouteExamples.build(
+        repertoire, descriptions, tokenizer, layout=layout, slots=SLOTS, annotator=ANNOTATOR, exclude_end=False
+    )
     assert len(ex) == len(rows)
     assert ex.trajectory.tolist() == rows
     ids, mask = tokenizer.encode_batch(texts)
@@ -318,6 +320,19 @@ def test_examples_pair_each_description_with_its_trajectorys_route(
         assert not ex.points[i, k:].any() and not ex.steps[i, k:].any()
     assert max(lengths) > SLOTS and min(lengths) < SLOTS  # both truncation and empty slots were exercised
 
+    # with exclude_end the objects near the final position are the end, not waypoints
+    ended = RouteExamples.build(
+        repertoire, descriptions, tokenizer, layout=layout, slots=8, annotator=ANNOTATOR, exclude_end=True
+    )
+    for i, row in enumerate(rows):
+        program = event_program(annotations[row])
+        ending = {parse_semantic(entry)[1] for entry in program.end_objects}
+        assert ended.routes[i] == tuple(name for name in route_of(program) if name not in ending)
+    assert any(
+        len(a) < len(b)
+        for a, b in zip(ended.routes, (route_of(event_program(annotations[r])) for r in rows), strict=True)
+    )
+
     picked = ex.select(np.array([3, 0]))
     assert picked.trajectory.tolist() == [rows[3], rows[0]] and picked.routes == (ex.routes[3], ex.routes[0])
     np.testing.assert_array_equal(picked.points, ex.points[[3, 0]])
@@ -331,6 +346,7 @@ def test_examples_pair_each_description_with_its_trajectorys_route(
         rows=[13, 30],
         slots=SLOTS,
         annotator=ANNOTATOR,
+        exclude_end=False,
     )
     assert mapped.trajectory.tolist() == [13, 30]
     np.testing.assert_array_equal(mapped.points, ex.points[[4, 5]])

@@ -26,6 +26,7 @@ from langqd._core._checks import is_number
 from langqd._core._io import atomic_write_json, atomic_write_text
 from langqd.errors import InputError
 from langqd.evaluate._deploy import BDErrorSummary, Deployment
+from langqd.llm.offline import DESCRIPTOR
 
 __all__ = ["REPORT_FORMAT", "CaseRow", "EvalReport", "JudgeSummary", "StyleSummary", "build_report", "write_report"]
 
@@ -33,7 +34,9 @@ __all__ = ["REPORT_FORMAT", "CaseRow", "EvalReport", "JudgeSummary", "StyleSumma
 REPORT_FORMAT = "langqd.eval-report"
 _REPORT_VERSION = 1
 _NO_STYLE = "(none)"
-#: The paper's headline numbers (SPEC section 8), shown next to ours in the Markdown table.
+#: The name of the paper's maze (``langqd.envs.paper_layout().name``): the paper's numbers compare only there.
+PAPER_MAZE = "paper-maze"
+#: The paper's headline numbers (SPEC section 8), shown next to ours in the Markdown table (on the paper's maze).
 _PAPER = {
     "median_best": "≈ 7 %",
     "mean_all": "11.2 %",
@@ -346,42 +349,66 @@ def markdown_link_target(path: str) -> str:
     return quote(path, safe="/")
 
 
+def readable_prompt(text: str, target: Sequence[float] | None = None) -> str:
+    """``text`` with the describers' ``<DESCRIPTOR>`` placeholder written out for a reader.
+
+    It becomes "the target (x, y)" with ``target`` (world frame, rounded to whole units), else
+    "the target": a report shows what the placeholder stands for, never the raw token.
+    """
+    if DESCRIPTOR not in text:
+        return text
+    where = "the target" if target is None else f"the target ({float(target[0]):.0f}, {float(target[1]):.0f})"
+    return text.replace(DESCRIPTOR, where)
+
+
 def _cell(text: str) -> str:
     """Text safe inside a Markdown table cell (see :func:`markdown_text`)."""
     return markdown_text(text)
 
 
+def is_paper_maze(layout_name: str) -> bool:
+    """Whether ``layout_name`` is the paper's maze: only there are the paper's numbers a comparison."""
+    return layout_name == PAPER_MAZE
+
+
 def _markdown(report: EvalReport, *, worst: int) -> str:
-    """Render ``report`` as Markdown."""
+    """Render ``report`` as Markdown (the paper's column only on the paper's maze)."""
     bd, r = report.bd, report.bd.n_rollouts
+    paper = is_paper_maze(report.layout_name)
+    metrics = [
+        (f"median BD error, best of {r}", _pct(bd.median_best), _PAPER["median_best"]),
+        (f"mean BD error, best of {r}", _pct(bd.mean_best), ""),
+        (f"std BD error, best of {r}", _pct(bd.std_best), ""),
+        ("median BD error, all rollouts", _pct(bd.median_all), ""),
+        ("mean BD error, all rollouts", _pct(bd.mean_all), _PAPER["mean_all"]),
+        ("std BD error, all rollouts", _pct(bd.std_all), _PAPER["std_all"]),
+        ("mean std over a case's rollouts", _pct(bd.mean_case_std), ""),
+        ("success in one rollout (within 5 % of the diagonal)", _pct(bd.success_one), ""),
+        (f"success, best of {r}", _pct(bd.success_best), ""),
+    ]
+    for j in report.judges:
+        metrics.append((f"median judge score ({_cell(j.judge)})", _num(j.median), _PAPER["judge_median"]))
+        metrics.append((f"mean judge score ({_cell(j.judge)})", _num(j.mean), ""))
     lines = [
         f"# Evaluation report ({markdown_text(report.layout_name)})",
         "",
         f"{bd.n_cases} test cases x {r} rollouts; BD errors are fractions of the maze diagonal, "
         f"'best of {r}' keeps each case's rollout with the smallest BD error.",
         "",
-        "| metric | value | paper |",
-        "|---|---|---|",
-        f"| median BD error, best of {r} | {_pct(bd.median_best)} | {_PAPER['median_best']} |",
-        f"| mean BD error, best of {r} | {_pct(bd.mean_best)} | |",
-        f"| std BD error, best of {r} | {_pct(bd.std_best)} | |",
-        f"| median BD error, all rollouts | {_pct(bd.median_all)} | |",
-        f"| mean BD error, all rollouts | {_pct(bd.mean_all)} | {_PAPER['mean_all']} |",
-        f"| std BD error, all rollouts | {_pct(bd.std_all)} | {_PAPER['std_all']} |",
-        f"| mean std over a case's rollouts | {_pct(bd.mean_case_std)} | |",
-        f"| success in one rollout (within 5 % of the diagonal) | {_pct(bd.success_one)} | |",
-        f"| success, best of {r} | {_pct(bd.success_best)} | |",
+        "| metric | value | paper |" if paper else "| metric | value |",
+        "|---|---|---|" if paper else "|---|---|",
     ]
-    for j in report.judges:
-        lines.append(f"| median judge score ({_cell(j.judge)}) | {_num(j.median)} | {_PAPER['judge_median']} |")
-        lines.append(f"| mean judge score ({_cell(j.judge)}) | {_num(j.mean)} | |")
+    lines += [f"| {m} | {v} | {p} |" if paper else f"| {m} | {v} |" for m, v, p in metrics]
     if report.judges:
         lines += ["", "## Judges", "", "| judge | n | median | mean | std | unparsed |", "|---|---|---|---|---|---|"]
         lines += [
             f"| {_cell(j.judge)} | {j.n} | {_num(j.median)} | {_num(j.mean)} | {_num(j.std)} | {j.n_unparsed} |"
             for j in report.judges
         ]
-    names = [j.judge for j in report.judges]
+    # a judge column that is n/a for every style says nothing (the judges table gives its unparsed count)
+    names = [
+        j.judge for j in report.judges if any(not math.isnan(dict(st.judge_medians)[j.judge]) for st in report.by_style)
+    ]
     header = "| style | cases | median BD error (best) | mean BD error (best) | mean BD error (all) |"
     header += "".join(f" median score ({_cell(n)}) |" for n in names)
     lines += ["", "## By style", "", header, "|---" * (5 + len(names)) + "|"]
@@ -400,7 +427,8 @@ def _markdown(report: EvalReport, *, worst: int) -> str:
             "|---|---|---|---|",
         ]
         lines += [
-            f"| {_cell(c.case_id)} | {_cell(c.style or '')} | {_pct(c.best_bd_error)} | {_cell(c.prompt)} |"
+            f"| {_cell(c.case_id)} | {_cell(c.style or '')} | {_pct(c.best_bd_error)} "
+            f"| {_cell(readable_prompt(c.prompt, c.target_bd))} |"
             for c in ranked
         ]
     return "\n".join(lines) + "\n"

@@ -30,16 +30,18 @@ from langqd._core._checks import is_int
 from langqd._core._deps import require
 from langqd._core._io import atomic_write_bytes
 from langqd._core._types import Float64Array, FloatArray
-from langqd.envs import MazeLayout, Trajectory
-from langqd.envs.plots import plot_layout
+from langqd.envs import MazeLayout, Rollouts, Trajectory
+from langqd.envs.plots import TrajectoryLike, _as_paths, plot_layout
 from langqd.errors import InputError
 from langqd.evaluate._deploy import Deployment, RolloutResult
+from langqd.evaluate._report import readable_prompt
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
 __all__ = [
+    "GalleryItems",
     "ScoresLike",
     "calibration_curve",
     "plot_agreement",
@@ -275,38 +277,60 @@ def plot_calibration(judge_scores: ScoresLike, human_scores: FloatArray, *, ax: 
     return fig
 
 
-def _gallery_items(
-    items: Deployment | Sequence[RolloutResult] | Sequence[Trajectory],
-    prompts: Sequence[str] | None,
-) -> list[tuple[Trajectory, str, FloatArray | None, float | None]]:
-    """(trajectory, prompt, target or None, BD error or None) for every panel."""
+#: What :func:`plot_gallery` draws: a deployment, rollout results, trajectories or world-position arrays.
+GalleryItems = Deployment | Sequence[RolloutResult] | Sequence[Trajectory] | TrajectoryLike
+#: One gallery panel: (path, prompt, target or None, BD error or None); the path a Trajectory or (T, 2) world positions.
+_Panel = tuple[Trajectory | FloatArray, str, FloatArray | None, float | None]
+
+
+def _gallery_entries(items: GalleryItems) -> list[Any]:
+    """The panels' items: a Deployment's best rollouts; arrays and Rollouts split into one (T, 2) path each."""
     if isinstance(items, Deployment):
-        items = items.best()
-    entries = list(items)
+        return list(items.best())
+    if isinstance(items, Trajectory):
+        return [items]
+    if isinstance(items, (np.ndarray, Rollouts)):
+        return list(_as_paths(items))
+    entries: list[Any] = []
+    for entry in items:
+        entries.extend(_as_paths(entry) if isinstance(entry, (np.ndarray, Rollouts)) else [entry])
+    return entries
+
+
+def _gallery_items(items: GalleryItems, prompts: Sequence[str] | None) -> list[_Panel]:
+    """(path, prompt, target or None, BD error or None) for every panel."""
+    entries = _gallery_entries(items)
     if not entries:
         raise InputError("nothing to draw: pass a Deployment, RolloutResults, or trajectories with prompts")
     if prompts is not None and len(prompts) != len(entries):
         raise InputError(f"prompts must have one entry per trajectory ({len(entries)}), got {len(prompts)}")
-    out: list[tuple[Trajectory, str, FloatArray | None, float | None]] = []
+    out: list[_Panel] = []
     for i, entry in enumerate(entries):
         if isinstance(entry, RolloutResult):
             prompt = entry.case.prompt if prompts is None else prompts[i]
             out.append((entry.trajectory, prompt, entry.case.target, entry.bd_error))
-        elif isinstance(entry, Trajectory):
+        elif isinstance(entry, (Trajectory, np.ndarray)):
             if prompts is None:
                 raise InputError("trajectories need their prompts: pass prompts=[...] with one string each")
             out.append((entry, prompts[i], None, None))
         else:
             raise InputError(
-                f"gallery item {i} is a {type(entry).__name__}; pass a Deployment, RolloutResults or Trajectories"
+                f"gallery item {i} is a {type(entry).__name__}; pass a Deployment, RolloutResults, Trajectories, "
+                "a Rollouts or world-position arrays (T, 2) / (B, T, 2)"
             )
     return out
+
+
+def _panel_steps(panel: _Panel) -> int:
+    """The number of time steps of a panel's path."""
+    path = panel[0]
+    return len(path.positions) if isinstance(path, Trajectory) else len(path)
 
 
 def _gallery_panel(
     ax: Axes,
     layout: MazeLayout,
-    panel: tuple[Trajectory, str, FloatArray | None, float | None],
+    panel: _Panel,
     *,
     frame: Literal["annotation", "world"],
     wrap: int,
@@ -323,7 +347,7 @@ def _gallery_panel(
                 text.remove()
     if target is not None:
         mark_target(ax, layout, target, frame=frame)
-    title = textwrap.fill(prompt, width=wrap)
+    title = textwrap.fill(readable_prompt(prompt, None if target is None else target.tolist()), width=wrap)
     if error is not None:
         title += f"\nBD error {100.0 * error:.1f} % of the diagonal"
     ax.set_title(title, fontsize=8)
@@ -334,7 +358,7 @@ def _gallery_panel(
 
 def plot_gallery(
     layout: MazeLayout,
-    items: Deployment | Sequence[RolloutResult] | Sequence[Trajectory],
+    items: GalleryItems,
     prompts: Sequence[str] | None = None,
     *,
     ncols: int = 3,
@@ -348,7 +372,10 @@ def plot_gallery(
     ``items`` is a :class:`Deployment` (its best rollouts), a sequence of
     :class:`RolloutResult` (each drawn with its target as a red star and its BD error), or
     trajectories with one prompt each in ``prompts`` (which also overrides the results'
-    prompts). At most ``max_items`` panels (None: all), ``ncols`` per row; prompts are
+    prompts): :class:`~langqd.envs.Trajectory` objects, a :class:`~langqd.envs.Rollouts`, or
+    arrays of world positions (T, 2) / (B, T, 2) as :func:`~langqd.envs.plots.plot_layout`
+    takes them (one panel per path). A prompt's ``<DESCRIPTOR>`` is shown as "the target
+    (x, y)" (or "the target" without one). At most ``max_items`` panels (None: all), ``ncols`` per row; prompts are
     wrapped at ``wrap`` characters. Every panel is drawn in ``frame`` (default the world frame
     of the targets, y down) with its axis labels and, with ``labels``, the object names; the
     paths are coloured by time step. One legend (start, target, end) and one colour bar (time
@@ -370,7 +397,7 @@ def plot_gallery(
     fig, grid = plt.subplots(
         rows, cols, figsize=(4.2 * cols + 1.0, 4.7 * rows + 0.6), squeeze=False, layout="constrained"
     )
-    n_steps = max(len(p[0].positions) for p in panels)
+    n_steps = max(_panel_steps(p) for p in panels)
     drawn = []
     for k, ax in enumerate(grid.ravel()):
         if k >= len(panels):

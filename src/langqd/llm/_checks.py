@@ -8,6 +8,7 @@ from typing import Any, cast
 
 from langqd.errors import InputError
 from langqd.llm._errors import LLMError
+from langqd.llm._prompts import describe_request
 from langqd.llm._protocol import LLMBackend
 from langqd.llm._records import Completion, CompletionRequest
 
@@ -54,8 +55,9 @@ def check_backend(
 ) -> None:
     """Check that ``backend`` follows the :class:`~langqd.llm.LLMBackend` contract; raise ``InputError`` if not.
 
-    ``request`` is what to complete (default: a short temperature-0 prompt with
-    ``max_tokens=64``). Checked:
+    ``request`` is what to complete (default: :func:`~langqd.llm.prompts.describe_request`, a describer's
+    temperature-0 request for one small annotation, so that backends which read the path, or
+    the ``context``, pass as they would in a ``describe`` job). Checked:
 
     1. it is an ``LLMBackend`` and ``name`` is a non-empty ``str``;
     2. ``complete(request)`` returns a :class:`~langqd.llm.Completion` whose ``text`` is a
@@ -94,7 +96,7 @@ def _check_surface(backend: LLMBackend, request: CompletionRequest | None) -> Co
     if not isinstance(name, str) or not name:
         raise _fail(f"name must be a non-empty str, got {name!r}")
     if request is None:
-        return CompletionRequest.from_prompt("Answer with the single word OK.", temperature=0.0, max_tokens=64)
+        return describe_request()
     if not isinstance(request, CompletionRequest):
         raise InputError(f"request must be a langqd.llm.CompletionRequest, got {type(request).__name__}")
     return request

@@ -298,10 +298,11 @@ class _Say:
         template = self.pick("place_relation").text
         return template.format(dir=direction, obj=self.obj(event.name))
 
-    def via(self, event: Event, *, form: Literal["imperative", "third", "gerund"]) -> str:
+    def via(self, event: Event, *, form: Literal["imperative", "third", "gerund"], avoid: str | None = None) -> str:
+        """A waypoint clause ("passes the fridge", "crossing the pink tile"), never a phrasing holding ``avoid``."""
         kind = "tile" if event.relation is None else ("object" if event.relation == "on" else "relation")
         slot = f"gerund_{kind}" if form == "gerund" else f"via_{kind}"
-        phrase = self.pick(slot)
+        phrase = self.pick(slot, avoid=avoid)
         template = phrase.third if form == "third" and phrase.third is not None else phrase.text
         if kind == "tile":
             place = self.tile(event.name)
@@ -334,6 +335,12 @@ def _waypoints(program: EventProgram, rnd: random.Random) -> list[Event]:
     return chosen
 
 
+def _gerund_of(verb: str) -> str:
+    """The gerund of a phrasal verb's first word: "go" -> "going", "drive" -> "driving", "roll" -> "rolling"."""
+    word = verb.split(" ", 1)[0]
+    return (word[:-1] if word.endswith("e") and not word.endswith("ee") else word) + "ing"
+
+
 def _capitalise(text: str) -> str:
     return text[:1].upper() + text[1:]
 
@@ -353,12 +360,14 @@ def _request(say: _Say, program: EventProgram, rnd: random.Random) -> tuple[str,
             body += ", " + say.adverb(program.start)
         descriptor = False
     else:
-        body = say.pick("move").third or ""
+        move = say.pick("move")
+        body = move.third or ""
         if rnd.random() < 0.85:
             body += " from " + say.noun(program.start)
         stops = _waypoints(program, rnd)
-        if stops:
-            body += ", " + say.join([say.via(e, form="gerund") for e in stops]) + ","
+        if stops:  # never the verb again as a gerund: "goes, going over the tile" -> "goes, crossing the tile"
+            again = _gerund_of(move.text)
+            body += ", " + say.join([say.via(e, form="gerund", avoid=again) for e in stops]) + ","
         descriptor = rnd.random() < _P_DESCRIPTOR
         if descriptor:
             say.places.append(DESCRIPTOR)

@@ -10,6 +10,7 @@ backends (:class:`~langqd.llm.TemplateBackend`) can answer without a model.
 from __future__ import annotations
 
 import functools
+import json
 import re
 import threading
 from collections.abc import Mapping, Sequence
@@ -17,8 +18,8 @@ from types import MappingProxyType
 from typing import Any, Literal, get_args
 
 from langqd._core._memo import cache_key
-from langqd.annotate import Annotation, EventProgram
-from langqd.envs import SemanticLayout
+from langqd.annotate import Annotation, EventProgram, event_program, synthetic_annotations
+from langqd.envs import SemanticLayout, paper_layout
 from langqd.errors import ConfigError
 from langqd.llm._records import ChatMessage, CompletionRequest
 
@@ -28,6 +29,7 @@ __all__ = [
     "STYLE_TASKS",
     "Style",
     "build_request",
+    "describe_request",
     "object_aliases",
     "system_prompt",
     "unambiguous_aliases",
@@ -204,7 +206,11 @@ _cached_system_prompt = functools.lru_cache(maxsize=64)(_system_prompt)
 
 
 class _Programs:
-    """A bounded memo ``events JSON text -> EventProgram``: requests built here need no re-parse offline."""
+    """A bounded memo ``events JSON text -> EventProgram``: requests built here need no re-parse offline.
+
+    ``context["events"]`` is a dict (``EventProgram.to_json()``); the memo is keyed by its
+    canonical text (``to_json_str()``), which is cheaper to write than the program is to parse.
+    """
 
     def __init__(self, size: int = 8192) -> None:
         self._size = size
@@ -218,13 +224,22 @@ class _Programs:
             self._items[text] = program
 
     def parse(self, text: str | Mapping[str, Any]) -> EventProgram:
-        """The program of ``text`` (memoised when it came from :func:`build_request`); FormatError if malformed."""
-        if isinstance(text, str):
+        """The program of ``text`` or its dict (memoised when from :func:`build_request`); FormatError if not."""
+        key = text if isinstance(text, str) else _canonical_text(text)
+        if key is not None:
             with self._lock:
-                found = self._items.get(text)
+                found = self._items.get(key)
             if found is not None:
                 return found
         return EventProgram.from_json(text)
+
+
+def _canonical_text(data: Mapping[str, Any]) -> str | None:
+    """``EventProgram.to_json_str()``'s form of ``data`` (None when it is not JSON: the parser says why)."""
+    try:
+        return json.dumps(data, sort_keys=True, separators=(",", ":"), ensure_ascii=True)
+    except (TypeError, ValueError):
+        return None
 
 
 PROGRAMS = _Programs()
@@ -246,26 +261,44 @@ def build_request(
 ) -> CompletionRequest:
     """The request that asks for a ``style`` description of ``annotation``.
 
-    The messages are the :func:`system_prompt` and a user message holding the annotation's
-    canonical JSON. ``context`` carries, for offline backends (HTTP backends never send
-    it): ``"task"`` (``"describe"``), ``"style"``, ``"events"`` (``events.to_json_str()``),
-    ``"annotation"`` (``annotation.to_json_str()``), ``"aliases"`` (the unambiguous
-    aliases of the route's objects, ``{object: [alias, ...]}``) and ``"prompt_version"``.
+    The messages are the :func:`system_prompt` and a user message: ``"The robot's path:"``, a
+    newline, then the annotation's canonical JSON (``annotation.to_json_str()``, a list of
+    points). ``context`` carries, for offline backends (HTTP backends never send it):
+    ``"task"`` (``"describe"``), ``"style"``, ``"events"`` (``events.to_json()``, a dict),
+    ``"annotation"`` (``annotation.to_json_str()``, the text of the user message's list),
+    ``"aliases"`` (the unambiguous aliases of the route's objects, ``{object: [alias, ...]}``)
+    and ``"prompt_version"``. ``docs/extending/llm_backend.md`` documents every field.
     Equal inputs give equal requests, hence equal
     :meth:`~langqd.llm.CompletionRequest.hash` values.
     """
     style = _check_style(style)
     annotation_json = annotation.to_json_str()
-    events_json = events.to_json_str()
-    PROGRAMS.remember(events_json, events)
+    PROGRAMS.remember(events.to_json_str(), events)
     table = object_aliases(layout)
     context: dict[str, Any] = {
         "task": "describe",
         "style": style,
-        "events": events_json,
+        "events": events.to_json(),  # a dict; PROGRAMS spares the offline backend its parse
         "annotation": annotation_json,
         "aliases": {name: list(table[name]) for name in events.objects if table.get(name)},
         "prompt_version": PROMPT_VERSION,
     }
     messages = (ChatMessage("system", system_prompt(style, layout)), ChatMessage("user", _user_prompt(annotation_json)))
     return CompletionRequest(messages, temperature=temperature, max_tokens=max_tokens, seed=seed, context=context)
+
+
+@functools.lru_cache(maxsize=1)
+def describe_request() -> CompletionRequest:
+    """A describer's request for one small annotation: the default request of :func:`~langqd.llm.check_backend`.
+
+    Built by :func:`~langqd.llm.build_request` exactly as the describer builds its requests:
+    a ``"narrative"`` description of a seeded eleven-point walk through the paper's maze
+    (:func:`~langqd.annotate.synthetic_annotations`), at temperature 0 with seed 0, the
+    annotation as a JSON list after ``"The robot's path:"`` in the user message and the
+    structured ``context`` (``task``, ``style``, ``events``, ``annotation``, ``aliases``,
+    ``prompt_version``) of ``docs/extending/llm_backend.md``.
+    """
+    annotation = synthetic_annotations(1, seed=0, idle_fraction=0.0)[0]
+    return build_request(
+        annotation, event_program(annotation), "narrative", layout=paper_layout(), seed=0, temperature=0.0
+    )

@@ -6,7 +6,6 @@ A :class:`CompletionRequest` is immutable and JSON-canonical: :meth:`CompletionR
 
 from __future__ import annotations
 
-import copy
 import hashlib
 import json
 import math
@@ -27,13 +26,28 @@ def _dumps(value: Any) -> str:
     return json.dumps(value, sort_keys=True, separators=(",", ":"), ensure_ascii=False, allow_nan=False)
 
 
+def _copy_json(value: Any) -> Any:
+    """A deep copy of JSON-shaped data: dicts, lists and tuples are copied, anything else is kept.
+
+    Many times faster than :func:`copy.deepcopy` on the nested contexts of describe requests;
+    values that are not JSON stay as they are, for :func:`_dumps` to refuse.
+    """
+    if isinstance(value, Mapping):
+        return {k: _copy_json(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_copy_json(v) for v in value]
+    if isinstance(value, tuple):
+        return tuple(_copy_json(v) for v in value)
+    return value
+
+
 def _json_mapping(value: Any, what: str) -> dict[str, Any] | None:
     """A private deep copy of a JSON-serialisable mapping with string keys (or None)."""
     if value is None:
         return None
     if not isinstance(value, Mapping):
         raise InputError(f"{what} must be a mapping (a dict) or None, got {type(value).__name__}")
-    out = copy.deepcopy(dict(value))
+    out: dict[str, Any] = _copy_json(value)
     try:
         _dumps(out)
     except (TypeError, ValueError) as exc:
@@ -170,7 +184,7 @@ class CompletionRequest:
         object.__setattr__(self, "temperature", float(temperature))
         object.__setattr__(self, "response_schema", _json_mapping(self.response_schema, "response_schema"))
         object.__setattr__(self, "context", _json_mapping(self.context, "context"))
-        object.__setattr__(self, "_canonical", _dumps(self.to_json()))
+        object.__setattr__(self, "_canonical", _dumps(self._fields()))
 
     @classmethod
     def from_prompt(
@@ -195,16 +209,23 @@ class CompletionRequest:
             context=context,
         )
 
-    def to_json(self) -> dict[str, Any]:
-        """A JSON-ready dict of every field (``context`` included)."""
+    def _fields(self) -> dict[str, Any]:
+        """Every field as JSON-ready data, sharing the stored mappings (for :meth:`canonical_json`)."""
         return {
             "messages": [m.to_json() for m in self.messages],
             "temperature": self.temperature,
             "max_tokens": self.max_tokens,
             "seed": self.seed,
-            "response_schema": copy.deepcopy(self.response_schema),
-            "context": copy.deepcopy(self.context),
+            "response_schema": self.response_schema,
+            "context": self.context,
         }
+
+    def to_json(self) -> dict[str, Any]:
+        """A JSON-ready dict of every field (``context`` included), the mappings copied."""
+        out = self._fields()
+        out["response_schema"] = _copy_json(self.response_schema)
+        out["context"] = _copy_json(self.context)
+        return out
 
     @classmethod
     def from_json(cls, data: Mapping[str, Any]) -> CompletionRequest:

@@ -4,7 +4,8 @@
 trajectory's final position (its BD), the waypoints are the objects it passes in order (the
 ``"object"`` events of its :class:`~langqd.annotate.EventProgram`, first visits), each as the
 position the robot had and the step it was at when it came within the annotator's radius.
-The description is the only place the route is said: the reader must read it.
+The objects near the final position may be left out as the end (``exclude_end``). The
+description is the only place the route is said: the reader must read it.
 
 :class:`RouteReaderTrainer` fits the reader on them (AdamW, warmup then cosine decay) and
 measures, at every evaluation, the waypoint error on held-out trajectories with their own
@@ -27,7 +28,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from tqdm.auto import tqdm
 
 from langqd._core._rng import as_generator
-from langqd.annotate import Annotator, AnnotatorConfig, event_program
+from langqd.annotate import Annotator, AnnotatorConfig, event_program, parse_semantic
 from langqd.envs import MazeLayout
 from langqd.errors import InputError
 from langqd.llm import Description
@@ -35,7 +36,7 @@ from langqd.model._dataset import _pairs, described_rows
 from langqd.model._policy import encode_prompts
 from langqd.model._route_reader import RouteReader, RouteReaderConfig
 from langqd.model._schedule import set_lr
-from langqd.model._tokenizer import TextTokenizer
+from langqd.model._tokenizer import _SPECIALS, UNK, TextTokenizer
 from langqd.qd import Repertoire
 
 __all__ = ["RouteExamples", "RouteReaderResult", "RouteReaderTrainConfig", "RouteReaderTrainer"]
@@ -74,12 +75,17 @@ class RouteExamples:
         slots: int = 4,
         max_text: int = 226,
         annotator: AnnotatorConfig | None = None,
+        exclude_end: bool = False,
     ) -> RouteExamples:
         """Annotate ``repertoire`` in ``layout`` and pair each valid description with its trajectory's route.
 
         ``descriptions`` are :class:`~langqd.llm.Description` records (invalid or empty ones are
         left out) or a mapping ``row -> text``; ``rows`` keeps only those rows' descriptions (a
         training split). Routes with more than ``slots`` objects keep their first ``slots``.
+        With ``exclude_end``, the objects near the final position count as the end, not as
+        waypoints (a trajectory that reaches the sofa at step 300 and stays there passed
+        nothing); the shipped reader was trained without it (the default), which makes it read a
+        waypoint by the end object too.
         """
         if isinstance(descriptions, Mapping):
             given: Sequence[Description] | Mapping[int, str] = {k: t for k, t in descriptions.items() if str(t).strip()}
@@ -103,8 +109,9 @@ class RouteExamples:
         for program in programs:
             names: list[str] = []
             steps: list[int] = []
+            ending = {parse_semantic(entry)[1] for entry in program.end_objects} if exclude_end else set()
             for event in program.events:
-                if event.kind == "object" and event.name not in names:
+                if event.kind == "object" and event.name not in names and event.name not in ending:
                     names.append(event.name)
                     steps.append(min(event.timestep, last))
             per_row.append((names[:slots], steps[:slots]))
@@ -158,6 +165,15 @@ class RouteReaderTrainConfig(BaseModel):
     weight_decay: float = Field(0.01, ge=0, description="AdamW weight decay")
     val_fraction: float = Field(0.05, gt=0, lt=1, description="share of trajectories held out")
     eval_every: int = Field(250, ge=1, description="steps between evaluations (the last step is always one)")
+    token_dropout: float = Field(
+        0.0,
+        ge=0,
+        lt=1,
+        description=(
+            "share of a training prompt's word pieces replaced by [UNK]; 0.2 was measured: no better on "
+            "unseen wordings, worse on the describer's (docs/results.md)"
+        ),
+    )
     point_weight: float = Field(10.0, ge=0, description="weight of the waypoint position loss")
     step_weight: float = Field(2.0, ge=0, description="weight of the waypoint step loss")
     seed: int = Field(0, description="seeds the split, the initialisation and the batches")
@@ -197,6 +213,16 @@ def _loss(reader: RouteReader, batch: dict[str, torch.Tensor], cfg: RouteReaderT
     where = F.smooth_l1_loss(points, (batch["points"] / rc.world_size).float(), reduction="none", beta=0.02)
     when = F.smooth_l1_loss(steps, (batch["steps"] / rc.horizon).float(), reduction="none", beta=0.02)
     return exist + cfg.point_weight * (where.sum(-1) * present).sum() / n + cfg.step_weight * (when * present).sum() / n
+
+
+_FIRST_WORD_ID = len(_SPECIALS)  # the special tokens come first in a TextTokenizer's vocabulary
+_UNK_ID = _SPECIALS.index(UNK)
+
+
+def _drop_tokens(ids: torch.Tensor, p: float, rng: np.random.Generator) -> torch.Tensor:
+    """``ids`` with each word piece (not a special token) replaced by [UNK] with probability ``p``."""
+    drop = torch.from_numpy(rng.random(tuple(ids.shape)) < p) & (ids >= _FIRST_WORD_ID)
+    return torch.where(drop, torch.full_like(ids, _UNK_ID), ids)
 
 
 def swap_partners(ex: RouteExamples, *, radius: float = 60.0) -> npt.NDArray[np.int64]:
@@ -271,6 +297,8 @@ class RouteReaderTrainer:
             batch = {k: v[rows] for k, v in data.items()}
             width = int(batch["mask"].sum(dim=1).max())  # drop the columns that are padding in this batch
             batch["ids"], batch["mask"] = batch["ids"][:, :width], batch["mask"][:, :width]
+            if cfg.token_dropout > 0:
+                batch["ids"] = _drop_tokens(batch["ids"], cfg.token_dropout, rng)
             loss = _loss(reader, batch, cfg)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()  # type: ignore[no-untyped-call]

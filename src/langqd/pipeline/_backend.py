@@ -3,15 +3,21 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 
 import httpx
 
+from langqd._core._plugins import build, resolve
 from langqd.errors import ConfigError
 from langqd.llm import LLMBackend, LLMError, OllamaBackend, OpenAICompatibleBackend, RetryPolicy, TemplateBackend
 from langqd.llm._offline import Wording
-from langqd.pipeline._config import BackendSettings
+from langqd.pipeline._config import BUILTIN_BACKENDS, BackendSettings
 
 __all__ = ["make_backend", "probe_backend"]
+
+
+#: The built-in backends by name (``make_backend`` builds them from the settings).
+_BUILTINS: dict[str, str] = {name: name for name in BUILTIN_BACKENDS}
 
 
 def _key_problem(settings: BackendSettings, table: str) -> str | None:
@@ -39,10 +45,40 @@ def make_backend(
     :class:`~langqd.llm.OllamaBackend`, retrying transient failures per ``retry`` (None: the
     default :class:`~langqd.llm.RetryPolicy`, 3 attempts). A missing API key raises
     :class:`ConfigError` naming the variable.
+
+    A plugin (``"package.module:Factory"`` or an entry point of the group ``langqd.backends``)
+    is built by calling its factory with ``settings.backend_options`` as keyword arguments,
+    plus ``seed=seed`` when its signature takes a ``seed``; the result must be an
+    :class:`~langqd.llm.LLMBackend` with a non-empty ``name``. Every failure (module or
+    attribute missing, arguments refused, the factory raising, a result of another kind) is a
+    one-line :class:`ConfigError` naming ``[table] backend``.
     """
+    setting = f"[{table}] backend"
+    chosen = resolve("backends", settings.backend, _BUILTINS, setting=setting)
     if settings.backend == "offline":
         return TemplateBackend(seed=seed, wording=wording)
-    return _server_backend(settings, table=table, retry=retry)
+    if settings.backend in BUILTIN_BACKENDS:
+        return _server_backend(settings, table=table, retry=retry)
+    return _plugin_backend(chosen, settings, seed=seed, setting=setting)
+
+
+def _plugin_backend(
+    factory: Callable[..., object], settings: BackendSettings, *, seed: int, setting: str
+) -> LLMBackend:
+    """The backend a plugin ``factory`` builds from ``settings.backend_options`` (and ``seed``), checked."""
+    backend: LLMBackend = build(
+        factory,
+        spec=settings.backend,
+        setting=setting,
+        protocol=LLMBackend,
+        what="langqd.llm.LLMBackend (it needs a `name` property and `complete(request)`)",
+        offered={"seed": seed},
+        options=settings.backend_options,
+    )
+    name = backend.name
+    if not isinstance(name, str) or not name.strip():
+        raise ConfigError(f"{setting} = {settings.backend!r}: its backend's name must be a non-empty str, got {name!r}")
+    return backend
 
 
 def _server_backend(
@@ -66,7 +102,13 @@ def _server_backend(
         raise ConfigError(f"[{table}] backend = {settings.backend!r}: {exc}") from None
 
 
-def probe_backend(settings: BackendSettings, *, table: str = "describe", client: httpx.Client | None = None) -> None:
+def probe_backend(
+    settings: BackendSettings,
+    *,
+    table: str = "describe",
+    client: httpx.Client | None = None,
+    backend: LLMBackend | None = None,
+) -> None:
     """Check that the server of ``settings`` answers and accepts the key; :class:`ConfigError` if not.
 
     The backend's own :meth:`~langqd.llm.OpenAICompatibleBackend.probe` does the work (one
@@ -74,9 +116,19 @@ def probe_backend(settings: BackendSettings, *, table: str = "describe", client:
     turns its errors into a :class:`ConfigError` naming the ``[table]`` of the configuration.
     It fails for an unreachable server, a missing API key variable, a rejected key (401/403)
     and, when the server lists its models, a model it does not serve. The offline backend
-    needs no probe.
+    needs no probe. A plugin backend is probed through the ``probe()`` method of ``backend``
+    (the one :func:`make_backend` built) when it has one; an ``LLMError`` it raises becomes the
+    :class:`ConfigError`.
     """
     if settings.backend == "offline":
+        return
+    if settings.plugin_backend:
+        probe = getattr(backend, "probe", None)
+        if callable(probe):
+            try:
+                probe()
+            except LLMError as exc:
+                raise ConfigError(f"[{table}] backend = {settings.backend!r}: {exc}") from None
         return
     with _server_backend(settings, table=table, client=client) as backend:
         try:

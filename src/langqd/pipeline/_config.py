@@ -8,21 +8,34 @@ import re
 import tomllib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, ClassVar, Literal, Self
+from typing import Any, ClassVar, Literal, Self, get_args
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from langqd._core._io import read_text_limited
+from langqd._core._plugins import check_spec
 from langqd._core._toml import dumps_toml
 from langqd.errors import ConfigError
 
-__all__ = ["PRESETS", "BackendKind", "BackendSettings", "Preset", "StageConfig", "check_tables", "config_error"]
+__all__ = [
+    "BUILTIN_BACKENDS",
+    "PRESETS",
+    "BackendKind",
+    "BackendSettings",
+    "Preset",
+    "StageConfig",
+    "check_tables",
+    "config_error",
+]
 
 Preset = Literal["paper", "cpu"]
 #: The presets every stage configuration offers (:meth:`StageConfig.preset`).
 PRESETS: tuple[Preset, ...] = ("paper", "cpu")
 
+#: The built-in backend names; ``backend`` also takes a plugin (``"package.module:Factory"`` or an entry point).
 BackendKind = Literal["offline", "openai-compatible", "ollama"]
+#: :data:`BackendKind` as a tuple.
+BUILTIN_BACKENDS: tuple[str, ...] = get_args(BackendKind)
 
 _ENV_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
@@ -257,7 +270,13 @@ class BackendSettings(BaseModel):
     """Which LLM serves a stage (describe, or the LLM judge of evaluate): the offline grammar or a server.
 
     * ``backend``: ``"offline"`` (:class:`~langqd.llm.TemplateBackend`: no network, no key),
-      ``"openai-compatible"`` (OpenAI, vLLM, llama.cpp, LM Studio, ...) or ``"ollama"``.
+      ``"openai-compatible"`` (OpenAI, vLLM, llama.cpp, LM Studio, ...), ``"ollama"``, or a
+      plugin: ``"package.module:Factory"`` or the name of an entry point in the group
+      ``langqd.backends`` (see ``docs/extending/llm_backend.md``). A plugin's factory is called
+      with ``backend_options`` as keyword arguments (plus ``seed=``, the stage seed, when its
+      signature takes a ``seed``) and must return an :class:`~langqd.llm.LLMBackend`.
+    * ``backend_options`` (TOML table ``[<stage>.backend_options]``): a plugin's keyword
+      arguments; recorded in the manifest, so never a secret (name an environment variable).
     * ``base_url``: the server, e.g. ``"http://127.0.0.1:8000/v1"``; required for
       ``openai-compatible``, ``"http://127.0.0.1:11434"`` by default for ``ollama``.
     * ``model``: the model name the server knows (required for a server).
@@ -269,12 +288,27 @@ class BackendSettings(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    backend: BackendKind = Field("offline", description="offline, openai-compatible or ollama")
+    backend: str = Field(
+        "offline", description="offline, openai-compatible, ollama, a plugin name or 'package.module:Factory'"
+    )
+    backend_options: dict[str, Any] = Field(
+        default_factory=dict, description="keyword arguments of a plugin backend's factory (no secrets)"
+    )
     base_url: str | None = Field(None, description="server URL (openai-compatible: required)")
     model: str | None = Field(None, description="model name on the server")
     api_key_env: str | None = Field(None, description="name of the environment variable holding the API key")
     timeout_s: float = Field(120.0, gt=0, allow_inf_nan=False, description="per-request timeout in seconds")
     probe: bool = Field(True, description="check the server before the job starts")
+
+    @field_validator("backend")
+    @classmethod
+    def _check_backend_spec(cls, value: str) -> str:
+        return check_spec("backends", value, BUILTIN_BACKENDS)
+
+    @property
+    def plugin_backend(self) -> bool:
+        """Whether ``backend`` names a plugin (not one of :data:`BUILTIN_BACKENDS`)."""
+        return self.backend not in BUILTIN_BACKENDS
 
     @model_validator(mode="after")
     def _check_backend(self) -> Self:
@@ -283,6 +317,19 @@ class BackendSettings(BaseModel):
                 f"api_key_env must be the NAME of an environment variable (letters, digits, _), such as "
                 f"'OPENAI_API_KEY', never the key itself; got a value of {len(self.api_key_env)} characters"
             )
+        if self.backend_options and not self.plugin_backend:
+            raise ValueError(
+                f"backend_options are the keyword arguments of a plugin backend's factory; backend = {self.backend!r} "
+                "takes base_url, model, api_key_env and timeout_s instead: remove backend_options"
+            )
+        if self.plugin_backend:
+            used = [f for f in ("base_url", "model", "api_key_env") if getattr(self, f) is not None]
+            if used:
+                raise ValueError(
+                    f"backend = {self.backend!r} is a plugin: it does not read {', '.join(used)}; pass what its "
+                    "factory needs in backend_options (e.g. [describe.backend_options])"
+                )
+            return self
         if self.backend == "offline":
             used = [f for f in ("base_url", "model", "api_key_env") if getattr(self, f) is not None]
             if used:
@@ -305,7 +352,7 @@ class BackendSettings(BaseModel):
     @property
     def server_url(self) -> str | None:
         """The server's base URL (with the Ollama default), or None for the offline backend."""
-        if self.backend == "offline":
+        if self.backend == "offline" or self.plugin_backend:
             return None
         if self.base_url is None:
             return "http://127.0.0.1:11434"

@@ -10,10 +10,11 @@ from pathlib import Path
 from typing import Any, ClassVar, Literal
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, field_validator, model_validator
 
 from langqd._core._io import atomic_write_json, atomic_write_npz, check_header, read_json, read_npz
 from langqd._core._options import Checkpoint, Sampling
+from langqd._core._plugins import build, check_spec, resolve
 from langqd.errors import ConfigError, FormatError, InputError
 from langqd.evaluate import (
     Deployment,
@@ -33,9 +34,12 @@ from langqd.pipeline._config import StageConfig
 from langqd.pipeline._layout import RunWorld, repertoire_files, run_world
 from langqd.pipeline._manifest import StageInput, StageRun, find_upstream, require_stage
 from langqd.pipeline._train import read_split
-from langqd.plan import RulePlanner, route
+from langqd.plan import Planner, RulePlanner, route
 
 __all__ = ["DeployStageConfig", "load_deployment", "run_deploy"]
+
+#: The built-in planners of ``[deploy] planner`` (it also takes plugins: see :func:`make_planner`).
+BUILTIN_PLANNERS: tuple[str, ...] = ("rule",)
 
 _FORMAT = "langqd.pipeline-deployment"
 _VERSION = 1
@@ -59,9 +63,14 @@ class DeployStageConfig(StageConfig):
       ``num_threads``: torch threads while deploying (None: torch's choice);
     * ``targets``: ``"given"`` (each test case's final position, the paper's protocol) or
       ``"planned"`` (the words alone: the targets are dropped, each prompt is grounded by
-      :class:`~langqd.plan.RulePlanner` and the policy follows the plan; a steering policy
+      the ``planner`` and the policy follows the plan; a steering policy
       follows its route, any other is given the plan's end; prompts the planner cannot
       ground are left out and counted as ``refused`` in the summary);
+    * ``planner``: who grounds the prompts of ``targets = "planned"``: ``"rule"``
+      (:class:`~langqd.plan.RulePlanner`, the default) or a plugin, ``"package.module:Factory"``
+      or the name of an entry point of the group ``langqd.planners``, called as
+      ``Factory(**planner_options)`` and returning a :class:`~langqd.plan.Planner`;
+    * ``planner_options`` (TOML table ``[deploy.planner_options]``): a plugin's keyword arguments;
     * ``reader``: the words of each prompt set the route through the learned
       :class:`~langqd.model.RouteReader` (the train stage's ``reader/``, written with ``[train]
       reader = true``, or ``<pretrained>-reader`` for ``policy = "pretrained"``); with
@@ -90,6 +99,51 @@ class DeployStageConfig(StageConfig):
     reader: bool = Field(
         False, description="steering: the learned route reader sets each prompt's waypoints (train stage's reader/)"
     )
+    planner: str = Field("rule", description="who grounds the prompts of targets = 'planned': 'rule' or a plugin")
+    planner_options: dict[str, Any] = Field(
+        default_factory=dict, description="keyword arguments of a plugin planner's factory"
+    )
+
+    @field_validator("planner")
+    @classmethod
+    def _check_planner(cls, value: str) -> str:
+        return check_spec("planners", value, BUILTIN_PLANNERS)
+
+    @model_validator(mode="after")
+    def _check_planner_use(self) -> DeployStageConfig:
+        if self.planner != "rule" and self.targets != "planned":
+            raise ValueError(f"planner = {self.planner!r} grounds prompts only with targets = 'planned': set it too")
+        if self.planner_options and self.planner in BUILTIN_PLANNERS:
+            raise ValueError(
+                f"planner_options are the keyword arguments of a plugin planner's factory; planner = "
+                f"{self.planner!r} takes none: remove planner_options"
+            )
+        return self
+
+
+def make_planner(config: DeployStageConfig) -> Planner:
+    """The planner of ``config.planner``: :class:`~langqd.plan.RulePlanner` or a plugin's, checked.
+
+    A plugin's factory is called with ``planner_options`` as keyword arguments and must return a
+    :class:`~langqd.plan.Planner` with a non-empty ``name`` (a one-line ConfigError otherwise).
+    """
+    setting = "[deploy] planner"
+    chosen = resolve("planners", config.planner, {"rule": RulePlanner}, setting=setting)
+    if config.planner in BUILTIN_PLANNERS:
+        rule: Planner = chosen()
+        return rule
+    planner: Planner = build(
+        chosen,
+        spec=config.planner,
+        setting=setting,
+        protocol=Planner,
+        what="langqd.plan.Planner (it needs a `name` property and `plan(prompt, layout)`)",
+        options=config.planner_options,
+    )
+    name = planner.name
+    if not isinstance(name, str) or not name.strip():
+        raise ConfigError(f"{setting} = {config.planner!r}: its planner's name must be a non-empty str, got {name!r}")
+    return planner
 
 
 def _case_row(case_id: str) -> int:
@@ -180,8 +234,9 @@ def run_deploy(
     maze = world.maze.model_copy(update={"episode_steps": rep.steps})
     train_rows, cases = _test_cases(config, train_dir, describe_dir, rep)
     refused = 0
-    if config.targets == "planned":
-        cases, refused = _prompt_only(cases, world.layout)
+    planner = make_planner(config) if config.targets == "planned" else None
+    if planner is not None:
+        cases, refused = _prompt_only(cases, world.layout, planner)
     check_deploy_memory(len(cases), config.n_rollouts, maze)  # before the stage starts: no "running" manifest
     policy = _policy(config, train_dir, train_rows, seed, rep, world)
     stage.start()
@@ -195,7 +250,7 @@ def run_deploy(
             config=maze,
             batch_size=config.batch_size,
             progress=progress,
-            planner=RulePlanner() if config.targets == "planned" else None,
+            planner=planner,
         )
     folder = stage.out
     _write_deployment(folder, config, deployment, seed)
@@ -206,9 +261,14 @@ def run_deploy(
     return folder
 
 
-def _prompt_only(cases: tuple[EvalCase, ...], layout: Any) -> tuple[tuple[EvalCase, ...], int]:
-    """The cases without their targets, those the rule planner grounds into a route; and how many were refused."""
-    planner = RulePlanner()
+def _prompt_only(
+    cases: tuple[EvalCase, ...], layout: Any, planner: Planner | None = None
+) -> tuple[tuple[EvalCase, ...], int]:
+    """The cases without their targets, those ``planner`` (default: the rule planner) grounds into a route.
+
+    Returns them and how many were refused.
+    """
+    planner = planner if planner is not None else RulePlanner()
     kept = []
     for case in cases:
         try:
@@ -217,9 +277,9 @@ def _prompt_only(cases: tuple[EvalCase, ...], layout: Any) -> tuple[tuple[EvalCa
             continue
         kept.append(dataclasses.replace(case, target_bd=None))
     if not kept:
+        who = "the rule planner" if isinstance(planner, RulePlanner) else f"the planner {planner.name!r}"
         raise ConfigError(
-            f"the rule planner grounds none of the {len(cases)} test prompts in {layout.name!r}: deploy with "
-            'targets = "given"'
+            f'{who} grounds none of the {len(cases)} test prompts in {layout.name!r}: deploy with targets = "given"'
         )
     return tuple(kept), len(cases) - len(kept)
 

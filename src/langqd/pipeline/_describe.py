@@ -26,6 +26,10 @@ __all__ = ["DescribeStageConfig", "run_describe"]
 class DescribeStageConfig(StageConfig, DescribeConfig, BackendSettings):
     """Settings of the ``describe`` stage: the backend (:class:`BackendSettings`) and the job.
 
+    ``backend`` is a built-in name or a plugin (``"package.module:Factory"``, or an entry point
+    of the group ``langqd.backends``) built with ``backend_options``; see
+    ``docs/extending/llm_backend.md`` for the requests a describer sends.
+
     The job fields are those of :class:`~langqd.llm.DescribeConfig`, declared there once and
     inherited: ``styles`` and ``style_weights`` (one style drawn per trajectory; None: uniform),
     ``temperature`` (0.2), ``max_tokens``, ``max_attempts``, ``concurrency``, ``drop_invalid``,
@@ -108,7 +112,7 @@ def run_describe(
         return stage.out
     backend = make_backend(config, seed=seed, wording=config.wording, table="describe", retry=config.retry_policy(seed))
     if config.probe:
-        probe_backend(config, table="describe")
+        probe_backend(config, table="describe", backend=backend)
     items = read_annotations(source)
     layout = run_world(source).layout  # the layout the repertoire recorded: its objects and tiles
     stage.start()

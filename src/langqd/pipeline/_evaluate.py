@@ -6,18 +6,20 @@ import json
 import os
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, ClassVar, Literal
+from typing import Any, ClassVar, Literal, get_args
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from langqd._core._io import atomic_write_text
 from langqd._core._jsonl import read_jsonl
+from langqd._core._plugins import build, check_spec, resolve
 from langqd.annotate import Annotation, Annotator
 from langqd.envs import MazeLayout, Trajectory
-from langqd.errors import FormatError
+from langqd.errors import ConfigError, FormatError
 from langqd.evaluate import (
     Deployment,
     EventJudge,
+    Judge,
     Judgement,
     LLMJudge,
     PathJudge,
@@ -36,7 +38,10 @@ from langqd.pipeline._stage import close_backend, write_annotations
 
 __all__ = ["EvaluateStageConfig", "read_judgements", "run_evaluate"]
 
+#: The built-in judges; ``judges`` also takes plugins (``"package.module:Judge"`` or an entry point).
 JudgeName = Literal["event", "path", "llm"]
+#: :data:`JudgeName` as a tuple.
+BUILTIN_JUDGES: tuple[str, ...] = get_args(JudgeName)
 
 
 class EvaluateStageConfig(StageConfig, BackendSettings):
@@ -45,22 +50,35 @@ class EvaluateStageConfig(StageConfig, BackendSettings):
     * ``judges``: which judges score each case's best rollout: ``"event"``
       (:class:`~langqd.evaluate.EventJudge`, reads the prompt), ``"path"``
       (:class:`~langqd.evaluate.PathJudge`, nDTW against the reference trajectory) and
-      ``"llm"`` (:class:`~langqd.evaluate.LLMJudge`, the paper's judge, through the backend);
+      ``"llm"`` (:class:`~langqd.evaluate.LLMJudge`, the paper's judge, through the backend), and
+      plugins: ``"package.module:Factory"`` or the name of an entry point of the group
+      ``langqd.judges``. A plugin's factory is called with ``layout=`` (the run's layout) when
+      its signature takes a ``layout``, must return a :class:`~langqd.evaluate.Judge`, and is
+      asked ``judge(prompt, annotation, reference=...)`` with the case's reference trajectory;
     * ``path_d_th``: the path judge's success radius (annotation units; 15 = 45 world units);
     * the backend fields (:class:`BackendSettings`) serve the LLM judge only: ``"llm"`` needs
-      ``backend = "openai-compatible"`` or ``"ollama"``;
+      ``backend = "openai-compatible"``, ``"ollama"`` or a plugin backend;
     * ``llm_prompt_variant``, ``llm_temperature``, ``llm_concurrency``, ``llm_on_error``
       (``"missing"``: a failed request is a missing score; ``"raise"``: stop).
     """
 
     stage: ClassVar[str] = "evaluate"
 
-    judges: tuple[JudgeName, ...] = Field(("event", "path"), min_length=1, description="judges of each best rollout")
+    judges: tuple[str, ...] = Field(
+        ("event", "path"), min_length=1, description="judges of each best rollout: built-in names or plugins"
+    )
     path_d_th: float = Field(15.0, gt=0, allow_inf_nan=False, description="path judge success radius")
     llm_prompt_variant: str = Field("default", description="LLM judge prompt variant")
     llm_temperature: float = Field(0.0, ge=0, allow_inf_nan=False, description="LLM judge temperature")
     llm_concurrency: int = Field(8, ge=1, description="LLM judge requests in flight")
     llm_on_error: Literal["missing", "raise"] = Field("missing", description="what a failed LLM request gives")
+
+    @field_validator("judges")
+    @classmethod
+    def _check_judge_specs(cls, value: tuple[str, ...]) -> tuple[str, ...]:
+        for i, spec in enumerate(value):
+            check_spec("judges", spec, BUILTIN_JUDGES, setting=f"judges[{i}]")
+        return value
 
     @model_validator(mode="after")
     def _check_judges(self) -> EvaluateStageConfig:
@@ -69,7 +87,7 @@ class EvaluateStageConfig(StageConfig, BackendSettings):
         if "llm" in self.judges and self.backend == "offline":
             raise ValueError(
                 "the 'llm' judge needs a server: set backend = 'openai-compatible' or 'ollama' (with model and "
-                "base_url), or drop 'llm' from judges (the offline grammar cannot judge)"
+                "base_url) or a plugin backend, or drop 'llm' from judges (the offline grammar cannot judge)"
             )
         if "llm" not in self.judges and self.backend != "offline":
             raise ValueError(f"backend = {self.backend!r} serves only the LLM judge: add 'llm' to judges")
@@ -103,6 +121,45 @@ def references(deploy_dir: Path, deployment: Deployment) -> list[Trajectory]:
     return [trajectories[int(r)] for r in rows]
 
 
+def plugin_judges(config: EvaluateStageConfig, layout: MazeLayout) -> dict[str, Judge]:
+    """``{spec: judge}`` of the plugins among ``config.judges``, built and checked (one-line ConfigError).
+
+    Each factory is called with ``layout=layout`` when its signature takes a ``layout``; the
+    result must be a :class:`~langqd.evaluate.Judge` with a non-empty ``name`` that no other
+    configured judge has (judgements are filed by name).
+    """
+    built: dict[str, Judge] = {}
+    names = {
+        "event": EventJudge(layout).name,
+        "path": PathJudge(config.path_d_th, layout=layout).name,
+    }
+    taken = {names[n]: n for n in config.judges if n in names}
+    for spec in config.judges:
+        if spec in BUILTIN_JUDGES:
+            continue
+        setting = "[evaluate] judges"
+        factory = resolve("judges", spec, {}, setting=setting)
+        judge: Judge = build(
+            factory,
+            spec=spec,
+            setting=setting,
+            protocol=Judge,
+            what="langqd.evaluate.Judge (it needs a `name` property and `judge(prompt, annotation, *, reference)`)",
+            offered={"layout": layout},
+        )
+        name = judge.name
+        if not isinstance(name, str) or not name.strip():
+            raise ConfigError(f"{setting}: {spec!r} gave a judge whose name is {name!r}; it must be a non-empty str")
+        if name in taken:
+            raise ConfigError(
+                f"{setting}: {spec!r} and {taken[name]!r} give judges of one name, {name!r}; "
+                "judgements are filed by name: give each judge its own"
+            )
+        taken[name] = spec
+        built[spec] = judge
+    return built
+
+
 def _judge(
     config: EvaluateStageConfig,
     deploy_dir: Path,
@@ -112,16 +169,24 @@ def _judge(
     llm: LLMJudge | None,
     progress: bool,
     layout: MazeLayout,
+    plugins: dict[str, Judge] | None = None,
 ) -> dict[str, Sequence[Judgement]]:
-    """``{judge name: one judgement per case}`` of the configured judges."""
+    """``{judge name: one judgement per case}`` of the configured judges (``plugins``: from :func:`plugin_judges`)."""
     judgements: dict[str, Sequence[Judgement]] = {}
+    refs: list[Trajectory] | None = None
     for name in config.judges:
-        if name == "event":
+        if name in (plugins or {}):
+            judge = (plugins or {})[name]
+            refs = refs if refs is not None else references(deploy_dir, dep)
+            judgements[judge.name] = [
+                judge.judge(p, a, reference=ref) for p, a, ref in zip(prompts, annotations, refs, strict=True)
+            ]
+        elif name == "event":
             event = EventJudge(layout)
             judgements[event.name] = [event.judge(p, a) for p, a in zip(prompts, annotations, strict=True)]
         elif name == "path":
             path = PathJudge(config.path_d_th, layout=layout)
-            refs = references(deploy_dir, dep)
+            refs = refs if refs is not None else references(deploy_dir, dep)
             judgements[path.name] = [
                 path.judge(p, a, reference=ref) for p, a, ref in zip(prompts, annotations, refs, strict=True)
             ]
@@ -161,14 +226,19 @@ def run_evaluate(
     if stage.done:
         return stage.out
     layout = run_world(deploy_dir).layout  # the layout the repertoire recorded
+    plugins = plugin_judges(config, layout)
     llm = _llm_judge(config, layout, seed)
+    clash = [spec for spec, judge in plugins.items() if llm is not None and judge.name == llm.name]
+    if llm is not None and clash:
+        close_backend(llm.backend)
+        raise ConfigError(f"[evaluate] judges: {clash[0]!r} gives a judge named {llm.name!r}, as the 'llm' judge")
     dep = load_deployment(deploy_dir)
     stage.start()
     best = dep.best()
     prompts = [r.case.prompt for r in best]
     annotations = Annotator(layout=layout).annotate_many([r.trajectory for r in best])
     try:
-        judgements = _judge(config, deploy_dir, dep, prompts, annotations, llm, progress, layout)
+        judgements = _judge(config, deploy_dir, dep, prompts, annotations, llm, progress, layout, plugins)
     finally:
         close_backend(llm.backend if llm is not None else None)
     folder = stage.out
@@ -191,9 +261,9 @@ def run_evaluate(
 
 
 def _evaluate_inputs(config: EvaluateStageConfig, deploy_dir: Path) -> dict[str, StageInput]:
-    """The evaluate stage's manifest inputs: the deployment, and the repertoire for the path judge."""
+    """The evaluate stage's manifest inputs: the deployment, and the repertoire for the path and plugin judges."""
     inputs = {"deployment": StageInput(deploy_dir, ("cases.jsonl", "rollouts.npz", "deployment.json"))}
-    if "path" in config.judges:
+    if any(name == "path" or name not in BUILTIN_JUDGES for name in config.judges):
         rep_dir = find_upstream(deploy_dir, "repertoire")
         inputs["repertoire"] = StageInput(rep_dir, repertoire_files(rep_dir))
     return inputs
@@ -205,7 +275,7 @@ def _llm_judge(config: EvaluateStageConfig, layout: MazeLayout, seed: int) -> LL
         return None
     backend = make_backend(config, seed=seed, table="evaluate")
     if config.probe:
-        probe_backend(config, table="evaluate")
+        probe_backend(config, table="evaluate", backend=backend)
     return LLMJudge(
         backend,
         layout,

@@ -12,12 +12,13 @@ from pathlib import Path
 from typing import Any, ClassVar, Literal
 
 import numpy as np
-from pydantic import Field, field_serializer, model_validator
+from pydantic import Field, field_serializer, field_validator, model_validator
 
 from langqd._core._checks import check_memory
 from langqd._core._io import atomic_write_json, read_json
+from langqd._core._plugins import build, check_spec, resolve
 from langqd.envs import MazeConfig, MazeLayout, layout_to_json, load_layout, save_layout
-from langqd.errors import ConfigError
+from langqd.errors import ConfigError, InputError
 from langqd.pipeline._config import StageConfig
 from langqd.pipeline._executor import EXECUTOR_FIELDS, ExecutorKind, check_executor, stage_executor
 from langqd.pipeline._layout import LAYOUT_FILE, EnvSettings
@@ -29,6 +30,7 @@ from langqd.qd import (
     NoveltySearchConfig,
     QDAlgorithm,
     Repertoire,
+    check_qd_algorithm,
     coverage,
     evaluate_genomes,
     genome_size,
@@ -37,6 +39,9 @@ from langqd.qd import (
 )
 
 __all__ = ["RepertoireStageConfig", "run_repertoire"]
+
+#: The built-in QD algorithms of ``[repertoire] algorithm`` (it also takes plugins: see :func:`plugin_algorithm`).
+BUILTIN_ALGORITHMS: tuple[str, ...] = ("novelty-search", "map-elites")
 
 
 #: The :class:`~langqd.qd.MapElitesConfig` fields MAP-Elites takes from ``[repertoire]`` (shared with Novelty Search).
@@ -60,7 +65,15 @@ class RepertoireStageConfig(StageConfig, NoveltySearchConfig):
     Every :class:`~langqd.qd.NoveltySearchConfig` field (the SPEC section 3 defaults), plus:
 
     * ``algorithm``: ``"novelty-search"`` (the paper's) or ``"map-elites"``
-      (:class:`~langqd.qd.MapElites`, with the ``map_elites`` settings);
+      (:class:`~langqd.qd.MapElites`, with the ``map_elites`` settings), or a plugin:
+      ``"package.module:Factory"`` or the name of an entry point of the group
+      ``langqd.qd_algorithms``, called as ``Factory(seed=..., layout=..., **algorithm_options)``
+      (``layout`` only when its signature takes one) for each run; it must return a
+      :class:`~langqd.qd.QDAlgorithm` whose genomes fit ``layer_sizes`` (the stage evaluates
+      them with ``layer_sizes`` and ``round_actions``, for ``generations``); the other
+      Novelty Search fields are not read;
+    * ``algorithm_options`` (TOML table ``[repertoire.algorithm_options]``): a plugin's keyword
+      arguments;
     * ``runs``: independent runs (seeds drawn from the stage seed), merged with
       :func:`~langqd.qd.merge` (the paper merged five archives: ``paper()``; ``cpu()``: one);
     * ``episode_steps``: steps per episode (400 in the paper);
@@ -81,8 +94,12 @@ class RepertoireStageConfig(StageConfig, NoveltySearchConfig):
     CPU_PRESET: ClassVar[dict[str, Any]] = {"runs": 1}
     EXTRA_TABLES: ClassVar[dict[str, str]] = {"env": "env", "map-elites": "map_elites"}
 
-    algorithm: Literal["novelty-search", "map-elites"] = Field(
-        "novelty-search", description="the QD algorithm of each run: 'novelty-search' (the paper's) or 'map-elites'"
+    algorithm: str = Field(
+        "novelty-search",
+        description="the QD algorithm of each run: 'novelty-search' (the paper's), 'map-elites' or a plugin",
+    )
+    algorithm_options: dict[str, Any] = Field(
+        default_factory=dict, description="keyword arguments of a plugin algorithm's factory"
     )
     runs: int = Field(5, ge=1, description="independent runs merged into the repertoire")
     episode_steps: int = Field(400, ge=1, description="steps per episode")
@@ -101,6 +118,25 @@ class RepertoireStageConfig(StageConfig, NoveltySearchConfig):
     #: How the stage runs, not what it computes: a resume may change them (same repertoire either way).
     RUNTIME_FIELDS: ClassVar[tuple[str, ...]] = EXECUTOR_FIELDS
 
+    @field_validator("algorithm")
+    @classmethod
+    def _check_algorithm(cls, value: str) -> str:
+        return check_spec("qd_algorithms", value, BUILTIN_ALGORITHMS)
+
+    @model_validator(mode="after")
+    def _check_algorithm_options(self) -> RepertoireStageConfig:
+        if self.algorithm_options and self.algorithm in BUILTIN_ALGORITHMS:
+            raise ValueError(
+                f"algorithm_options are the keyword arguments of a plugin algorithm's factory; algorithm = "
+                f"{self.algorithm!r} reads [repertoire] (and [map-elites]) instead: remove algorithm_options"
+            )
+        return self
+
+    @property
+    def plugin_algorithm(self) -> bool:
+        """Whether ``algorithm`` names a plugin (not one of :data:`BUILTIN_ALGORITHMS`)."""
+        return self.algorithm not in BUILTIN_ALGORITHMS
+
     @model_validator(mode="after")
     def _check_executor(self) -> RepertoireStageConfig:
         check_executor(self.executor, self.scheduler, self.workers)
@@ -108,7 +144,12 @@ class RepertoireStageConfig(StageConfig, NoveltySearchConfig):
 
     @model_validator(mode="after")
     def _check_memory(self) -> RepertoireStageConfig:
-        """Refuse, before the stage starts, a run whose population and archive would not fit in memory."""
+        """Refuse, before the stage starts, a run whose population and archive would not fit in memory.
+
+        A plugin algorithm's sizes are its own: it is not estimated.
+        """
+        if self.plugin_algorithm:
+            return self
         check_memory(self.memory_estimate(), self._size_names(), "use a smaller population, archive or grid")
         return self
 
@@ -200,21 +241,84 @@ class RepertoireStageConfig(StageConfig, NoveltySearchConfig):
         return self.env.build_layout()
 
     def qd_algorithm(self, seed: int, layout: MazeLayout | None = None) -> QDAlgorithm:
-        """A fresh algorithm of one run: :class:`~langqd.qd.NoveltySearch` or :class:`~langqd.qd.MapElites`.
+        """A fresh algorithm of one run: :class:`~langqd.qd.NoveltySearch`, :class:`~langqd.qd.MapElites` or a plugin's.
 
         Its BD grid covers ``bd_bounds`` when set, else the bounds of ``layout`` (default: :meth:`layout`,
         the layout of the episodes), so that every cell can be reached and the fill is of that grid.
+        A plugin is built by :func:`plugin_algorithm` (a one-line ConfigError when it cannot be).
         """
         maze_layout = layout if layout is not None else self.layout()
-        if self.algorithm == "map-elites":
-            return MapElites(self.map_elites, seed=seed, layout=maze_layout)
-        return NoveltySearch(self.novelty_search(), seed=seed, layout=maze_layout)
+        chosen = resolve("qd_algorithms", self.algorithm, _BUILTIN_FACTORIES, setting="[repertoire] algorithm")
+        if self.algorithm in _BUILTIN_FACTORIES:
+            algorithm: QDAlgorithm = chosen(self, seed, maze_layout)
+            return algorithm
+        return plugin_algorithm(chosen, self, seed, maze_layout)
 
-    def evaluations_per_run(self) -> int:
-        """Episodes one run simulates (the first generation plus ``generations - 1`` batches)."""
+    def evaluations_per_run(self) -> int | None:
+        """Episodes one run simulates (the first generation plus ``generations - 1`` batches); None for a plugin."""
+        if self.plugin_algorithm:
+            return None
         if self.algorithm == "map-elites":
             return self.map_elites.initial_size + (self.generations - 1) * self.map_elites.batch_size
         return self.pop_size + (self.generations - 1) * self.offspring
+
+
+def _novelty_search(config: RepertoireStageConfig, seed: int, layout: MazeLayout) -> QDAlgorithm:
+    return NoveltySearch(config.novelty_search(), seed=seed, layout=layout)
+
+
+def _map_elites(config: RepertoireStageConfig, seed: int, layout: MazeLayout) -> QDAlgorithm:
+    return MapElites(config.map_elites, seed=seed, layout=layout)
+
+
+#: The built-in algorithms by name: ``(config, seed, layout) -> QDAlgorithm``.
+_BUILTIN_FACTORIES: dict[str, Callable[[RepertoireStageConfig, int, MazeLayout], QDAlgorithm]] = {
+    "novelty-search": _novelty_search,
+    "map-elites": _map_elites,
+}
+
+
+def plugin_algorithm(
+    factory: Callable[..., object], config: RepertoireStageConfig, seed: int, layout: MazeLayout
+) -> QDAlgorithm:
+    """The algorithm a plugin ``factory`` builds: ``factory(seed=seed, layout=layout, **config.algorithm_options)``.
+
+    ``layout`` is passed only when the factory's signature takes it. The result must be a
+    :class:`~langqd.qd.QDAlgorithm`; anything else is a one-line ConfigError.
+    """
+    algorithm: QDAlgorithm = build(
+        factory,
+        spec=config.algorithm,
+        setting="[repertoire] algorithm",
+        protocol=QDAlgorithm,
+        what="langqd.qd.QDAlgorithm (it needs ask, tell, repertoire, stats, save and a classmethod load)",
+        offered={"seed": seed, "layout": layout},
+        required=("seed",),
+        options=config.algorithm_options,
+    )
+    return algorithm
+
+
+def check_plugin_algorithm(config: RepertoireStageConfig, layout: MazeLayout) -> None:
+    """Run :func:`~langqd.qd.check_qd_algorithm` on the plugin of ``config`` (a no-op for a built-in).
+
+    Cheap: one generation per check on 5-step episodes of ``layout``, evaluated as the stage
+    evaluates (``layer_sizes``, ``round_actions``). A failure is a one-line ConfigError naming
+    ``[repertoire] algorithm``.
+    """
+    if not config.plugin_algorithm:
+        return
+    evaluate = functools.partial(
+        evaluate_genomes,
+        layer_sizes=config.layer_sizes,
+        round_actions=config.round_actions,
+        layout=layout,
+        config=config.maze().model_copy(update={"episode_steps": min(5, config.episode_steps)}),
+    )
+    try:
+        check_qd_algorithm(lambda seed: config.qd_algorithm(seed, layout), evaluate=evaluate, generations=1)
+    except InputError as exc:
+        raise ConfigError(f"[repertoire] algorithm = {config.algorithm!r}: {' '.join(str(exc).split())}") from exc
 
 
 def _plain(value: Any) -> Any:
@@ -271,6 +375,7 @@ def _run_repertoire(
     layout = config.layout()
     layout_path = folder / LAYOUT_FILE
     _check_resumed_layout(config, folder, layout_path, layout)
+    check_plugin_algorithm(config, layout)  # a plugin's ConfigError comes before the stage starts
     stage.start()
     save_layout(layout, layout_path)
     evaluate = functools.partial(
@@ -330,9 +435,15 @@ def _run_all(
         seconds = time.perf_counter() - started
         if previous is not None and result.resumed_from == config.generations:
             seconds = float(previous["seconds"])
-        records.append(
-            {"run": index, "seed": run_seed, "fill": [float(s.fill) for s in result.history], "seconds": seconds}
-        )
+        record: dict[str, Any] = {
+            "run": index,
+            "seed": run_seed,
+            "fill": [float(s.fill) for s in result.history],
+            "seconds": seconds,
+        }
+        if config.plugin_algorithm:  # the built-ins' count follows from their settings
+            record["evaluations"] = result.history[-1].evaluations if result.history else 0
+        records.append(record)
         atomic_write_json(history_path, {"runs": records})
     return repertoires, records
 
@@ -346,7 +457,11 @@ def _repertoire_summary(
     records: list[dict[str, Any]],
 ) -> dict[str, Any]:
     """The repertoire stage's manifest summary: the merged archive, the layout, the runs and their cost."""
-    robot_steps_per_run = config.evaluations_per_run() * config.episode_steps
+    per_run = config.evaluations_per_run()
+    if per_run is None:  # a plugin: the episodes its runs told (the last generation's count)
+        robot_steps = sum(int(r.get("evaluations", 0)) for r in records) * config.episode_steps
+    else:
+        robot_steps = config.runs * per_run * config.episode_steps
     return {
         "algorithm": config.algorithm,
         "elites": len(merged),
@@ -359,6 +474,6 @@ def _repertoire_summary(
         "run_elites": [len(r) for r in repertoires],
         "generations": config.generations,
         "episode_steps": config.episode_steps,
-        "robot_steps": config.runs * robot_steps_per_run,
+        "robot_steps": robot_steps,
         "search_seconds": round(sum(float(r["seconds"]) for r in records), 3),
     }

@@ -16,7 +16,13 @@ from langqd._core._io import atomic_write_json, atomic_write_text
 from langqd._core._jsonl import read_jsonl
 from langqd.errors import ConfigError
 from langqd.evaluate import agreement, build_report, write_report
-from langqd.evaluate._report import markdown_link_target, markdown_text
+from langqd.evaluate._report import (
+    PAPER_MAZE,
+    is_paper_maze,
+    markdown_link_target,
+    markdown_text,
+    readable_prompt,
+)
 from langqd.evaluate.human import read_scores
 from langqd.evaluate.selection import AgreementReport
 from langqd.pipeline._annotate import load_repertoire
@@ -135,6 +141,10 @@ def _repertoire_figures(rep_manifest: Manifest, layout: Any, figures: Path, seed
     return names
 
 
+#: Below this many logged training points, the training curve marks every point and the title says how many.
+_FEW_POINTS = 20
+
+
 def _training_figure(train_manifest: Manifest, figures: Path) -> str | None:
     """The training curve (either trainer's, see :func:`_training_curve`); its file name, None without steps."""
     import matplotlib.pyplot as plt
@@ -143,19 +153,27 @@ def _training_figure(train_manifest: Manifest, figures: Path) -> str | None:
     if not steps:
         return None
     steering = train_manifest.summary.get("model") == "steering"
+    total = int(train_manifest.summary.get("steps", steps[-1]))
     fig, ax = plt.subplots(figsize=(6.0, 4.0))
-    ax.plot(steps, train, label="training loss")
+    # few logged points (a short run): a marker on each, so a reader sees how little there is
+    few = len(steps) < _FEW_POINTS
+    ax.plot(steps, train, "o-" if few else "-", ms=4, label=f"training loss ({len(steps)} logged points)")
     ax.set_xlabel("optimiser step")
     ax.set_ylabel("action NLL (nats)" if steering else "loss (focal + offset)")
-    ax.set_title("Training")
+    ax.set_title(f"Training: {total} optimiser steps" + (f", loss logged {len(steps)} times" if few else ""))
+    evaluations = f"{len(val_steps)} evaluation{'s' if len(val_steps) != 1 else ''}"
+    top = ax  # the axes the one legend goes on (drawn above both curves)
     if val and steering:  # another unit: its own axis
-        twin = ax.twinx()
-        twin.plot(val_steps, [100 * v for v in val], "o-", color="C1", label="closed-loop val BD error")
-        twin.set_ylabel("mean BD error of one rollout (% of diagonal)")
-        twin.legend(fontsize=8, loc="upper center")
+        top = ax.twinx()
+        top.plot(val_steps, [100 * v for v in val], "o-", color="C1", label=f"closed-loop val BD error ({evaluations})")
+        top.set_ylabel("mean BD error of one rollout (% of diagonal)")
     elif val:
-        ax.plot(val_steps, val, "o-", label="validation criterion")
-    ax.legend(fontsize=8)
+        ax.plot(val_steps, val, "o-", label=f"validation criterion ({evaluations})")
+    handles, names = ax.get_legend_handles_labels()
+    if top is not ax:
+        more, more_names = top.get_legend_handles_labels()
+        handles, names = handles + more, names + more_names
+    top.legend(handles, names, fontsize=8)
     return _png(fig, figures / "training_loss.png")
 
 
@@ -459,8 +477,8 @@ def _pipeline_rows(pipe: dict[str, Any]) -> list[tuple[str, str]]:
 
 
 def _policies_markdown(policies: list[dict[str, Any]]) -> list[str]:
-    """The report's policies section: one row per policy, with each judge's median."""
-    judges = sorted({name for p in policies for name in p["judges"]})
+    """The report's policies section: one row per policy, with each judge's median (a judge n/a for all: none)."""
+    judges = sorted({name for p in policies for name, j in p["judges"].items() if _fmt_num(j.get("median")) != "n/a"})
     header = "| policy | cases x rollouts | median BD error (best) | mean BD error (all) |"
     header += "".join(f" median {markdown_text(j)} |" for j in judges)
     lines = ["## Policies", "", header, "|---" * (4 + len(judges)) + "|"]
@@ -477,7 +495,8 @@ def _policies_markdown(policies: list[dict[str, Any]]) -> list[str]:
 
 def _markdown(config: ReportStageConfig, data: dict[str, Any]) -> str:
     """The top-level ``report.md``: pipeline, policies, examples, agreement, figures and notes."""
-    lines = [f"# {markdown_text(config.title)}", ""]
+    layout = str(data.get("layout", {}).get("name", PAPER_MAZE))
+    lines = [f"# {markdown_text(config.title)} ({markdown_text(layout)})", ""]
     pipe = data["pipeline"]
     rows = _pipeline_rows(pipe)
     if rows:
@@ -485,12 +504,14 @@ def _markdown(config: ReportStageConfig, data: dict[str, Any]) -> str:
         lines += [f"| {k} | {v} |" for k, v in rows]
         lines.append("")
     lines += _policies_markdown(data["policies"])
-    lines += ["", "The paper: median BD error of the best of 5 about 7 %, median judge score about 0.74.", ""]
+    lines.append("")
+    if is_paper_maze(layout):  # the paper's numbers are of its maze: no comparison on another one
+        lines += ["The paper: median BD error of the best of 5 about 7 %, median judge score about 0.74.", ""]
     if "describe" in pipe and pipe["describe"].get("examples"):
         lines += ["## Example descriptions", ""]
         lines += [
             f"- *{markdown_text(e['style'])}* (trajectory {markdown_text(e['trajectory_index'])}): "
-            f"{markdown_text(e['text'])}"
+            f"{markdown_text(readable_prompt(str(e['text'])))}"
             for e in pipe["describe"]["examples"]
         ]
         lines.append("")
