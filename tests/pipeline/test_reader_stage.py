@@ -296,3 +296,16 @@ def test_deploy_of_prompt_only_cases_reads_them_with_the_policy_s_reader(
     np.testing.assert_allclose(targets, np.repeat(ends, 2, axis=0))  # the reader is given the plans' ends
     with pytest.raises(AssertionError, match="the planner's route was followed"):  # without a reader: followed
         deploy(policy, cases, n_rollouts=2, seed=0, config=maze, progress=False)
+
+
+def test_the_route_reader_preset_configures_its_stages() -> None:
+    """examples/route-reader.toml: a route-diverse repertoire, a steering policy with a reader, a reading deploy."""
+    from langqd.pipeline._registry import load_config
+
+    preset = Path(__file__).resolve().parents[2] / "examples" / "route-reader.toml"
+    repertoire = load_config("repertoire", preset)
+    assert repertoire.novelty_search().descriptor == "route" and repertoire.novelty_search().route_points == 4
+    train = load_config("train", preset)
+    assert isinstance(train, TrainStageConfig) and train.model == "steering" and train.reader
+    deploy = load_config("deploy", preset)
+    assert isinstance(deploy, DeployStageConfig) and deploy.reader
