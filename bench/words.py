@@ -230,15 +230,16 @@ class Runner:
 
     def read(self, ends: list[np.ndarray], prompts: list[str]) -> list[np.ndarray]:
         """The learned reader sets the waypoints, the steering policy drives; only the plan's end is given."""
-        robots = self.policy.condition(prompts, np.array(ends), seed=self.seed, reader=self.reader)
-        return list(rollout(robots, BatchSimulator(self.layout, n=len(prompts))).poses[:, :, :2])
+        return self.target(ends, prompts, reader=self.reader)
 
     def follow(self, routes: list[Route], prompts: list[str]) -> list[np.ndarray]:
         robots = self.policy.follow(routes, prompts, seed=self.seed)
         return list(rollout(robots, BatchSimulator(self.layout, n=len(prompts))).poses[:, :, :2])
 
-    def target(self, ends: list[np.ndarray], prompts: list[str]) -> list[np.ndarray]:
-        robots = self.policy.condition(prompts, np.array(ends), seed=self.seed)
+    def target(
+        self, ends: list[np.ndarray], prompts: list[str], reader: LoadedReader | None = None
+    ) -> list[np.ndarray]:
+        robots = self.policy.condition(prompts, np.array(ends), seed=self.seed, reader=reader)
         return list(rollout(robots, BatchSimulator(self.layout, n=len(prompts))).poses[:, :, :2])
 
     def random_elites(self, n: int) -> list[np.ndarray]:

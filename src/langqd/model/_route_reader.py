@@ -17,7 +17,6 @@ deployment), :class:`ReadRoute` (one prompt's reading), :func:`save_route_reader
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -34,6 +33,7 @@ from langqd._core._io import atomic_write_json, read_versioned_json
 from langqd.errors import ConfigError, FormatError, InputError
 from langqd.model._checkpoint import load_tensors, save_tensors
 from langqd.model._policy import encode_prompts
+from langqd.model._steering import _fourier
 from langqd.model._tokenizer import TextTokenizer
 
 __all__ = [
@@ -92,15 +92,6 @@ class ReadRoute:
         return len(self.points)
 
 
-def _fourier(values: Tensor, frequencies: int) -> Tensor:
-    """(..., k) in [0, 1] -> (..., k + 2 k F): the values and ``sin, cos(2^j pi v)``."""
-    if frequencies == 0:
-        return values
-    scales = math.pi * 2.0 ** torch.arange(frequencies, dtype=values.dtype, device=values.device)
-    u = (values[..., None] * scales).flatten(-2)
-    return torch.cat([values, torch.sin(u), torch.cos(u)], dim=-1)
-
-
 class RouteReader(nn.Module):
     """Text encoder + ``slots`` learned queries that cross-attend to the prompt and the target.
 
@@ -137,7 +128,8 @@ class RouteReader(nn.Module):
             raise InputError(f"prompts of {length} tokens exceed the reader's max_text={self.config.max_text}")
         pos = torch.arange(1, length + 1, device=ids.device)
         tokens = self.embed(ids) + self.position(pos)[None]
-        goal = self.target(_fourier(targets.float() / self.config.world_size, self.config.frequencies))
+        scaled = targets.float() / self.config.world_size
+        goal = self.target(torch.cat([scaled, _fourier(scaled, self.config.frequencies)], dim=-1))
         goal = goal + self.position(torch.zeros(1, dtype=torch.long, device=ids.device))
         memory = torch.cat([goal[:, None], tokens], dim=1)
         keep = torch.cat([torch.ones(b, 1, dtype=torch.bool, device=ids.device), mask.bool()], dim=1)

@@ -227,10 +227,12 @@ def _drop_tokens(ids: torch.Tensor, p: float, rng: np.random.Generator) -> torch
 
 def swap_partners(ex: RouteExamples, *, radius: float = 60.0) -> npt.NDArray[np.int64]:
     """For each example, the nearest-ending other example with a different route (-1 if none within ``radius``)."""
+    ids: dict[tuple[str, ...], int] = {}
+    route_id = np.array([ids.setdefault(r, len(ids)) for r in ex.routes], dtype=np.int64)
     out = np.full(len(ex), -1, dtype=np.int64)
     for i in range(len(ex)):
         d = np.linalg.norm(ex.targets - ex.targets[i], axis=1)
-        d[[j for j in range(len(ex)) if ex.routes[j] == ex.routes[i]]] = np.inf
+        d[route_id == route_id[i]] = np.inf  # the same route (itself included) is no swap
         j = int(np.argmin(d))
         if d[j] <= radius:
             out[i] = j
