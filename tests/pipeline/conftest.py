@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -43,6 +44,21 @@ TRAIN = TrainStageConfig.cpu(
         "num_threads": 1,
     },
 )
+#: The cpu preset's steering policy shrunk to a few seconds: ``TrainStageConfig.cpu(**TINY_STEERING)``.
+TINY_STEERING: dict[str, Any] = {
+    "split": (0.6, 0.2, 0.2),
+    "steering": {"hidden": 32, "n_block": 2, "cross_at": [0], "text_embd": 32, "frequencies": 2},
+    "steering_trainer": {
+        "max_steps": 4,
+        "warmup_steps": 1,
+        "n_traj": 4,
+        "steps_per_traj": 2,
+        "eval_every": 2,
+        "val_cases": 3,
+        "checkpoint_every": 2,
+        "num_threads": 1,
+    },
+}
 DEPLOY = DeployStageConfig.cpu(max_cases=4, n_rollouts=2, num_threads=1)
 
 

@@ -42,25 +42,14 @@ from langqd.pipeline import (
     run_repertoire,
     run_train,
 )
-from tests.pipeline.conftest import DEPLOY, REPERTOIRE, TRAIN
+from tests.pipeline.conftest import DEPLOY, REPERTOIRE, TINY_STEERING, TRAIN
 
 QUIET: dict[str, Any] = {"seed": 0, "progress": False}
 READER_FILES = ("reader.json", "reader.safetensors", "tokenizer.json")
 
 #: The cpu preset's steering policy, shrunk to a few seconds, with a 5-step route reader of width 16.
 STEERING = TrainStageConfig.cpu(
-    split=(0.6, 0.2, 0.2),
-    steering={"hidden": 32, "n_block": 2, "cross_at": [0], "text_embd": 32, "frequencies": 2},
-    steering_trainer={
-        "max_steps": 4,
-        "warmup_steps": 1,
-        "n_traj": 4,
-        "steps_per_traj": 2,
-        "eval_every": 2,
-        "val_cases": 3,
-        "checkpoint_every": 2,
-        "num_threads": 1,
-    },
+    **TINY_STEERING,
     reader=True,
     reader_steps=5,
     reader_width=16,

@@ -34,7 +34,7 @@ from langqd.pipeline import (
 )
 from langqd.pipeline._manifest import sha256_file
 from langqd.qd import Repertoire
-from tests.pipeline.conftest import DEPLOY, REPERTOIRE, TRAIN, Chain
+from tests.pipeline.conftest import DEPLOY, REPERTOIRE, TINY_STEERING, TRAIN, Chain
 
 
 def test_repertoire_merges_runs_and_records_them(chain: Chain) -> None:
@@ -109,20 +109,7 @@ def test_train_splits_fits_and_checkpoints(chain: Chain) -> None:
 
 
 def test_the_cpu_preset_trains_the_steering_policy_and_deploys_it(chain: Chain, tmp_path: Path) -> None:
-    config = TrainStageConfig.cpu(
-        split=(0.6, 0.2, 0.2),
-        steering={"hidden": 32, "n_block": 2, "cross_at": [0], "text_embd": 32, "frequencies": 2},
-        steering_trainer={
-            "max_steps": 4,
-            "warmup_steps": 1,
-            "n_traj": 4,
-            "steps_per_traj": 2,
-            "eval_every": 2,
-            "val_cases": 3,
-            "checkpoint_every": 2,
-            "num_threads": 1,
-        },
-    )
+    config = TrainStageConfig.cpu(**TINY_STEERING)
     assert config.model == "steering" and TrainStageConfig.paper().model == "transformer"
     train = run_train(config, chain.describe, out=tmp_path / "train", progress=False)
     manifest = read_manifest(train)
