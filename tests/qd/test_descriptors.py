@@ -349,3 +349,17 @@ def test_the_stage_memory_estimate_counts_the_route_grid() -> None:
     assert route.memory_estimate() > final.memory_estimate()
     roomy = RepertoireStageConfig.cpu(**{**values, "map_elites": {**values["map_elites"], "cells": [40, 40]}})
     assert route.memory_estimate() == roomy.memory_estimate()
+
+
+def test_a_bad_descriptor_in_toml_is_one_line_exit_2_before_any_work(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from langqd.cli import main
+
+    config = tmp_path / "bad.toml"
+    config.write_text('[repertoire]\ndescriptor = "path"\n', encoding="utf-8")
+    assert main(["repertoire", "--config", str(config), "--out", str(tmp_path / "rep")]) == 2
+    err = capsys.readouterr().err
+    assert "repertoire.descriptor = 'path'" in err and "'final' or 'route'" in err
+    assert len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "rep").exists()
