@@ -675,8 +675,7 @@ def _free_target_near(name: str) -> np.ndarray:
     """The reachable free point nearest to an object's place (world frame), at least 12 units off walls."""
     from langqd.envs import reachable_mask
 
-    obj = next(o for o in LAYOUT.objects if o.name == name)
-    centre = LAYOUT.from_annotation_frame(np.asarray([obj.position]))[0]
+    centre = LAYOUT.position_of(name)
     mask = reachable_mask(LAYOUT)
     res = LAYOUT.world_size / mask.shape[1]
     rows, cols = np.nonzero(mask)

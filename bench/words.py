@@ -139,7 +139,7 @@ class Judge:
         return self.layout.to_annotation_frame(np.asarray(points, dtype=np.float64))
 
     def near(self, obj: str, points: np.ndarray) -> np.ndarray:
-        position = np.asarray(self.layout.object_named(obj).position)
+        position = self.annotation(self.layout.position_of(obj))
         return np.linalg.norm(self.annotation(points) - position, axis=-1) <= RADIUS
 
     def far_corner(self) -> str:
@@ -153,7 +153,7 @@ class Judge:
             return bool(self.near(name, final[None])[0])
         a = self.annotation(final)
         if kind == "tile":
-            return self.layout.tile_at(a) == name
+            return self.layout.tile_at(final) == name
         name = self.far_corner() if name == "far" else name
         half = self.layout.annotation_size / 2
         return (("north" in name) == (a[1] > half)) and (("east" in name) == (a[0] > half))

@@ -47,7 +47,7 @@ def main() -> None:
     layout = paper_layout()
     spread = np.ptp(runs.bds, axis=0)
     print(f"{n} random MLPs: final positions spread over {spread[0]:.0f} x {spread[1]:.0f} world units")
-    print("tile under the first robot's end point:", layout.tile_at(layout.to_annotation_frame(runs.bds[0])))
+    print("tile under the first robot's end point:", layout.tile_at(runs.bds[0]))
 
     try:
         import matplotlib

@@ -72,19 +72,18 @@ GARDEN_OBJECTS = (
 def garden_layout(rows: int = 4, cols: int = 4, *, loops: int = 3, seed: int = 3) -> MazeLayout:
     """A generated maze (walls and start) with a garden's semantic layer instead of the household one."""
     maze = generate_maze(rows, cols, loops=loops, seed=seed, objects=0)
-    # The interior, in the annotation frame (200 x 200, y north): inside the 30-unit border (10 annotation units).
-    low, high = 10.0, maze.annotation_size - 10.0
+    # The interior, in the world frame (x right, y down, like the walls and the start): inside the 30-unit border.
+    low, high = 30.0, maze.world_size - 30.0
     cell_w, cell_h = (high - low) / cols, (high - low) / rows
-    start_xy = maze.to_annotation_frame(np.array([maze.start.x, maze.start.y]))
-    start_cell = (int((high - start_xy[1]) // cell_h), int((start_xy[0] - low) // cell_w))  # (row from north, col)
+    start_cell = (int((maze.start.y - low) // cell_h), int((maze.start.x - low) // cell_w))  # (row from north, col)
     cells = [(r, c) for r in range(rows) for c in range(cols) if (r, c) != start_cell]
     rng = np.random.default_rng(seed)
     picks = rng.choice(len(cells), size=len(GARDEN_OBJECTS), replace=False)
-    objects = tuple(
-        SemanticObject(name, (low + (cells[k][1] + 0.5) * cell_w, high - (cells[k][0] + 0.5) * cell_h), aliases)
+    objects = tuple(  # each at its cell's centre; row 0 is the northern (top) row, the smallest y
+        SemanticObject(name, (low + (cells[k][1] + 0.5) * cell_w, low + (cells[k][0] + 0.5) * cell_h), aliases)
         for (name, aliases), k in zip(GARDEN_OBJECTS, picks, strict=True)
     )
-    tiles = TileGrid((("green", "blue"), ("brown", "gray")), bounds=(low, low, high, high))  # row 0 is the north
+    tiles = TileGrid((("green", "blue"), ("brown", "gray")), bounds=(low, low, high, high))  # row 0: the north (top)
     # MazeLayout validates on construction: an object or the start inside a wall raises LayoutError.
     return dataclasses.replace(maze, name=f"garden-{rows}x{cols}-seed{seed}", tiles=tiles, objects=objects)
 

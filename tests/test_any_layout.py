@@ -96,8 +96,7 @@ FACADE = _Facade(MAZE)
 
 def _visit(layout: SemanticLayout, names: Sequence[str], steps: int = 400) -> Trajectory:
     """A trajectory that sits on each named object in turn (walls ignored: the annotator never reads them)."""
-    points = np.array([layout.object_named(n).position for n in names], dtype=np.float64)
-    world = layout.from_annotation_frame(points)
+    world = np.array([layout.object_named(n).position for n in names], dtype=np.float64)  # world frame
     idx = np.minimum(np.arange(steps) * len(names) // steps, len(names) - 1)
     poses = np.concatenate([world[idx], np.zeros((steps, 1))], axis=1)
     return Trajectory(np.zeros((steps, 5), np.float32), np.zeros((steps, 2), np.float32), poses, layout.name)
@@ -127,10 +126,10 @@ def test_annotations_name_the_maze_objects_and_palette() -> None:
         assert {p.color for p in annotation.points} <= PALETTE
         assert annotation.points[0].semantics[0] == "on lamp"
         assert not _paper_words(annotation.to_json_str())
-    # the frame comes from the layout's own sizes (900 world units, 200 annotation units)
-    assert _route_annotation(["piano"]).points[-1].position == pytest.approx(
-        MAZE.object_named("piano").position, abs=0.1
-    )
+    # the frame comes from the layout's own sizes (900 world units, 200 annotation units):
+    # annotation records stay in the annotation frame, object positions are world
+    piano = MAZE.to_annotation_frame(np.array(MAZE.object_named("piano").position))
+    assert _route_annotation(["piano"]).points[-1].position == pytest.approx(tuple(piano), abs=0.1)
 
 
 def test_the_annotator_refuses_trajectories_of_another_layout() -> None:
@@ -266,7 +265,8 @@ def test_llm_judge_prompt_carries_the_maze_names() -> None:
     assert "200 x 200 square" in text and "2 x 2 coloured tiles" in text
     assert "teal | maroon\nolive | navy" in text
     for obj in MAZE.objects:
-        x, y = obj.position
+        # the prompt speaks of the annotation frame (the 200 square); positions are world
+        x, y = (round(float(v), 6) for v in MAZE.to_annotation_frame(np.array(obj.position)))
         assert f"| {obj.name}" in text and f"[{x:g}, {y:g}] | {MAZE.tile_at(obj.position)} |" in text
     assert '"north west of bookshelf"' in text  # the example is the layout's own (last) object
     assert not _paper_words(text), _paper_words(text)
@@ -279,7 +279,7 @@ def test_llm_judge_prompt_carries_the_maze_names() -> None:
 # -- coverage ----------------------------------------------------------------------------------
 def test_coverage_on_the_maze_uses_its_bounds() -> None:
     start = np.array([[MAZE.start.x, MAZE.start.y]])
-    far = MAZE.from_annotation_frame(np.array([MAZE.object_named("piano").position]))
+    far = np.array([MAZE.object_named("piano").position])  # world frame, like the start
     one = coverage(start, MAZE, cells=(4, 4))
     assert 0.0 < one <= 1.0 / 16 + 1e-9 and math.isclose(one, 1.0 / 16)
     assert math.isclose(coverage(np.vstack([start, far]), MAZE, cells=(4, 4)), 2.0 / 16)

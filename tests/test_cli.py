@@ -372,7 +372,8 @@ def test_generate_without_a_target_follows_the_plan(tmp_path: Path, capsys: pyte
     assert "statue" in best["passed"]  # "did it pass the statue?" is answered by generate.json
     assert f"best rollout {summary['best_rollout']}:" in text and "passed statue" in text
     layout = paper_layout()
-    sofa = np.asarray(layout.object_named("sofa").position)
+    # both in the annotation frame: the annotator's radius (30) is in annotation units
+    sofa = layout.to_annotation_frame(np.asarray(layout.object_named("sofa").position))
     end = layout.to_annotation_frame(np.asarray(summary["final_position"]))
     assert np.linalg.norm(end - sofa) <= 30.0  # the best rollout ends at the sofa (annotator's radius)
     assert (out / "generate.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

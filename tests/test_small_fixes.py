@@ -167,10 +167,13 @@ def test_the_quick_demo_on_a_custom_maze_shows_no_paper_and_no_na_column(
     assert main(["demo", "--quick", "--layout", str(layout), "--out", str(out)]) == 0
     screen = capsys.readouterr().out
     header = next(line for line in screen.splitlines() if "trained here" in line)
-    assert header.split() == ["trained", "here", "|", "retrieval"]  # no pretrained column of n/a
+    # on another maze the shipped paper-maze policy runs zero-shot ([deploy] any_layout = true, see
+    # langqd.demo): its column is shown because it has numbers; a column of n/a only would be left out
+    assert header.split() == ["trained", "here", "|", "retrieval", "|", "pretrained"]
     assert not [line for line in screen.splitlines() if "BD error" in line and "n/a" in line]
     reports = [out / "report" / "report.md", *sorted((out / "report").glob("*/report.md"))]
-    assert len(reports) == 3
+    assert len(reports) == 4  # the pipeline's, then one per policy: pretrained (zero-shot), retrieval, steering
+    assert [p.parent.name for p in reports[1:]] == ["pretrained", "retrieval", "steering"]
     top = reports[0].read_text(encoding="utf-8")
     assert top.startswith(f"# langqd demo ({name})")
     for path in reports:

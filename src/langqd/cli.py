@@ -282,6 +282,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         sampling=args.sampling,
         seed=args.seed,
         layout=Path(args.layout) if args.layout else None,
+        any_layout=args.any_layout,
     )
     if not args.quiet:
         errors = ", ".join(f"{e:.1%}" for e in result.bd_errors)
@@ -619,7 +620,12 @@ def _add_generate(sub: _Subparsers) -> None:
     gen.add_argument(
         "--layout",
         metavar="FILE",
-        help="the layout file to deploy on (default: the checkpoint's own; another one is refused)",
+        help="the layout file to deploy on (default: the checkpoint's own; another one is refused unless --any-layout)",
+    )
+    gen.add_argument(
+        "--any-layout",
+        action="store_true",
+        help="run a steering checkpoint on a --layout it was not trained on (zero-shot transfer)",
     )
     gen.add_argument("--rollouts", type=int, default=5, help="rollouts, the best by BD error is judged (default 5)")
     gen.add_argument("--sampling", choices=SAMPLINGS, default="sample", help="default sample")

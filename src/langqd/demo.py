@@ -8,13 +8,15 @@ folder with its ``manifest.json``, on a CPU, without network, key or GPU:
 2. ``annotate/``: the semantic annotation of every trajectory;
 3. ``describe/``: offline descriptions in the three styles (request, instruction, narrative);
 4. ``train/``: the ``cpu`` preset: the steering policy (goal-aware, dead-reckoning, text
-   prefix), trained for a few minutes (1500 steps);
+   prefix), trained for a few minutes (1500 steps); on another layout than the paper's, the
+   shipped ``paper-maze`` policy fine-tuned on this maze's rows instead (600 steps at a third
+   of the learning rate, ``[train] init = "pretrained"``: it transfers, see ``docs/results.md``);
 5. ``deploy/``: the trained policy on held-out test cases, 5 rollouts each;
    ``deploy-retrieval/``: the retrieval baseline on the same cases, for comparison;
    ``deploy-pretrained/``: the ``paper-maze`` policy shipped in the package (trained for
    issue 8 on three Novelty Search runs, seeds 0 to 2, which include this demo's seed-0
-   run: its cases are not all held out for it), on the same cases; skipped with a note on
-   another layout than the paper's (the shipped policy knows only the maze it was trained on);
+   run: its cases are not all held out for it), on the same cases; on another layout, the
+   same policy zero-shot (``[deploy] any_layout = true``);
 6. ``evaluate/``, ``evaluate-retrieval/``, ``evaluate-pretrained/``: the event and path judges;
 7. ``report/``: Markdown + JSON report and PNG figures.
 
@@ -136,32 +138,53 @@ class DemoSettings:
             cases, rollouts, val_rows, batch = 40, 5, 40, 50
         deploy = {"max_cases": cases, "n_rollouts": rollouts, "batch_size": batch, "num_threads": 1}
         env = {} if self.layout is None else {"env": {"layout": str(self.layout)}}
+        if self.fine_tunes:  # another maze: the shipped policy, fine-tuned on this one's rows
+            model: dict[str, Any] = {"init": "pretrained", "steering_trainer": {**trainer, **self.FINE_TUNE}}
+            if self.quick:
+                model["steering_trainer"].update(max_steps=12, warmup_steps=4, eval_every=12, checkpoint_every=6)
+        else:
+            model = {"steering": steering, "steering_trainer": trainer}
         configs: dict[str, StageConfig] = {
             "repertoire": RepertoireStageConfig.cpu(generations=self.generations, **env),
             "annotate": AnnotateStageConfig.cpu(),
             "describe": DescribeStageConfig.cpu(),
-            "train": TrainStageConfig.cpu(max_val_rows=val_rows, steering=steering, steering_trainer=trainer),
+            "train": TrainStageConfig.cpu(max_val_rows=val_rows, **model),
             "deploy": DeployStageConfig.cpu(**deploy),
             "deploy-retrieval": DeployStageConfig.cpu(policy="retrieval", **deploy),
-            "deploy-pretrained": DeployStageConfig.cpu(policy="pretrained", **deploy),
+            "deploy-pretrained": DeployStageConfig.cpu(policy="pretrained", any_layout=self.fine_tunes, **deploy),
             "evaluate": EvaluateStageConfig.cpu(),
             "evaluate-retrieval": EvaluateStageConfig.cpu(),
             "evaluate-pretrained": EvaluateStageConfig.cpu(),
             "report": ReportStageConfig.cpu(title="langqd demo", gallery=3 if self.quick else 6),
         }
-        if not self.pretrained_applies():
-            del configs["deploy-pretrained"], configs["evaluate-pretrained"]
         return configs
 
-    def pretrained_applies(self) -> bool:
-        """Whether the shipped ``paper-maze`` policy can be deployed here: the layout is the one it was trained on."""
+    #: The train stage's optimiser settings on another maze than the paper's (fine-tuning the shipped
+    #: policy): a third of the peak learning rate, 600 steps (measured: docs/results.md).
+    FINE_TUNE: ClassVar[dict[str, Any]] = {
+        "max_steps": 600,
+        "warmup_steps": 50,
+        "lr": 3e-4,
+        "min_lr": 3e-5,
+        "eval_every": 300,
+        "checkpoint_every": 150,
+    }
+
+    @property
+    def fine_tunes(self) -> bool:
+        """Whether the train stage fine-tunes the shipped policy: on any other layout than the one it was trained on.
+
+        On its own maze (the paper's) the demo trains from scratch, so that the shipped policy
+        stays a comparison; elsewhere it starts from the shipped weights (``[train] init =
+        "pretrained"``) and the shipped policy itself is deployed there zero-shot.
+        """
         if self.layout is None:
-            return True
+            return False
         from langqd.envs import layout_to_json, load_layout
         from langqd.model import checkpoint_world, pretrained_path
 
         trained_on, _ = checkpoint_world(pretrained_path("paper-maze"))
-        return trained_on is not None and layout_to_json(trained_on) == layout_to_json(load_layout(self.layout))
+        return trained_on is None or layout_to_json(trained_on) != layout_to_json(load_layout(self.layout))
 
 
 _WHAT = {
@@ -176,6 +199,13 @@ _WHAT = {
     "evaluate-retrieval": "event and path judges of the retrieval baseline",
     "evaluate-pretrained": "event and path judges of the pretrained policy",
     "report": "Markdown + JSON report and PNG figures",
+}
+
+
+#: What differs on another maze than the paper's.
+_WHAT_FINE_TUNE = {
+    "train": "the shipped paper-maze policy, fine-tuned on the training rows of this maze",
+    "deploy-pretrained": "the shipped paper-maze policy on this maze, zero-shot, same cases",
 }
 
 
@@ -242,16 +272,20 @@ def run_demo(settings: DemoSettings) -> dict[str, Any]:
     if not run.done:
         run.start()
     _say(settings, f"langqd demo -> {settings.out}" + (" (quick)" if settings.quick else ""))
-    if "deploy-pretrained" not in configs:
-        note = "the shipped paper-maze policy knows only the paper maze"
-        _say(settings, f"(deploy-pretrained and evaluate-pretrained skipped on {settings.layout}: {note})")
+    if settings.fine_tunes:
+        _say(
+            settings,
+            f"(on {settings.layout}: train fine-tunes the shipped paper-maze policy on this maze; "
+            "deploy-pretrained runs the shipped policy zero-shot)",
+        )
     started = time.perf_counter()
     for k, (name, config) in enumerate(configs.items(), start=1):
         folder = settings.out / name
         if _complete(folder):
             _say(settings, f"[{k}/{len(configs)}] {name}: done already ({folder})")
             continue
-        _say(settings, f"[{k}/{len(configs)}] {name}: {_WHAT[name]}")
+        what = _WHAT_FINE_TUNE.get(name, _WHAT[name]) if settings.fine_tunes else _WHAT[name]
+        _say(settings, f"[{k}/{len(configs)}] {name}: {what}")
         _run_stage(name, config, settings)
         _say(settings, f"      {name}: {read_manifest(folder).elapsed_s:.1f} s")
     summary = _summary(settings)
@@ -300,6 +334,7 @@ def _summary(settings: DemoSettings) -> dict[str, Any]:
         "train_steps": train["steps"],
         "parameters": train["parameters"],
         "model": train.get("model", "transformer"),
+        "init": train.get("init"),
         "best_val_loss": train.get("best_val_loss"),
         "best_val_error": train.get("best_val_error"),
         "test_rows": train["test_rows"],
@@ -317,15 +352,14 @@ def _words_alone(settings: DemoSettings, trained: Path) -> dict[str, Any]:
     import numpy as np
 
     from langqd.envs import BatchSimulator, rollout
-    from langqd.model import SteeringPolicy, load_policy, pretrained_path
+    from langqd.model import SteeringPolicy, checkpoint_world, load_policy, pretrained_path
     from langqd.plan import GroundingError, RulePlanner
 
     out: dict[str, Any] = {"prompt": WORDS_PROMPT, "rollouts": WORDS_ROLLOUTS, "plan": None, "policies": {}}
-    checkpoints = {"trained": trained}
-    if settings.pretrained_applies():
-        checkpoints["pretrained"] = pretrained_path("paper-maze")
+    checkpoints = {"trained": trained, "pretrained": pretrained_path("paper-maze")}
+    layout = checkpoint_world(trained)[0] if settings.fine_tunes else None
     for label, directory in checkpoints.items():
-        policy = load_policy(directory, seed=settings.seed)
+        policy = load_policy(directory, seed=settings.seed, layout=layout, any_layout=layout is not None)
         if not isinstance(policy, SteeringPolicy):  # the transformer needs a target
             continue
         try:
@@ -338,7 +372,7 @@ def _words_alone(settings: DemoSettings, trained: Path) -> dict[str, Any]:
         out["plan"] = plan.describe()
         layout = policy.layout
         paths = layout.to_annotation_frame(rollout(robots, BatchSimulator(layout, n=WORDS_ROLLOUTS)).poses[..., :2])
-        waypoint, end = (np.asarray(layout.object_named(p.name).position) for p in plan.places)
+        waypoint, end = (layout.to_annotation_frame(layout.position_of(p.name)) for p in plan.places)
         near_w = np.linalg.norm(paths - waypoint, axis=-1) <= 30.0
         ended = np.linalg.norm(paths[:, -1] - end, axis=-1) <= 30.0
         out["policies"][label] = int(np.sum(near_w.any(axis=1) & ended))
@@ -382,7 +416,9 @@ def _print_table(summary: dict[str, Any], seconds: float) -> None:
         ("descriptions (valid / all)", f"{summary['descriptions_valid']} / {summary['descriptions']}"),
         ("styles", ", ".join(f"{k} {v}" for k, v in summary["styles"].items())),
         (
-            f"{summary['model']} policy (cpu preset)",
+            f"{summary['model']} policy ("
+            + ("fine-tuned from paper-maze" if summary.get("init") else "cpu preset")
+            + ")",
             f"{summary['parameters']:,} parameters, {summary['train_steps']} steps, {selection}",
         ),
         ("held-out test cases", f"{t['cases']} x {t['rollouts']} rollouts"),

@@ -169,6 +169,7 @@ def generate(
     figure: bool = True,
     layout: MazeLayout | str | os.PathLike[str] | None = None,
     planner: Planner | None = None,
+    any_layout: bool = False,
 ) -> GenerateResult:
     """Roll out a policy for ``prompt`` (to ``target``, world frame, if given); write ``out/generate.{png,json}``.
 
@@ -186,7 +187,8 @@ def generate(
     or a layout file's path; None: the checkpoint's) must be the layout the checkpoint was
     trained on: another one is refused with a :class:`~langqd.errors.ConfigError` (a
     checkpoint that records no layout is the paper's maze; one that records only a layout's
-    name takes a ``layout`` of that name).
+    name takes a ``layout`` of that name), unless ``any_layout=True``: then a steering policy
+    runs on the layout given (zero-shot transfer, e.g. the shipped policy on your own maze).
     """
     from langqd.annotate import Annotator
     from langqd.evaluate import EvalCase, EventJudge, deploy
@@ -199,8 +201,10 @@ def generate(
     directory = checkpoint if checkpoint is not None else pretrained_path(pretrained)
     recorded, maze = checkpoint_world(directory)
     check_deploy_memory(1, rollouts, maze)  # before the policy is loaded or anything is written
-    maze_layout = _deploy_layout(directory, recorded, layout)
-    policy = load_policy(directory, sampling=sampling, seed=seed, overflow="truncate", layout=maze_layout)
+    maze_layout = _deploy_layout(directory, recorded, layout, any_layout)
+    policy = load_policy(
+        directory, sampling=sampling, seed=seed, overflow="truncate", layout=maze_layout, any_layout=any_layout
+    )
     planned: Route | None = None
     deployed: Any = policy
     if xy is None:
@@ -279,11 +283,16 @@ def _check_checkpoint_dir(directory: Path) -> None:
 
 
 def _deploy_layout(
-    checkpoint: str | os.PathLike[str], recorded: MazeLayout | None, given: MazeLayout | str | os.PathLike[str] | None
+    checkpoint: str | os.PathLike[str],
+    recorded: MazeLayout | None,
+    given: MazeLayout | str | os.PathLike[str] | None,
+    any_layout: bool = False,
 ) -> MazeLayout:
-    """The layout to deploy ``checkpoint`` on: its recorded one, or ``given`` when it is the same (else refused)."""
+    """The layout to deploy ``checkpoint`` on: its recorded one, or ``given`` if the same (or ``any_layout``)."""
     wanted = given if isinstance(given, MazeLayout) or given is None else load_layout(given)
     where = "" if given is None or isinstance(given, MazeLayout) else f" (--layout {given})"
+    if any_layout and wanted is not None:
+        return wanted
     if recorded is None:  # a checkpoint that records only the name of its layout
         if wanted is None:
             raise ConfigError(
@@ -294,7 +303,7 @@ def _deploy_layout(
         raise ConfigError(
             f"the checkpoint {checkpoint} was trained on layout {recorded.name!r} ({len(recorded.objects)} objects), "
             f"but the layout given{where} is {wanted.name!r} ({len(wanted.objects)} objects) and differs from it: a "
-            "policy only knows the maze it was trained on; leave --layout out to deploy it on its own layout, or "
-            "train one on this layout"
+            "policy is best on the maze it was trained on; leave --layout out to deploy it on its own layout, add "
+            "--any-layout to run it on this one anyway (zero-shot transfer), or fine-tune it there ([train] init)"
         )
     return recorded

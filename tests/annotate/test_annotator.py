@@ -155,7 +155,8 @@ def test_semantics_agree_with_relation() -> None:
     xy = rng.uniform(10, 190, size=(50, 2))
     trajectory = at_annotation_points(layout, [tuple(p) for p in xy], steps=50 * 40)
     ann = Annotator(AnnotatorConfig(include_last=False)).annotate(trajectory)
-    positions = {obj.name: obj.position for obj in layout.objects}
+    # the records and relations are in the annotation frame; object positions are world
+    positions = {obj.name: tuple(layout.to_annotation_frame(np.array(obj.position))) for obj in layout.objects}
     for point, raw in zip(ann.points, xy, strict=True):
         expected = []
         for name, pos in positions.items():
@@ -163,7 +164,7 @@ def test_semantics_agree_with_relation() -> None:
             if d <= 30.0:
                 expected.append((d, f"{relation(raw, pos)} {name}"))
         assert point.semantics == tuple(s for _, s in sorted(expected, key=lambda e: e[0]))
-        assert point.color == layout.tile_at(raw)
+        assert point.color == layout.tile_at(layout.from_annotation_frame(raw))
 
 
 def test_a_real_rollout_starts_at_the_start_area() -> None:

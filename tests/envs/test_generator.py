@@ -130,7 +130,8 @@ def test_geometry_defaults() -> None:
     layout = generate_maze(seed=0)
     assert layout.world_size == 600.0 and layout.annotation_size == 200.0
     assert layout.tiles.colors == PAPER_TILE_COLORS
-    assert layout.tiles.bounds == (10.0, 10.0, 190.0, 190.0)
+    # the inner area, inside the 30-unit border (world frame; (10, 10, 190, 190) in annotation units)
+    assert layout.tiles.bounds == (30.0, 30.0, 570.0, 570.0)
     # start: centre of the bottom-left cell's free square, heading 45 degrees (down-right)
     assert 30.0 < layout.start.x < 138.0 and 462.0 < layout.start.y < 570.0
     assert layout.start.theta == pytest.approx(math.pi / 4)
@@ -149,7 +150,7 @@ def test_objects_in_distinct_free_cells() -> None:
     layout = generate_maze(rows, cols, seed=9)
     assert [o.name for o in layout.objects] == [o.name for o in PAPER_OBJECTS]
     assert layout.object_named("couch").name == "sofa"  # the paper's aliases are kept
-    world = layout.from_annotation_frame(layout.object_positions)
+    world = layout.object_positions  # world frame
     assert not layout.disc_overlaps_wall(world, 10.0).any()
     cw = (WORLD - 2 * BORDER) / cols
     cells = {(int((y - BORDER) // cw), int((x - BORDER) // cw)) for x, y in world}

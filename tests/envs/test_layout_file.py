@@ -21,6 +21,7 @@ from langqd.envs import (
     layout_to_json,
     load_layout,
     paper_layout,
+    reachable_mask,
     save_layout,
 )
 from langqd.errors import LayoutError
@@ -97,10 +98,10 @@ BAD_FILES = {
     ),
     "object inside a wall": (
         lambda d: d["objects"][0].update(position=[3.0, 100.0]),
-        r"objects\[0\]\.position: 'fridge' at \(3\.0, 100\.0\) lies inside a wall",
+        r"objects\[0\]\.position: 'fridge' at world \(3\.0, 100\.0\) lies inside a wall",
     ),
     "unreachable object": (
-        lambda d: (d["walls"].extend(_ring(300.0, 300.0, 30.0)), d["objects"][0].update(position=[100.0, 100.0])),
+        lambda d: (d["walls"].extend(_ring(300.0, 300.0, 30.0)), d["objects"][0].update(position=[300.0, 300.0])),
         r"objects\[0\]\.position: 'fridge' .* cannot be reached",
     ),
     "duplicate names": (
@@ -118,8 +119,8 @@ BAD_FILES = {
     "bad number": (lambda d: d["walls"][2].__setitem__(1, "thirty"), r"walls\[2\]\[1\]: must be a finite number"),
     "ragged tiles": (lambda d: d["tiles"]["colors"][1].pop(), r"tiles\.colors: every row needs the same number"),
     "object outside": (
-        lambda d: d["objects"][3].update(position=[250.0, 10.0]),
-        r"objects\[3\]\.position: \(250, 10\) lies outside the \[0, 200\] annotation square",
+        lambda d: d["objects"][3].update(position=[750.0, 570.0]),  # annotation (250, 10)
+        r"objects\[3\]\.position: \(750, 570\) lies outside the \[0, 600\] world square",
     ),
     "foreign file": (lambda d: d.update(format="something.else"), r"format: must be 'langqd.layout'"),
     "two headings": (lambda d: d["start"].update(theta_deg=45.0), r"start: give the heading once"),
@@ -185,3 +186,176 @@ def test_layout_generate_refuses_bad_settings_before_writing(
     out = tmp_path / "maze.json"
     assert main(["layout", "generate", *args, "--out", str(out)]) == 2
     assert message in capsys.readouterr().err and not out.exists()
+
+
+# -- version 1 files (objects and tile bounds in the annotation frame) ----------------------------
+V1_FRAMES = {"walls": "world", "start": "world", "tiles": "annotation", "objects": "annotation"}
+#: The paper's objects as ENV.md gives them: the 200-unit annotation frame, origin bottom-left, y up.
+V1_OBJECTS = [
+    ("fridge", [22.0, 28.0], ["refrigerator"]),
+    ("stove", [64.0, 25.0], ["oven", "cooker"]),
+    ("chair", [98.0, 25.0], ["seat"]),
+    ("table", [123.0, 25.0], ["desk"]),
+    ("bed", [164.0, 26.0], []),
+    ("cactus", [180.0, 67.0], ["plant"]),
+    ("bathtub", [58.0, 97.0], ["tub", "bath"]),
+    ("statue", [120.0, 105.0], ["sculpture"]),
+    ("fan", [60.0, 140.0], []),
+    ("file cabinet", [140.0, 138.0], ["filing cabinet"]),
+    ("wood cabinet", [23.0, 176.0], ["cabinet", "cupboard"]),
+    ("sofa", [167.0, 180.0], ["couch"]),
+]
+
+
+def _paper_v1() -> dict[str, Any]:
+    """The paper's maze written by hand in the version-1 form."""
+    walls = [[float(v) for v in wall] for wall in paper_layout().walls]  # walls and start were world already
+    return {
+        "format": "langqd.layout",
+        "version": 1,
+        "name": "paper-maze",
+        "world_size": 600.0,
+        "annotation_size": 200.0,
+        "frames": dict(V1_FRAMES),
+        "start": {"x": 60.0, "y": 450.0, "theta": np.pi / 4},
+        "walls": walls,
+        "tiles": {
+            "colors": [["red", "green", "blue"], ["yellow", "orange", "purple"], ["pink", "gray", "white"]],
+            "bounds": [10.0, 10.0, 190.0, 190.0],
+        },
+        "objects": [{"name": n, "position": list(p), "synonyms": list(s)} for n, p, s in V1_OBJECTS],
+    }
+
+
+def test_a_version_1_file_reads_as_the_same_layout(tmp_path: Path) -> None:
+    expected = layout_to_json(paper_layout())
+    assert expected["version"] == 2 and set(expected["frames"].values()) == {"world"}
+    layout = layout_from_json(_paper_v1())
+    assert layout_to_json(layout) == expected  # converted on load, written back as version 2
+    assert layout.object_named("fridge").position == (66.0, 516.0)
+    assert layout.object_named("sofa").position == (501.0, 60.0)
+    assert layout.object_named("wood cabinet").position == (69.0, 72.0)
+    assert layout.object_named("statue").position == (360.0, 285.0)
+    assert layout.tiles.bounds == (30.0, 30.0, 570.0, 570.0)
+    # from a file too, and saving it writes version 2
+    path = tmp_path / "old.json"
+    path.write_text(json.dumps(_paper_v1()))
+    assert layout_to_json(load_layout(path)) == expected
+    saved = json.loads(save_layout(load_layout(path), tmp_path / "new.json").read_text())
+    assert saved["version"] == 2 and saved == json.loads(json.dumps(expected))
+
+
+def test_a_file_without_version_is_version_1_only_with_the_version_1_frames() -> None:
+    data = _paper_v1()
+    del data["version"]
+    assert layout_to_json(layout_from_json(data)) == layout_to_json(paper_layout())
+    # without version and with world frames (or none): version 2, positions as given
+    v2 = _paper()
+    del v2["version"]
+    assert layout_to_json(layout_from_json(v2)) == layout_to_json(paper_layout())
+    # annotation-frame numbers read as version 2 are world positions, not converted
+    data["frames"] = {"walls": "world", "start": "world", "tiles": "world", "objects": "world"}
+    layout = layout_from_json(_edit_objects(data, keep=("bathtub", "statue")))
+    assert layout.object_named("statue").position == (120.0, 105.0)
+
+
+def _edit_objects(data: dict[str, Any], keep: tuple[str, ...]) -> dict[str, Any]:
+    """``data`` with only the objects named ``keep`` (whose v1 numbers are also free world points)."""
+    out = copy.deepcopy(data)
+    out["objects"] = [o for o in out["objects"] if o["name"] in keep]
+    return out
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda d: d.update(version=3), r"version: version 3 is not supported"),
+        (lambda d: d.update(version="1"), r"version: version '1' is not supported"),
+        (lambda d: d.update(version=True), r"version: version True is not supported"),
+        (lambda d: d.update(frames=dict(V1_FRAMES, tiles="world")), r"frames: must be .* \(the frames of version 1\)"),
+        (
+            lambda d: d["objects"][3].update(position=[250.0, 10.0]),
+            r"objects\[3\]\.position: \(250, 10\) lies outside the \[0, 200\] annotation square",
+        ),
+        (
+            lambda d: d["objects"][0].update(position=[1.0, 100.0]),  # world (3, 300): the west border wall
+            r"objects\[0\]\.position: 'fridge' at world \(3\.0, 300\.0\) lies inside a wall",
+        ),
+    ],
+    ids=["version 3", "version as text", "version as bool", "frames of another version", "outside", "in a wall"],
+)
+def test_bad_version_1_files_name_their_field(change: Any, message: str, tmp_path: Path) -> None:
+    data = _paper_v1()
+    change(data)
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(data))
+    with pytest.raises(LayoutError, match=message) as info:
+        load_layout(path)
+    assert str(info.value).startswith(f"{path}: ")
+
+
+def test_a_version_2_file_is_refused_with_the_version_1_frames() -> None:
+    data = _paper()
+    data["frames"] = dict(V1_FRAMES)
+    with pytest.raises(LayoutError, match=r"frames: must be .* \(the frames of version 2\)"):
+        layout_from_json(data)
+
+
+_V1_MAZES = {"paper": paper_layout(), "generated": generate_maze(seed=3)}
+_V1_FREE = {key: np.argwhere(reachable_mask(layout)) for key, layout in _V1_MAZES.items()}
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    which=st.sampled_from(sorted(_V1_MAZES)),
+    annotation_size=st.sampled_from([100.0, 200.0, 333.0, 600.0]),
+    picks=st.lists(st.tuples(st.integers(0), st.floats(-0.45, 0.45), st.floats(-0.45, 0.45)), min_size=1, max_size=6),
+    bounds=st.tuples(st.floats(0.0, 0.45), st.floats(0.0, 0.45), st.floats(0.55, 1.0), st.floats(0.55, 1.0)),
+)
+def test_version_1_positions_convert_back_to_their_numbers(
+    which: str,
+    annotation_size: float,
+    picks: list[tuple[int, float, float]],
+    bounds: tuple[float, float, float, float],
+) -> None:
+    base, free = _V1_MAZES[which], _V1_FREE[which]
+    cell = base.world_size / reachable_mask(base).shape[0]
+    # random reachable world points (within a cell of a free cell's centre), written in the annotation frame
+    cells = [(free[i % len(free)], dx, dy) for i, dx, dy in picks]
+    world = np.array([((c + 0.5 + dx) * cell, (r + 0.5 + dy) * cell) for (r, c), dx, dy in cells])
+    scale = annotation_size / base.world_size
+    ann = np.stack([world[:, 0] * scale, annotation_size - world[:, 1] * scale], axis=1)
+    v1_bounds = [v * annotation_size for v in bounds]
+    data = layout_to_json(base)
+    data.update(
+        version=1,
+        frames=dict(V1_FRAMES),
+        annotation_size=annotation_size,
+        tiles={"colors": data["tiles"]["colors"], "bounds": v1_bounds},
+        objects=[{"name": f"thing {k}", "position": [float(x), float(y)]} for k, (x, y) in enumerate(ann)],
+    )
+    layout = layout_from_json(json.loads(json.dumps(data)))
+    assert layout.annotation_size == annotation_size
+    back = layout.to_annotation_frame(layout.object_positions)
+    np.testing.assert_allclose(back, ann, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(layout.object_positions, world, rtol=0, atol=1e-9)
+    # tile bounds: the v1 box's corners (y up) are the world box's corners (y down)
+    x0, y0, x1, y1 = layout.tiles.bounds
+    assert x0 < x1 and y0 < y1
+    corners = layout.to_annotation_frame(np.array([[x0, y1], [x1, y0]]))
+    np.testing.assert_allclose(corners.ravel(), v1_bounds, rtol=0, atol=1e-9)
+    # the row order is kept: row 0 is still the northern (top in the world, high y in annotation) row
+    assert layout.tile_at((x0 + 1e-6, y0 + 1e-6)) == data["tiles"]["colors"][0][0]
+    # written back, it is version 2 and reads back unchanged
+    again = layout_to_json(layout)
+    assert again["version"] == 2
+    assert layout_to_json(layout_from_json(json.loads(json.dumps(again)))) == again
+
+
+def test_the_shipped_checkpoint_layout_reads_as_the_paper_maze() -> None:
+    import langqd
+
+    path = Path(langqd.__file__).resolve().parent / "model" / "pretrained" / "paper-maze" / "checkpoint.json"
+    raw = json.loads(path.read_text())["layout"]
+    assert raw.get("version") == 1 and raw.get("frames") == V1_FRAMES  # written before version 2
+    assert layout_to_json(layout_from_json(raw, source=str(path))) == layout_to_json(paper_layout())

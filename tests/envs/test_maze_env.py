@@ -234,7 +234,7 @@ def test_custom_layout_runs() -> None:
         name="box",
         walls=np.array([[0, 0, 300, 20], [0, 280, 300, 300], [0, 20, 20, 280], [280, 20, 300, 280]], dtype=float),
         start=Pose(150.0, 150.0, math.pi / 2),
-        tiles=TileGrid((("red", "blue"),), bounds=(0.0, 0.0, 200.0, 200.0)),
+        tiles=TileGrid((("red", "blue"),), bounds=(0.0, 0.0, 300.0, 300.0)),  # world frame: the whole square
         objects=(),
         world_size=300.0,
     )

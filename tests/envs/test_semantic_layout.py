@@ -133,7 +133,7 @@ def _broken() -> list[tuple[dict[str, Any], str]]:
         ({"tiles": "teal"}, "not a langqd.envs.SemanticTiles"),
         ({"objects": (lamp, SemanticObject("lamp", piano.position))}, r"unique, got \['lamp'\]"),
         ({"objects": (SemanticObject("piano", lamp.position, ("lamp",)), lamp)}, "another object's name"),
-        ({"objects": (SemanticObject("lamp", (-5.0, 10.0)),)}, "outside the annotation square"),
+        ({"objects": (SemanticObject("lamp", (-5.0, 10.0)),)}, r"outside the world square \[0, 600\]\^2"),
         ({"tile_at": lambda p: "pink"}, "not a colour of the palette"),
         ({"object_named": lambda n: lamp}, "returned another object"),
         ({"object_named": lambda n: {"lamp": lamp}[n]}, r"object_named\('light'\) raised KeyError"),
@@ -160,7 +160,7 @@ def test_tile_grid_palette_and_shape_are_checked() -> None:
         def palette(self) -> tuple[str, ...]:
             return ("teal",)
 
-    tiles = BadPalette((("teal", "maroon"),), bounds=(10.0, 10.0, 190.0, 190.0))
+    tiles = BadPalette((("teal", "maroon"),), bounds=(30.0, 30.0, 570.0, 570.0))  # world frame
     with pytest.raises(AssertionError, match="palette"):
         check_semantic_layout(_Layout(_maze(), tiles=tiles, objects=()))
 

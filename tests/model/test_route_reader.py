@@ -315,7 +315,9 @@ def test_examples_pair_each_description_with_its_trajectorys_route(
         assert ex.steps[i, :k].tolist() == [first_visit[name] for name in expected]
         np.testing.assert_array_equal(ex.points[i, :k], repertoire.poses[row, ex.steps[i, :k], :2])
         for name, point in zip(expected, ex.points[i, :k], strict=True):  # the robot was near it there
-            gap = np.linalg.norm(layout.to_annotation_frame(point[None])[0] - layout.object_named(name).position)
+            # the annotator's radius is in annotation units: compare in that frame (positions are world)
+            near = layout.to_annotation_frame(np.asarray(layout.object_named(name).position))
+            gap = np.linalg.norm(layout.to_annotation_frame(point[None])[0] - near)
             assert gap <= ANNOTATOR.radius + 1e-6, (row, name, gap)
         assert not ex.points[i, k:].any() and not ex.steps[i, k:].any()
     assert max(lengths) > SLOTS and min(lengths) < SLOTS  # both truncation and empty slots were exercised

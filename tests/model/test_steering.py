@@ -351,7 +351,7 @@ def test_a_checkpoint_refuses_another_layout(tokenizer: TextTokenizer, tmp_path:
     model = SteeringModel(small_config(tokenizer))
     save_steering_checkpoint(tmp_path / "ck", model, tokenizer, layout="paper-maze", maze=MazeConfig().model_dump())
     other = generate_maze(seed=1)
-    with pytest.raises(ConfigError, match="wrong walls"):
+    with pytest.raises(ConfigError, match=r"trained on layout 'paper-maze'.* differs from it \(name, start, walls"):
         load_policy(tmp_path / "ck", layout=other)
     save_steering_checkpoint(tmp_path / "ck2", model, tokenizer, layout=other.name, maze=MazeConfig().model_dump())
     with pytest.raises(ConfigError, match="pass that layout"):

@@ -92,7 +92,7 @@ def relation_holds(name: str, relation: str) -> bool | None:
     assert point.shape == (2,)
     assert is_free_centre(fs, point)  # free, and fs.mask holds only cells connected to the start
     ann = PAPER.to_annotation_frame(point)
-    position = np.asarray(PAPER.object_named(name).position, dtype=np.float64)
+    position = PAPER.to_annotation_frame(np.asarray(PAPER.object_named(name).position, dtype=np.float64))
     distance = float(np.linalg.norm(ann - position))
     assert distance <= NEAR, (name, relation, distance)
     if relation == "near":
@@ -133,17 +133,17 @@ def test_tile_point_lies_on_the_tile(which: str) -> None:
             assert not (fs.mask & fs.tile_mask(colour)).any()
             continue
         assert is_free_centre(fs, point)
-        assert layout.tile_at(layout.to_annotation_frame(point)) == colour
+        assert layout.tile_at(point) == colour  # both world frame
 
 
 @pytest.mark.parametrize("which", sorted(LAYOUTS))
 def test_object_point_on_a_tile(which: str) -> None:
     layout, fs = LAYOUTS[which], FS[which]
     for obj in layout.objects:
-        colour = layout.tile_at(obj.position)
+        colour = layout.tile_at(obj.position)  # world frame, as the object's position
         point = fs.point(Landmark("object", obj.name), tile=colour)
         assert is_free_centre(fs, point)
-        assert layout.tile_at(layout.to_annotation_frame(point)) == colour
+        assert layout.tile_at(point) == colour
 
 
 @pytest.mark.parametrize("which", sorted(LAYOUTS))
@@ -166,7 +166,8 @@ def arc_positions(path: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Arc length along ``path`` of each of ``points`` (which lie on it, in order)."""
     seg = np.diff(path, axis=0)
     cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(seg, axis=1))])
-    out, k = [], 0
+    out: list[float] = []
+    k = 0
     for p in points:
         while True:
             assert k < len(seg), f"{p} is not on the path after arc {out[-1] if out else 0.0}"
@@ -307,8 +308,9 @@ def test_policy_follows_a_route(policy) -> None:  # type: ignore[no-untyped-def]
     assert isinstance(robots, RouteConditioned)
     runs = langqd.envs.rollout(robots, langqd.envs.BatchSimulator(layout, n=4))
     assert len(runs) == 4
-    cabinet = np.asarray(layout.object_named("wood cabinet").position, dtype=np.float64)
-    sofa = np.asarray(layout.object_named("sofa").position, dtype=np.float64)
+    # the annotator's radius is in annotation units: compare in that frame
+    cabinet = layout.to_annotation_frame(np.asarray(layout.object_named("wood cabinet").position, dtype=np.float64))
+    sofa = layout.to_annotation_frame(np.asarray(layout.object_named("sofa").position, dtype=np.float64))
     good = 0
     for i in range(4):
         ann = layout.to_annotation_frame(runs[i].positions)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -126,13 +127,17 @@ def test_end_tile_merge_on_the_tile_each_object_lies_on(layout) -> None:  # type
 
 def test_a_far_tile_after_an_object_is_the_end_not_the_end_tile(layout) -> None:  # type: ignore[no-untyped-def]
     # a tile the object does not lie on (nor within reach of) cannot be the object's end tile
+    # probed in annotation units (up to 40 from the object, inside the tiles' [10, 190] square)
     obj = layout.objects[0]
-    x, y = obj.position
+    x, y = layout.to_annotation_frame(np.asarray(obj.position, dtype=np.float64))
     far = [
         c
         for c in layout.tiles.palette
         if all(
-            layout.tile_at((min(190.0, max(10.0, x + dx)), min(190.0, max(10.0, y + dy)))) != c
+            layout.tile_at(
+                layout.from_annotation_frame(np.array([min(190.0, max(10.0, x + dx)), min(190.0, max(10.0, y + dy))]))
+            )
+            != c
             for dx in range(-40, 41, 5)
             for dy in range(-40, 41, 5)
         )

@@ -24,7 +24,7 @@ def split_box() -> MazeLayout:
         name="split-box",
         walls=walls,
         start=Pose(100.0, 300.0, 0.0),
-        tiles=TileGrid((("gray",),), bounds=(0.0, 0.0, 200.0, 200.0)),
+        tiles=TileGrid((("gray",),), bounds=(0.0, 0.0, 600.0, 600.0)),  # world frame, like the walls
         objects=(),
     )
 

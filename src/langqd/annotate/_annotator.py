@@ -160,7 +160,7 @@ class Annotator:
         return layout_name
 
     def _tile_names(self, points: FloatArray) -> list[list[str]]:
-        """Tile colours of (B, K, 2) annotation-frame points, as nested lists."""
+        """Tile colours of (B, K, 2) world-frame points, as nested lists."""
         tiles = self.layout.tiles
         if isinstance(tiles, TileGrid):  # a TileGrid's tile_at is index_at: look all points up at once
             rows, cols = tiles.index_at(points)
@@ -188,7 +188,9 @@ class Annotator:
         points = self.layout.to_annotation_frame(world)  # (B, K, 2)
         objects = list(self.layout.objects)
         m = len(objects)
-        obj_xy = np.array([o.position for o in objects], dtype=np.float64).reshape(m, 2)
+        obj_xy = self.layout.to_annotation_frame(
+            np.array([o.position for o in objects], dtype=np.float64).reshape(m, 2)
+        )
         diff = points[:, :, None, :] - obj_xy  # (B, K, M, 2)
         dist = np.sqrt(np.einsum("bkmi,bkmi->bkm", diff, diff))
         near = dist <= cfg.radius
@@ -197,7 +199,7 @@ class Annotator:
         codes = relation_codes(points, obj_xy, align_tol=cfg.align_tol).astype(np.int64)
         sem_ids = (np.take_along_axis(codes, order, axis=-1) * m + order).tolist()
         table = [f"{rel} {obj.name}" for rel in RELATIONS for obj in objects]  # index: code * M + object
-        colors = self._tile_names(points)
+        colors = self._tile_names(world)
         xy = points.tolist()
 
         out: list[Annotation] = []

@@ -36,7 +36,7 @@ def synthetic_annotations(
     layout = layout_or_paper(layout)
     rng = as_generator(seed)
     names = [o.name for o in layout.objects]
-    positions = layout.object_positions
+    positions = layout.to_annotation_frame(np.array([o.position for o in layout.objects]).reshape(-1, 2))
     start = layout.to_annotation_frame(np.array([layout.start.x, layout.start.y]))
     size = layout.annotation_size
     steps = [*range(0, 400, 40), 399]
@@ -56,6 +56,13 @@ def synthetic_annotations(
             dist = np.hypot(*(positions - point).T)
             near = [i for i in np.argsort(dist) if dist[i] <= radius]
             semantics = tuple(f"{relation(point, positions[i])} {names[i]}" for i in near)
-            points.append(AnnotatedPoint(t, (float(point[0]), float(point[1])), semantics, layout.tile_at(point)))
+            points.append(
+                AnnotatedPoint(
+                    t,
+                    (float(point[0]), float(point[1])),
+                    semantics,
+                    layout.tile_at(layout.from_annotation_frame(point)),
+                )
+            )
         out.append(Annotation(index, tuple(points), layout.name))
     return out

@@ -126,7 +126,7 @@ def _check_tiles(layout: SemanticLayout) -> tuple[str, ...]:
 
 
 def _check_objects(layout: SemanticLayout, size: float, palette: tuple[str, ...]) -> None:
-    """Object types, unique names, positions inside the annotation square, ``object_named`` and their tiles."""
+    """Object types, unique names, positions inside the world square, ``object_named`` and their tiles."""
     objects = list(layout.objects)
     names = [getattr(o, "name", None) for o in objects]
     for obj, name in zip(objects, names, strict=True):
@@ -137,10 +137,12 @@ def _check_objects(layout: SemanticLayout, size: float, palette: tuple[str, ...]
             raise AssertionError(f"object {name!r}: aliases must be a tuple of non-empty str, got {aliases!r}")
         position = np.asarray(getattr(obj, "position", ()), dtype=np.float64)
         if position.shape != (2,) or not np.all(np.isfinite(position)):
-            raise AssertionError(f"object {name!r} needs a finite (x, y) annotation-frame position, got {position}")
+            raise AssertionError(f"object {name!r} needs a finite (x, y) world-frame position, got {position}")
         if np.any(position < 0.0) or np.any(position > size):
             raise AssertionError(
-                f"object {name!r} at {position.tolist()} lies outside the annotation square [0, {size:g}]^2"
+                f"object {name!r} at {position.tolist()} lies outside the world square [0, {size:g}]^2 "
+                "(positions are in the world frame since langqd 0.2; convert annotation-frame ones with "
+                "layout.from_annotation_frame)"
             )
         tile = layout.tile_at(position)
         if tile not in palette:
@@ -226,8 +228,8 @@ def check_semantic_layout(layout: SemanticLayout, positions: FloatArray | None =
     finite positive numbers; ``bd_bounds`` are two finite (2,) arrays with low < high; the
     colour grid is rectangular, of non-empty names, with ``shape`` and ``palette`` (each
     colour once) matching it and finite ``bounds``; objects have unique non-empty names,
-    str aliases that are no other object's name, finite positions inside the annotation
-    square on a palette tile, and ``object_named`` finds each by name and alias and raises
+    str aliases that are no other object's name, finite world-frame positions inside the
+    world square on a palette tile, and ``object_named`` finds each by name and alias and raises
     ``KeyError`` otherwise; ``from_annotation_frame(to_annotation_frame(p)) == p`` at the
     world ``positions`` (default: a 7 x 7 grid over ``bd_bounds``), ``tile_at`` returns a
     palette colour there, and the corners of ``bd_bounds`` fall inside the annotation square.
@@ -240,20 +242,19 @@ def check_semantic_layout(layout: SemanticLayout, positions: FloatArray | None =
     name = layout.name
     if not isinstance(name, str) or not name.strip():
         raise AssertionError(f"layout.name must be a non-empty str, got {name!r}")
-    _finite_positive(layout, "world_size")
+    world = _finite_positive(layout, "world_size")
     size = _finite_positive(layout, "annotation_size")
     _finite_positive(layout, "diagonal")
     low, high = _bounds(layout)
     palette = _check_tiles(layout)
-    _check_objects(layout, size, palette)
+    _check_objects(layout, world, palette)
     if positions is None:
         fractions = np.linspace(0.0, 1.0, 7)
         xx, yy = np.meshgrid(low[0] + fractions * (high[0] - low[0]), low[1] + fractions * (high[1] - low[1]))
         positions = np.stack([xx.ravel(), yy.ravel()], axis=-1)
     points = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
     _check_frames(layout, points, size)
-    annotated = np.asarray(layout.to_annotation_frame(points), dtype=np.float64)
-    for point in annotated[:: max(1, len(annotated) // 10)]:
+    for point in points[:: max(1, len(points) // 10)]:
         tile = layout.tile_at(point)
         if tile not in palette:
             raise AssertionError(

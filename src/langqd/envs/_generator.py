@@ -275,17 +275,14 @@ def _place_objects(
     cols: int,
     cells: int,
     names: list[tuple[str, tuple[str, ...]]],
-    scale: float,
-    size: float,
     rng: np.random.Generator,
 ) -> list[SemanticObject]:
-    """Each named object at the centre of a distinct random cell, in annotation coordinates (y up)."""
+    """Each named object at the centre of a distinct random cell (world frame)."""
     placed: list[SemanticObject] = []
     if names:
         chosen = rng.choice(cells, size=len(names), replace=False)
         for (obj_name, aliases), cell_index in zip(names, chosen, strict=True):
-            wx, wy = grid.cell_centre(*divmod(int(cell_index), cols))
-            placed.append(SemanticObject(obj_name, (wx * scale, size - wy * scale), aliases))
+            placed.append(SemanticObject(obj_name, grid.cell_centre(*divmod(int(cell_index), cols)), aliases))
     return placed
 
 
@@ -334,10 +331,8 @@ def generate_maze(
     passages = _carve(rows, cols, loops, rng)
     walls = _wall_rects(grid, rows, cols, passages)
     sx, sy = grid.cell_centre(start_row, start_col)
-    annotation_size = 200.0
-    scale = annotation_size / world_size
-    placed = _place_objects(grid, cols, rows * cols, names, scale, annotation_size, rng)
-    a0, a1 = grid.inner_lo * scale, grid.inner_hi * scale
+    placed = _place_objects(grid, cols, rows * cols, names, rng)
+    a0, a1 = grid.inner_lo, grid.inner_hi
     return MazeLayout(
         name=name if name is not None else _default_name(rows, cols, loops, seed),
         walls=np.array(walls, dtype=np.float64),
@@ -345,7 +340,7 @@ def generate_maze(
         tiles=TileGrid(tuple(tuple(str(c) for c in row) for row in tile_colors), bounds=(a0, a0, a1, a1)),
         objects=tuple(placed),
         world_size=float(world_size),
-        annotation_size=annotation_size,
+        annotation_size=200.0,
     )
 
 

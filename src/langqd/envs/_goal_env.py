@@ -290,12 +290,12 @@ class GoalMazeEnv(Env[GoalObservation, Float32Array]):
         language-conditioned policy reads it like a description.
         """
         layout = self._env.layout
-        point = layout.to_annotation_frame(np.asarray(goal, dtype=np.float64).reshape(2))
+        point = np.asarray(goal, dtype=np.float64).reshape(2)
         mission = f"Go to the {layout.tile_at(point)} tile"
         if layout.objects:
             distances = np.linalg.norm(layout.object_positions - point, axis=-1)
             nearest = int(np.argmin(distances))
-            if distances[nearest] <= _NEAR_FRACTION * layout.annotation_size:
+            if distances[nearest] <= _NEAR_FRACTION * layout.world_size:
                 return f"{mission}, near the {layout.objects[nearest].name}."
         return f"{mission}."
 

@@ -1,12 +1,16 @@
 """Maze layouts as data: walls, start pose, coloured floor tiles and semantic objects.
 
-Two frames are used throughout:
+Every position a user gives or reads is in the **world frame** of the simulator: a
+``world_size`` square (600 for the paper's maze), x to the right, **y pointing down** (image
+rows; "north" is up, towards y = 0), headings measured from +x towards +y, as in the original
+libfastsim simulator. Walls, the start, tiles, objects, targets, behaviour descriptors, plans
+and figures all use it, so ``layout.position_of("sofa")`` can be passed as a target as it is.
 
-* the **world frame** of the simulator: a ``world_size`` square (600 for the paper's
-  maze), x to the right, **y pointing down** (image rows), headings measured from +x
-  towards +y, as in the original libfastsim simulator;
-* the **annotation frame** read by annotators, describers and judges: an
-  ``annotation_size`` square (200), origin bottom-left, x east, **y north (up)**.
+The **annotation frame** (an ``annotation_size`` square, 200; origin bottom-left, x east, y
+north) is what annotators, describers and judges write into their texts and records, as the
+paper's prompts do; :meth:`MazeLayout.to_annotation_frame` and
+:meth:`MazeLayout.from_annotation_frame` convert, and only :mod:`langqd.annotate` and the
+stages reading its records need them.
 """
 
 from __future__ import annotations
@@ -37,11 +41,25 @@ __all__ = [
 
 @dataclass(frozen=True, slots=True)
 class Pose:
-    """A robot pose in the world frame: position (x, y) and heading ``theta`` in radians."""
+    """A robot pose in the world frame: position (x, y) and heading ``theta`` in radians.
+
+    The heading is measured from +x (east) towards +y (south, since y points down): 0 faces
+    east, ``pi / 2`` south, ``-pi / 2`` north. :meth:`from_degrees` takes degrees.
+    """
 
     x: float
     y: float
     theta: float
+
+    @classmethod
+    def from_degrees(cls, x: float, y: float, degrees: float) -> Pose:
+        """A pose with its heading in degrees (0 east, 90 south, -90 or 270 north; y points down)."""
+        return cls(float(x), float(y), math.radians(float(degrees)))
+
+    @property
+    def degrees(self) -> float:
+        """The heading in degrees, measured as ``theta`` (from +x towards +y)."""
+        return math.degrees(self.theta)
 
     def as_array(self) -> FloatArray:
         """The pose as a float64 array ``[x, y, theta]``."""
@@ -50,7 +68,7 @@ class Pose:
 
 @dataclass(frozen=True, slots=True)
 class SemanticObject:
-    """A named household object at ``position`` in the annotation frame (not an obstacle)."""
+    """A named household object at ``position`` (x, y) in the world frame (not an obstacle)."""
 
     name: str
     position: tuple[float, float]
@@ -66,10 +84,10 @@ class SemanticObject:
 
 @dataclass(frozen=True, slots=True)
 class TileGrid:
-    """Coloured floor tiles: ``colors[r][c]`` with row 0 the **northern** (top) row.
+    """Coloured floor tiles: ``colors[r][c]`` with row 0 the **northern** (top, smallest y) row.
 
-    The grid covers ``bounds = (x_min, y_min, x_max, y_max)`` of the annotation frame;
-    points outside it (the border wall) take the nearest tile.
+    The grid covers ``bounds = (x_min, y_min, x_max, y_max)`` of the world frame (y down, so
+    row 0 starts at ``y_min``); points outside it (the border wall) take the nearest tile.
     """
 
     colors: tuple[tuple[str, ...], ...]
@@ -102,18 +120,22 @@ class TileGrid:
         return tuple(seen)
 
     def index_at(self, points: FloatArray) -> tuple[np.ndarray, np.ndarray]:
-        """Row and column indices of the tiles under ``points`` (..., 2) in the annotation frame."""
+        """Row and column indices of the tiles under world-frame ``points`` (..., 2)."""
         pts = np.asarray(points, dtype=np.float64)
         rows, cols = self.shape
         x0, y0, x1, y1 = self.bounds
         col = np.floor((pts[..., 0] - x0) / (x1 - x0) * cols).astype(np.int64)
-        row_from_bottom = np.floor((pts[..., 1] - y0) / (y1 - y0) * rows).astype(np.int64)
-        col = np.clip(col, 0, cols - 1)
-        row = rows - 1 - np.clip(row_from_bottom, 0, rows - 1)
-        return row, col
+        row = np.floor((pts[..., 1] - y0) / (y1 - y0) * rows).astype(np.int64)
+        return np.clip(row, 0, rows - 1), np.clip(col, 0, cols - 1)
+
+    def centre_of(self, row: int, col: int) -> tuple[float, float]:
+        """The world-frame centre of tile ``(row, col)``."""
+        rows, cols = self.shape
+        x0, y0, x1, y1 = self.bounds
+        return x0 + (col + 0.5) * (x1 - x0) / cols, y0 + (row + 0.5) * (y1 - y0) / rows
 
     def tile_at(self, point: Sequence[float] | FloatArray) -> str:
-        """Colour of the tile under one point of the annotation frame."""
+        """Colour of the tile under one world-frame point."""
         row, col = self.index_at(np.asarray(point, dtype=np.float64).reshape(2))
         return self.colors[int(row)][int(col)]
 
@@ -127,12 +149,14 @@ def _points_in_walls(walls: FloatArray, points: FloatArray) -> BoolArray:
 
 
 def _annotation_to_world(points: FloatArray, world_size: float, annotation_size: float) -> FloatArray:
-    """Annotation-frame points (..., 2; y up) -> world frame (y down) of a ``world_size`` square."""
-    scale = annotation_size / world_size
+    """Annotation-frame points (..., 2; y up) -> world frame (y down) of a ``world_size`` square.
+
+    Multiplied before divided, so whole annotation units give exact world values (22 -> 66).
+    """
     pts = np.asarray(points, dtype=np.float64)
     out = np.empty((*pts.shape[:-1], 2), dtype=np.float64)
-    out[..., 0] = pts[..., 0] / scale
-    out[..., 1] = (annotation_size - pts[..., 1]) / scale
+    out[..., 0] = pts[..., 0] * world_size / annotation_size
+    out[..., 1] = (annotation_size - pts[..., 1]) * world_size / annotation_size
     return out
 
 
@@ -180,13 +204,12 @@ class MazeLayout:
             )
         for obj in self.objects:
             px, py = obj.position
-            if not (0.0 <= px <= self.annotation_size and 0.0 <= py <= self.annotation_size):
+            if not (0.0 <= px <= self.world_size and 0.0 <= py <= self.world_size):
                 raise LayoutError(
                     f"object {obj.name!r} at {obj.position} lies outside the maze "
-                    f"(annotation frame is [0, {self.annotation_size:g}]^2)"
+                    f"(the world frame is [0, {self.world_size:g}]^2, y down)"
                 )
-            world = self.from_annotation_frame(np.array(obj.position))
-            if self.point_in_wall(world):
+            if self.point_in_wall(np.array(obj.position)):
                 raise LayoutError(f"object {obj.name!r} at {obj.position} lies inside a wall")
 
     # -- frames ---------------------------------------------------------------------------
@@ -219,7 +242,7 @@ class MazeLayout:
 
     # -- semantics ------------------------------------------------------------------------
     def tile_at(self, point: Sequence[float] | FloatArray) -> str:
-        """Tile colour under a point given in the annotation frame."""
+        """Tile colour under a world-frame point."""
         return self.tiles.tile_at(point)
 
     def object_named(self, name: str) -> SemanticObject:
@@ -229,9 +252,37 @@ class MazeLayout:
                 return obj
         raise KeyError(f"no object named {name!r}; known: {[o.name for o in self.objects]}")
 
+    def position_of(self, name: str) -> FloatArray:
+        """The world-frame (x, y) of a place, ready to pass as a target: an object or a tile colour.
+
+        ``name`` is an object's name or synonym (case-insensitive), or the colour of a tile
+        that occurs once (its centre). An object is not an obstacle, so its position is one a
+        robot can stand on; :mod:`langqd.plan` finds reachable points for relations
+        ("north of the fridge") and for places a robot can only get near. Raises
+        :class:`~langqd.errors.LayoutError` naming the places that exist.
+        """
+        key = str(name).strip().lower()
+        for obj in self.objects:
+            if key in (obj.name.lower(), *(a.lower() for a in obj.aliases)):
+                return np.array(obj.position, dtype=np.float64)
+        cells = [
+            (r, c) for r, row in enumerate(self.tiles.colors) for c, colour in enumerate(row) if colour.lower() == key
+        ]
+        if len(cells) == 1:
+            return np.array(self.tiles.centre_of(*cells[0]), dtype=np.float64)
+        if cells:
+            raise LayoutError(
+                f"{len(cells)} tiles of layout {self.name!r} are {key}: name an object instead "
+                f"(known: {[o.name for o in self.objects]})"
+            )
+        raise LayoutError(
+            f"layout {self.name!r} has no place called {name!r}; objects: {[o.name for o in self.objects]}, "
+            f"tile colours: {list(self.tiles.palette)}"
+        )
+
     @property
     def object_positions(self) -> FloatArray:
-        """(N, 2) annotation-frame positions of the objects, in layout order."""
+        """(N, 2) world-frame positions of the objects, in layout order."""
         return np.array([o.position for o in self.objects], dtype=np.float64).reshape(-1, 2)
 
     # -- geometry -------------------------------------------------------------------------
@@ -316,19 +367,21 @@ PAPER_TILE_COLORS: tuple[tuple[str, ...], ...] = (
     ("pink", "gray", "white"),
 )
 
+#: The paper's twelve objects, world frame (ENV.md gives them in the 200-unit annotation frame,
+#: y up: world = (3 x, 600 - 3 y)).
 PAPER_OBJECTS: tuple[SemanticObject, ...] = (
-    SemanticObject("fridge", (22.0, 28.0), ("refrigerator",)),
-    SemanticObject("stove", (64.0, 25.0), ("oven", "cooker")),
-    SemanticObject("chair", (98.0, 25.0), ("seat",)),
-    SemanticObject("table", (123.0, 25.0), ("desk",)),
-    SemanticObject("bed", (164.0, 26.0), ()),
-    SemanticObject("cactus", (180.0, 67.0), ("plant",)),
-    SemanticObject("bathtub", (58.0, 97.0), ("tub", "bath")),
-    SemanticObject("statue", (120.0, 105.0), ("sculpture",)),
-    SemanticObject("fan", (60.0, 140.0), ()),
-    SemanticObject("file cabinet", (140.0, 138.0), ("filing cabinet",)),
-    SemanticObject("wood cabinet", (23.0, 176.0), ("cabinet", "cupboard")),
-    SemanticObject("sofa", (167.0, 180.0), ("couch",)),
+    SemanticObject("fridge", (66.0, 516.0), ("refrigerator",)),
+    SemanticObject("stove", (192.0, 525.0), ("oven", "cooker")),
+    SemanticObject("chair", (294.0, 525.0), ("seat",)),
+    SemanticObject("table", (369.0, 525.0), ("desk",)),
+    SemanticObject("bed", (492.0, 522.0), ()),
+    SemanticObject("cactus", (540.0, 399.0), ("plant",)),
+    SemanticObject("bathtub", (174.0, 309.0), ("tub", "bath")),
+    SemanticObject("statue", (360.0, 285.0), ("sculpture",)),
+    SemanticObject("fan", (180.0, 180.0), ()),
+    SemanticObject("file cabinet", (420.0, 186.0), ("filing cabinet",)),
+    SemanticObject("wood cabinet", (69.0, 72.0), ("cabinet", "cupboard")),
+    SemanticObject("sofa", (501.0, 60.0), ("couch",)),
 )
 
 
@@ -346,7 +399,7 @@ def paper_layout() -> MazeLayout:
         name="paper-maze",
         walls=np.array(PAPER_WALLS, dtype=np.float64),
         start=Pose(60.0, 450.0, math.pi / 4.0),
-        tiles=TileGrid(PAPER_TILE_COLORS, bounds=(10.0, 10.0, 190.0, 190.0)),
+        tiles=TileGrid(PAPER_TILE_COLORS, bounds=(30.0, 30.0, 570.0, 570.0)),
         objects=PAPER_OBJECTS,
     )
 

@@ -1,8 +1,10 @@
 """Layout files: a maze as JSON, written atomically and read back with errors that name the field.
 
 The format (``docs/formats.md``, "Layout files") holds everything a :class:`MazeLayout` is:
-its name, the square's size in both frames, the walls and the start pose (world frame, y
-down), the tile grid and the named objects with their synonyms (annotation frame, y up).
+its name, the square's size in both frames, the walls, the start pose, the tile grid and the
+named objects with their synonyms, all in the world frame (y down) since version 2. Version 1
+files (objects and tile bounds in the annotation frame, y up) are still read: they are
+converted on load, and written back as version 2.
 :func:`layout_from_json` checks more than the constructor: walls inside the square, no wall
 inside another, a free start, objects a robot can reach, unique non-empty names and synonyms.
 """
@@ -27,9 +29,10 @@ __all__ = ["LAYOUT_FORMAT", "layout_from_json", "layout_to_json", "load_layout",
 
 #: The ``format`` field of a layout file.
 LAYOUT_FORMAT = "langqd.layout"
-_VERSION = 1
-#: Which frame each part of the file is given in (written for readers; checked on load).
-_FRAMES = {"walls": "world", "start": "world", "tiles": "annotation", "objects": "annotation"}
+_VERSION = 2
+#: Which frame each part of the file is given in (written for readers; checked on load), by version.
+_FRAMES = {"walls": "world", "start": "world", "tiles": "world", "objects": "world"}
+_FRAMES_V1 = {"walls": "world", "start": "world", "tiles": "annotation", "objects": "annotation"}
 _TOP = ("format", "version", "name", "world_size", "annotation_size", "frames", "start", "walls", "tiles", "objects")
 _REQUIRED = ("name", "start", "walls", "tiles", "objects")
 #: A robot centre must get this close (world units) to an object for the object to count as reachable.
@@ -119,20 +122,22 @@ def _walls(r: _Reader, value: Any, size: float) -> np.ndarray:
     return walls
 
 
-def _objects(r: _Reader, value: Any, annotation_size: float) -> tuple[SemanticObject, ...]:
+def _objects(r: _Reader, value: Any, size: float, from_v1: float | None) -> tuple[SemanticObject, ...]:
+    """The objects; ``from_v1``: the annotation size of a version-1 file, whose positions are converted."""
     if not isinstance(value, list):
         raise r.fail("objects", "must be a list of {name, position, synonyms} tables")
     objects: list[SemanticObject] = []
     seen: dict[str, str] = {}
+    square = f"[0, {size:g}] world square" if from_v1 is None else f"[0, {from_v1:g}] annotation square"
     for i, raw in enumerate(value):
         field = f"objects[{i}]"
         entry = r.table(raw, field, ("name", "position", "synonyms"), ("name", "position"))
         name = r.name(entry["name"], f"{field}.name")
         x, y = r.numbers(entry["position"], f"{field}.position", 2)
-        if not (0 <= x <= annotation_size and 0 <= y <= annotation_size):
-            raise r.fail(
-                f"{field}.position", f"({x:g}, {y:g}) lies outside the [0, {annotation_size:g}] annotation square"
-            )
+        if not (0 <= x <= (size if from_v1 is None else from_v1) and 0 <= y <= (size if from_v1 is None else from_v1)):
+            raise r.fail(f"{field}.position", f"({x:g}, {y:g}) lies outside the {square}")
+        if from_v1 is not None:
+            x, y = (float(v) for v in _annotation_to_world(np.array([x, y]), size, from_v1))
         synonyms = entry.get("synonyms", [])
         if not isinstance(synonyms, list):
             raise r.fail(f"{field}.synonyms", f"must be a list of strings, got {synonyms!r}")
@@ -146,18 +151,25 @@ def _objects(r: _Reader, value: Any, annotation_size: float) -> tuple[SemanticOb
     return tuple(objects)
 
 
+def _v1_tile_bounds(bounds: list[float], size: float, annotation_size: float) -> list[float]:
+    """Version-1 tile bounds (annotation frame, y up) -> world frame (y down)."""
+    lo = _annotation_to_world(np.array([bounds[0], bounds[3]]), size, annotation_size)
+    hi = _annotation_to_world(np.array([bounds[2], bounds[1]]), size, annotation_size)
+    return [float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])]
+
+
 def _check_reachable(r: _Reader, layout: MazeLayout) -> None:
     mask = reachable_mask(layout, robot_radius=_ROBOT_RADIUS)
     res = layout.world_size / mask.shape[1]
     rows, cols = np.nonzero(mask)
     free = np.stack([(cols + 0.5) * res, (rows + 0.5) * res], axis=1)
     for i, obj in enumerate(layout.objects):
-        world = layout.from_annotation_frame(np.asarray(obj.position))
+        world = np.asarray(obj.position, dtype=np.float64)
         gap = float(np.min(np.linalg.norm(free - world, axis=1))) if len(free) else math.inf
         if gap > REACH_RADIUS:
             raise r.fail(
                 f"objects[{i}].position",
-                f"{obj.name!r} at {obj.position} (world ({world[0]:.0f}, {world[1]:.0f})) cannot be reached: the "
+                f"{obj.name!r} at world ({world[0]:g}, {world[1]:g}) cannot be reached: the "
                 f"nearest point a robot can get to from the start is {gap:.0f} world units away "
                 f"(at most {REACH_RADIUS:g}); move it or open a passage",
             )
@@ -176,10 +188,13 @@ def layout_from_json(data: Any, *, source: str = "layout") -> MazeLayout:
     top = r.table(data, "", _TOP, _REQUIRED)
     if top.get("format", LAYOUT_FORMAT) != LAYOUT_FORMAT:
         raise r.fail("format", f"must be {LAYOUT_FORMAT!r}, got {top['format']!r}: not a langqd layout file")
-    if top.get("version", _VERSION) != _VERSION:
-        raise r.fail("version", f"version {top['version']!r} is not supported (this langqd reads {_VERSION})")
-    if "frames" in top and top["frames"] != _FRAMES:
-        raise r.fail("frames", f"must be {_FRAMES} (the frames langqd uses), got {top['frames']!r}")
+    # A file without a version: its frames field tells (version 1 wrote one); none at all: version 2.
+    version = top.get("version", 1 if top.get("frames") == _FRAMES_V1 else _VERSION)
+    if not isinstance(version, int) or isinstance(version, bool) or version not in (1, _VERSION):
+        raise r.fail("version", f"version {version!r} is not supported (this langqd reads 1 and {_VERSION})")
+    frames = _FRAMES if version == _VERSION else _FRAMES_V1
+    if "frames" in top and top["frames"] != frames:
+        raise r.fail("frames", f"must be {frames} (the frames of version {version}), got {top['frames']!r}")
     name = r.name(top["name"], "name")
     size = r.number(top.get("world_size", 600.0), "world_size", positive=True)
     annotation_size = r.number(top.get("annotation_size", 200.0), "annotation_size", positive=True)
@@ -202,7 +217,9 @@ def layout_from_json(data: Any, *, source: str = "layout") -> MazeLayout:
     if len({len(row) for row in grid}) != 1:
         raise r.fail("tiles.colors", f"every row needs the same number of colours, got {[len(row) for row in grid]}")
     bounds = r.numbers(tiles_table["bounds"], "tiles.bounds", 4)
-    objects = _objects(r, top["objects"], annotation_size)
+    if version == 1:
+        bounds = _v1_tile_bounds(bounds, size, annotation_size)
+    objects = _objects(r, top["objects"], size, annotation_size if version == 1 else None)
     start = Pose(sx, sy, theta)
     if bool(_points_in_walls(walls, np.array([sx, sy]))):
         raise r.fail("start", f"({sx:g}, {sy:g}) lies inside a wall; move the start into a free corridor")
@@ -211,8 +228,8 @@ def layout_from_json(data: Any, *, source: str = "layout") -> MazeLayout:
     except LayoutError as exc:
         raise r.fail("tiles", str(exc)) from None
     for i, obj in enumerate(objects):
-        if bool(_points_in_walls(walls, _annotation_to_world(np.array(obj.position), size, annotation_size))):
-            raise r.fail(f"objects[{i}].position", f"{obj.name!r} at {obj.position} lies inside a wall")
+        if bool(_points_in_walls(walls, np.array(obj.position))):
+            raise r.fail(f"objects[{i}].position", f"{obj.name!r} at world {obj.position} lies inside a wall")
     layout = MazeLayout(name, walls, start, tiles, objects, world_size=size, annotation_size=annotation_size)
     _check_reachable(r, layout)
     return layout

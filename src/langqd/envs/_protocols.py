@@ -24,11 +24,12 @@ __all__ = ["SemanticEnv", "SemanticLayout", "SemanticTiles"]
 
 @runtime_checkable
 class SemanticTiles(Protocol):
-    """Coloured floor tiles over part of the annotation frame: a colour grid, its palette and bounds.
+    """Coloured floor tiles over part of the world frame: a colour grid, its palette and bounds.
 
     :class:`TileGrid` is the reference implementation. ``colors[r][c]`` has row 0 the
-    **northern** row; ``bounds = (x_min, y_min, x_max, y_max)`` is the annotation-frame box
-    the grid covers (points outside take the nearest tile).
+    **northern** row (the top, smallest y: the world frame's y points down); ``bounds =
+    (x_min, y_min, x_max, y_max)`` is the world-frame box the grid covers (points outside take
+    the nearest tile).
     """
 
     @property
@@ -38,7 +39,7 @@ class SemanticTiles(Protocol):
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:
-        """``(x_min, y_min, x_max, y_max)`` of the grid in the annotation frame."""
+        """``(x_min, y_min, x_max, y_max)`` of the grid in the world frame."""
         ...
 
     @property
@@ -52,11 +53,11 @@ class SemanticTiles(Protocol):
         ...
 
     def index_at(self, points: FloatArray) -> tuple[np.ndarray, np.ndarray]:
-        """Row and column indices (each of shape ``(...)``) of the tiles under annotation-frame ``points`` (..., 2)."""
+        """Row and column indices (each of shape ``(...)``) of the tiles under world-frame ``points`` (..., 2)."""
         ...
 
     def tile_at(self, point: Sequence[float] | FloatArray) -> str:
-        """Colour of the tile under one annotation-frame point."""
+        """Colour of the tile under one world-frame point."""
         ...
 
 
@@ -78,7 +79,7 @@ class SemanticLayout(Protocol):
 
     @property
     def objects(self) -> Sequence[SemanticObject]:
-        """The named objects, positions in the annotation frame; names are unique."""
+        """The named objects, positions in the world frame; names are unique."""
         ...
 
     @property
@@ -107,7 +108,7 @@ class SemanticLayout(Protocol):
         ...
 
     def tile_at(self, point: Sequence[float] | FloatArray) -> str:
-        """Colour name of the floor tile under one annotation-frame point."""
+        """Colour name of the floor tile under one world-frame point."""
         ...
 
     def object_named(self, name: str) -> SemanticObject:

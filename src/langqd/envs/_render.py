@@ -102,11 +102,11 @@ def _background(layout: MazeLayout, scale: float) -> UInt8Image:
     palette = layout.tiles.palette
     table = np.array([_pastel(color_rgb(c)) for c in palette], dtype=np.uint8)
     index = np.array([[palette.index(c) for c in row] for row in layout.tiles.colors], dtype=np.int64)
-    rows, cols = layout.tiles.index_at(layout.to_annotation_frame(world))
+    rows, cols = layout.tiles.index_at(world)
     img: UInt8Image = table[index[rows, cols]]
     img[layout.point_in_wall(world)] = _WALL
     if layout.objects:
-        centres_px = layout.from_annotation_frame(layout.object_positions) * scale
+        centres_px = layout.object_positions * scale
         half = max(2, round(0.012 * size))
         colors = _OBJECT_COLORS[np.arange(len(layout.objects)) % len(_OBJECT_COLORS)]
         _fill_squares(img, centres_px, half + 1, np.broadcast_to(_OUTLINE, colors.shape))

@@ -173,10 +173,10 @@ def _draw_tiles(ax: Axes, layout: MazeLayout, frame: _Frame, labels: bool, fonts
     w, h = (x1 - x0) / n_cols, (y1 - y0) / n_rows
     for r, row in enumerate(layout.tiles.colors):
         for c, color in enumerate(row):
-            lo: FloatArray = np.array([x0 + c * w, y1 - (r + 1) * h])  # annotation frame, row 0 on top
+            lo: FloatArray = np.array([x0 + c * w, y0 + r * h])  # world frame, row 0 on top (smallest y)
             hi: FloatArray = lo + np.array([w, h])
-            if frame == "world":
-                lo, hi = layout.from_annotation_frame(lo), layout.from_annotation_frame(hi)
+            if frame == "annotation":
+                lo, hi = layout.to_annotation_frame(lo), layout.to_annotation_frame(hi)
             ax.add_patch(
                 Rectangle(
                     (min(lo[0], hi[0]), min(lo[1], hi[1])),
@@ -207,9 +207,7 @@ def _draw_walls_and_start(ax: Axes, layout: MazeLayout, frame: _Frame) -> None:
 
 def _draw_objects(ax: Axes, layout: MazeLayout, frame: _Frame, labels: bool, fontsize: float) -> None:
     """The objects as square markers, each named above it when ``labels``."""
-    pos = layout.object_positions
-    if frame == "world":
-        pos = layout.from_annotation_frame(pos)
+    pos = to_frame(layout, layout.object_positions, frame)
     ax.scatter(pos[:, 0], pos[:, 1], marker="s", s=30, color=_OBJECT_COLOR, edgecolors="white", zorder=4)
     if labels:
         for obj, (px, py) in zip(layout.objects, pos, strict=True):

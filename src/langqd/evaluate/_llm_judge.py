@@ -24,6 +24,8 @@ import re
 from collections.abc import Mapping, Sequence
 from typing import Any, Literal, get_args
 
+import numpy as np
+
 from langqd._core._checks import check_int
 from langqd.annotate import Annotation, event_program
 from langqd.envs import SemanticLayout, Trajectory, layout_or_paper
@@ -228,7 +230,7 @@ class LLMJudge:
         tiles = "\n".join(" | ".join(row) for row in rows)
         objects = []
         for obj in layout.objects:
-            x, y = obj.position
+            x, y = (round(float(v), 6) for v in layout.to_annotation_frame(np.asarray(obj.position, dtype=np.float64)))
             also = f" (also called {' or '.join(obj.aliases)})" if obj.aliases else ""
             objects.append(f"| {obj.name}{also} | [{x:g}, {y:g}] | {layout.tile_at(obj.position)} |")
         return _SYSTEM.format(

@@ -83,13 +83,15 @@ def load_policy(
     overflow: Overflow = "error",
     layout: MazeLayout | None = None,
     bf16: bool = False,
+    any_layout: bool = False,
 ) -> TransformerPolicy | SteeringPolicy:
     """The deployable policy of any checkpoint directory: a :class:`SteeringPolicy` or a :class:`TransformerPolicy`.
 
     The options mean the same for both (``top_p`` is the transformer's nucleus mass; the
     steering policy takes ``"sample"`` or ``"argmax"`` and deploys on ``layout``, by default the
-    one it was trained on, and runs under bf16 autocast with ``bf16=True``). A transformer
-    checkpoint keeps its own input scaling.
+    one it was trained on, and runs under bf16 autocast with ``bf16=True``; another ``layout``
+    than its own needs ``any_layout=True``, zero-shot transfer). A transformer checkpoint keeps
+    its own input scaling.
     """
     shared: dict[str, Any] = {
         "sampling": sampling,
@@ -99,7 +101,9 @@ def load_policy(
         "overflow": overflow,
     }
     if checkpoint_kind(directory) == "steering":
-        return SteeringPolicy.from_checkpoint(load_steering_checkpoint(directory), **shared, layout=layout, bf16=bf16)
+        return SteeringPolicy.from_checkpoint(
+            load_steering_checkpoint(directory), **shared, layout=layout, bf16=bf16, any_layout=any_layout
+        )
     return TransformerPolicy.from_checkpoint(load_checkpoint(directory), **shared, top_p=top_p)
 
 

@@ -191,17 +191,23 @@ class SteeringPolicy:
         return RouteConditioned(self, ids, mask, routes, self.seed if seed is None else int(seed), **leg_options)
 
     @classmethod
-    def from_checkpoint(cls, checkpoint: LoadedSteering, **options: Any) -> SteeringPolicy:
+    def from_checkpoint(cls, checkpoint: LoadedSteering, *, any_layout: bool = False, **options: Any) -> SteeringPolicy:
         """The policy of :func:`~langqd.model.load_steering_checkpoint`'s result, on the maze it was trained for.
 
         ``options`` go to the constructor. ``layout`` defaults to the checkpoint's (the whole
         layout it records; the paper's for a checkpoint that records none); a ``layout`` that
-        differs from it in anything (walls, start, tiles, objects, name) is refused, since the
-        odometry would predict the wrong walls. A checkpoint that records only another layout's
-        name needs ``layout=`` of that name. ``maze`` defaults to the checkpoint's.
+        differs from it in anything (walls, start, tiles, objects, name) is refused, as a policy
+        is best on the maze it learnt, unless ``any_layout=True``: then the policy runs on the
+        layout given (zero-shot transfer; its odometry uses that layout's walls, its inputs are
+        the lasers, the dead-reckoned pose and the goal: the shipped policy reaches 73.5 % of the
+        targets of a generated maze in one rollout, see ``docs/results.md``). A checkpoint that
+        records only another layout's name needs ``layout=`` of that name. ``maze`` defaults to
+        the checkpoint's.
         """
         model, tokenizer, meta = checkpoint
         layout = options.get("layout")
+        if any_layout and layout is not None:  # zero-shot transfer: the layout given, whatever it is
+            return cls(model, tokenizer, **cls._maze_option(meta, options))
         if meta.layout is None:  # only a name is recorded
             if layout is None or layout.name != meta.layout_name:
                 given = "no layout" if layout is None else f"layout {layout.name!r}"
@@ -214,12 +220,18 @@ class SteeringPolicy:
         elif layout_to_json(layout) != layout_to_json(meta.layout):
             raise ConfigError(
                 f"the checkpoint {meta.path} was trained on layout {meta.layout.name!r}, and the layout "
-                f"{layout.name!r} given differs from it ({_layout_difference(meta.layout, layout)}): its odometry "
-                "would predict the wrong walls; deploy it on its own layout or train one for this layout"
+                f"{layout.name!r} given differs from it ({_layout_difference(meta.layout, layout)}); deploy it "
+                "there anyway with any_layout=True (zero-shot transfer), or fine-tune it on this maze "
+                "([train] init = the checkpoint)"
             )
+        return cls(model, tokenizer, **cls._maze_option(meta, options))
+
+    @staticmethod
+    def _maze_option(meta: Any, options: dict[str, Any]) -> dict[str, Any]:
+        """``options`` with ``maze`` defaulting to the checkpoint's recorded maze settings."""
         if options.get("maze") is None and meta.maze:
             options["maze"] = MazeConfig.model_validate(dict(meta.maze))
-        return cls(model, tokenizer, **options)
+        return options
 
     def __repr__(self) -> str:
         cfg = self.model.config

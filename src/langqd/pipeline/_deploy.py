@@ -74,7 +74,10 @@ class DeployStageConfig(StageConfig):
     * ``reader``: the words of each prompt set the route through the learned
       :class:`~langqd.model.RouteReader` (the train stage's ``reader/``, written with ``[train]
       reader = true``, or ``<pretrained>-reader`` for ``policy = "pretrained"``); with
-      ``targets = "planned"`` only the plan's end is used, the route is the reader's.
+      ``targets = "planned"`` only the plan's end is used, the route is the reader's;
+    * ``any_layout``: deploy a steering checkpoint trained on another layout than the
+      repertoire's (zero-shot transfer, e.g. the shipped policy on a generated maze); by default
+      such a checkpoint is refused.
     """
 
     stage: ClassVar[str] = "deploy"
@@ -102,6 +105,9 @@ class DeployStageConfig(StageConfig):
     planner: str = Field("rule", description="who grounds the prompts of targets = 'planned': 'rule' or a plugin")
     planner_options: dict[str, Any] = Field(
         default_factory=dict, description="keyword arguments of a plugin planner's factory"
+    )
+    any_layout: bool = Field(
+        False, description="deploy a steering checkpoint of another layout on this one (zero-shot transfer)"
     )
 
     @field_validator("planner")
@@ -177,7 +183,8 @@ def _policy(
         device=config.device,
         seed=seed,
         overflow="truncate",
-        layout=world.layout,  # a steering checkpoint of another layout is refused
+        layout=world.layout,  # a steering checkpoint of another layout is refused unless any_layout
+        any_layout=config.any_layout,
     )
     if not config.reader:
         return policy

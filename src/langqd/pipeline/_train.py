@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from collections.abc import Callable, Mapping
@@ -26,7 +27,7 @@ from langqd.qd import Repertoire, split_rows
 
 if TYPE_CHECKING:
     from langqd.envs import MazeConfig, MazeLayout
-    from langqd.model import GoalDataset, TextTokenizer
+    from langqd.model import GoalDataset, LoadedSteering, TextTokenizer
     from langqd.model._dist import DistContext
     from langqd.model._prepare import TrainingData
 
@@ -87,6 +88,16 @@ def _refuse_unused_table(key: str, given: Mapping[str, Any], table: BaseModel, d
             f"[train.{key}] sets {', '.join(changed[:4])}, but model = {chosen!r} trains the {chosen} policy "
             f"(the cpu preset's model is 'steering', the paper's 'transformer'), so the table would be ignored; "
             f'set model = "{wanted}" in [train] to train the {wanted} policy, or remove [train.{key}]'
+        )
+
+
+def _refuse_with_init(init: Any, changed: list[str]) -> None:
+    """Refuse settings that ``init`` overrides (the checkpoint's sizes and tokenizer), naming them."""
+    if changed:
+        names = ", ".join(f"steering.{k}" if k not in ("vocab_size", "min_frequency") else k for k in changed[:4])
+        raise ValueError(
+            f"init = {init!r} takes the model's sizes and tokenizer from its checkpoint, so {names} would be "
+            "ignored: remove it, or leave init out to train from scratch"
         )
 
 
@@ -156,7 +167,15 @@ class TrainStageConfig(StageConfig):
       :meth:`langqd.model.GoalDataset.build`;
     * ``reader``, ``reader_steps``, ``reader_width``: with the steering policy, also fit a
       :class:`~langqd.model.RouteReader` (the words of a prompt -> the waypoints to pass) on the
-      same training rows, written to ``reader/`` (``[deploy] reader = true`` uses it).
+      same training rows, written to ``reader/`` (``[deploy] reader = true`` uses it);
+    * ``init``: with the steering policy, start from a trained steering checkpoint instead of
+      random weights (fine-tuning): ``"pretrained"`` (the shipped ``paper-maze`` policy),
+      ``"pretrained:NAME"`` (another shipped one) or a checkpoint directory. The model's sizes
+      and the tokenizer are then the checkpoint's (``[train.steering]``, ``vocab_size`` and
+      ``min_frequency`` may not be set), and its maze inputs (world size, horizon, wheel limit,
+      sensors) must match the data's. The shipped policy transfers to other mazes (its inputs are
+      the lasers, the dead-reckoned pose and the goal), so a few hundred steps on a new maze's
+      repertoire give a policy that a from-scratch run of the ``cpu`` preset needs far longer for.
     """
 
     stage: ClassVar[str] = "train"
@@ -197,6 +216,9 @@ class TrainStageConfig(StageConfig):
     reader: bool = Field(False, description="steering: also fit the learned route reader (reader/)")
     reader_steps: int = Field(2000, ge=1, description="steering: optimiser steps of the route reader")
     reader_width: int = Field(96, ge=16, description="steering: width (d_model) of the route reader")
+    init: str | None = Field(
+        None, min_length=1, description="steering: fine-tune from 'pretrained', 'pretrained:NAME' or a checkpoint dir"
+    )
 
     @model_validator(mode="before")
     @classmethod
@@ -222,6 +244,13 @@ class TrainStageConfig(StageConfig):
             if given and chosen in _TABLE_MODEL.values() and _TABLE_MODEL[key] != chosen:
                 default = _check_table(key, defaults(preset), model, fixed, **extra)
                 _refuse_unused_table(key, given, values[key], default, str(chosen))
+            if key == "steering" and given and values.get("init") is not None:
+                default = _check_table(key, defaults(preset), model, fixed, **extra)
+                _refuse_with_init(values["init"], [k for k in given if getattr(values[key], k) != getattr(default, k)])
+        if values.get("init") is not None:
+            _refuse_with_init(
+                values["init"], [k for k, d in (("vocab_size", 1500), ("min_frequency", 2)) if values.get(k, d) != d]
+            )
         return values
 
     @field_serializer("transformer", "trainer", "steering", "steering_trainer", mode="wrap")
@@ -245,6 +274,8 @@ class TrainStageConfig(StageConfig):
             raise ValueError(
                 "reader = true needs model = 'steering' (the route reader sets the steering policy's goals)"
             )
+        if self.init is not None and self.model != "steering":
+            raise ValueError(f"init = {self.init!r} needs model = 'steering' (it fine-tunes a steering checkpoint)")
         if self.reader_width % 4:  # the route reader's 4 attention heads must divide it (else: after the training)
             raise ValueError(
                 f"reader_width must be a multiple of 4 (the route reader's heads), got {self.reader_width}"
@@ -325,10 +356,12 @@ def run_train(
     rep = load_repertoire(rep_dir)
     maze = _maze_of(config, rep, rep_dir, world)
     texts = _descriptions(describe_dir, config.valid_only)
+    data = _Data(rep, texts, world.layout, maze, seed, seed if config.split_seed is None else config.split_seed)
+    if config.init is not None:  # checked before anything is written: a wrong init leaves `out` untouched
+        data = dataclasses.replace(data, start=_init_checkpoint(config.init, data))
     ctx = stage_processes()  # data-parallel: every rank checked `out` above; rank 0 writes, the others read
     if ctx.is_main:
         stage.start()
-    data = _Data(rep, texts, world.layout, maze, seed, seed if config.split_seed is None else config.split_seed)
     train = _train_steering if config.model == "steering" else _train_transformer
     outputs, summary = train(config, data, stage.out, progress, ctx)
     from langqd.model._dist import barrier
@@ -349,6 +382,7 @@ class _Data:
     maze: MazeConfig
     seed: int
     split_seed: int
+    start: LoadedSteering | None = None  # the checkpoint of ``[train] init``, checked against the maze
 
 
 def _inputs(
@@ -522,16 +556,23 @@ def _train_steering(
 
     rows = split_rows(len(data.rep), config.split, seed=data.split_seed)
     tok_path = folder / "tokenizer.json"
+    start = data.start
     if not ctx.is_main:
         barrier(ctx)  # until rank 0 has written the split and the tokenizer
-    tokenizer = fit_tokenizer(_tokenizer(config, tok_path, ctx), data.texts, rows[0])
+    if start is not None:  # the checkpoint's own tokenizer: its embeddings are indexed by it
+        tokenizer = start.tokenizer
+    else:
+        tokenizer = fit_tokenizer(_tokenizer(config, tok_path, ctx), data.texts, rows[0])
     if ctx.is_main:
         _write_split(folder, config, data, rows)
         if not tok_path.exists():
             tokenizer.save(tok_path)
         barrier(ctx)
-    model_config, train_data, val_data = _steering_data(config, data, tokenizer, rows)
+    base = None if start is None else start.model.config
+    model_config, train_data, val_data = _steering_data(config, data, tokenizer, rows, base=base)
     model = SteeringModel(model_config, seed=data.seed)
+    if start is not None:
+        model.load_state_dict({k: v.float() for k, v in start.model.state_dict().items()})
     trainer_config = SteeringTrainConfig(**{**config.steering_trainer.model_dump(), "seed": data.seed})
     result = SteeringTrainer(trainer_config).fit(
         model,
@@ -553,6 +594,7 @@ def _train_steering(
         "best_step": result.best_step,
         "final_train_loss": last.get("loss"),
         "resumed_from": result.resumed_from,
+        "init": None if start is None else str(config.init),
     }
     outputs = {"split": "split.json", "tokenizer": "tokenizer.json", **_run_outputs(result, folder)}
     if config.reader and ctx.is_main:
@@ -580,25 +622,69 @@ def _train_steering(
     return outputs, summary
 
 
+def _data_inputs(data: _Data) -> dict[str, Any]:
+    """The SteeringConfig fields the maze of the data sets (the tokenizer sets ``vocab_size``)."""
+    maze = data.maze
+    return {
+        "obs_scale": (float(maze.laser_range),) * maze.n_lasers + (1.0, 1.0),
+        "world_size": data.layout.world_size,
+        "horizon": data.rep.steps,
+        "max_speed": maze.max_wheel_speed,
+    }
+
+
+def _init_checkpoint(spec: str, data: _Data) -> LoadedSteering:
+    """The steering checkpoint ``[train] init`` names, loaded and checked against the data's maze.
+
+    ``"pretrained"`` / ``"pretrained:NAME"``: a checkpoint shipped in the package; anything
+    else: a checkpoint directory. Raises :class:`~langqd.errors.ConfigError` for a missing or
+    non-steering checkpoint, or one made for other maze inputs (world size, horizon, wheel
+    limit, sensors), naming the field and both values.
+    """
+    from langqd.model import checkpoint_kind, load_steering_checkpoint, pretrained_path
+
+    if spec == "pretrained" or spec.startswith("pretrained:"):
+        directory = pretrained_path(spec.partition(":")[2] or "paper-maze")
+    else:
+        directory = Path(spec)
+        if not (directory / "checkpoint.json").is_file():
+            raise ConfigError(
+                f"[train] init = {spec!r}: no checkpoint there (a directory holding checkpoint.json, "
+                "e.g. runs/x/train/run/best), nor 'pretrained' or 'pretrained:NAME'"
+            )
+    if checkpoint_kind(directory) != "steering":
+        raise ConfigError(f"[train] init = {spec!r} holds a transformer; init fine-tunes a steering checkpoint")
+    loaded = load_steering_checkpoint(directory)
+    have = loaded.model.config
+    for field, value in _data_inputs(data).items():
+        theirs = getattr(have, field)
+        if (tuple(theirs) if isinstance(theirs, tuple) else theirs) != value:
+            raise ConfigError(
+                f"[train] init = {spec!r} was trained with {field} = {theirs!r}, but this data's maze gives "
+                f"{value!r}: it cannot be fine-tuned here; leave init out to train from scratch"
+            )
+    return loaded
+
+
 def _steering_data(
-    config: TrainStageConfig, data: _Data, tokenizer: TextTokenizer, rows: tuple[np.ndarray, np.ndarray, np.ndarray]
+    config: TrainStageConfig,
+    data: _Data,
+    tokenizer: TextTokenizer,
+    rows: tuple[np.ndarray, np.ndarray, np.ndarray],
+    *,
+    base: SteeringConfig | None = None,
 ) -> tuple[SteeringConfig, GoalDataset, GoalDataset | None]:
-    """The steering model's configuration (sized from the tokenizer and the maze) and its hindsight datasets."""
+    """The steering model's configuration (sized from the tokenizer and the maze, or ``base``'s) and its datasets."""
     from langqd.model import GoalDataset
 
     train_rows, val_rows, _ = rows
     rep, layout, maze = data.rep, data.layout, data.maze
-    scale = (float(maze.laser_range),) * maze.n_lasers + (1.0, 1.0)
-    model_config = SteeringConfig(
-        **{
-            **config.steering.model_dump(),
-            "vocab_size": tokenizer.vocab_size_,
-            "obs_scale": scale,
-            "world_size": layout.world_size,
-            "horizon": rep.steps,
-            "max_speed": maze.max_wheel_speed,
-        }
-    )
+    if base is not None:  # a checkpoint to fine-tune: its sizes and vocabulary (its inputs were checked)
+        model_config = base
+    else:
+        model_config = SteeringConfig(
+            **{**config.steering.model_dump(), "vocab_size": tokenizer.vocab_size_, **_data_inputs(data)}
+        )
     train_data = GoalDataset.build(
         rep,
         data.texts,

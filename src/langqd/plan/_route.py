@@ -114,7 +114,7 @@ class FreeSpace:
     def tile_mask(self, colour: str) -> np.ndarray:
         """The cells whose centre lies on a tile of ``colour``."""
         tiles = self.layout.tiles
-        rows, cols = tiles.index_at(self.annotation.reshape(-1, 2))
+        rows, cols = tiles.index_at(self.centres.reshape(-1, 2))
         names = np.array([c for row in tiles.colors for c in row], dtype=object)
         grid_cols = len(tiles.colors[0])
         inside = (rows >= 0) & (cols >= 0)
@@ -124,7 +124,7 @@ class FreeSpace:
 
     def relation_mask(self, obj: str, relation: str) -> np.ndarray:
         """The cells from which the annotator would name ``obj`` with ``relation`` ("near": any relation)."""
-        position = np.asarray(self.layout.object_named(obj).position, dtype=np.float64)
+        position = self.layout.to_annotation_frame(np.asarray(self.layout.object_named(obj).position, dtype=np.float64))
         offset = self.annotation - position
         within = (offset**2).sum(axis=-1) <= (ANNOTATION_RADIUS * 0.8) ** 2
         if relation == "near":
@@ -138,7 +138,9 @@ class FreeSpace:
         layout = self.layout
         allowed = None if tile is None else self.tile_mask(tile)
         if place.kind == "object":
-            position = np.asarray(layout.object_named(place.name).position, dtype=np.float64)
+            position = layout.to_annotation_frame(
+                np.asarray(layout.object_named(place.name).position, dtype=np.float64)
+            )
             relation = str(place.relation)
             mask = self.relation_mask(place.name, relation)
             ideal = position + _RELATION_OFFSETS[relation]
@@ -160,7 +162,7 @@ class FreeSpace:
         if place.kind == "between":
             a = np.asarray(layout.object_named(place.name).position, dtype=np.float64)
             b = np.asarray(layout.object_named(str(place.other)).position, dtype=np.float64)
-            return self.nearest(layout.from_annotation_frame((a + b) / 2.0), allowed)
+            return self.nearest((a + b) / 2.0, allowed)
         if place.kind == "corner":
             x0, y0, x1, y1 = layout.free_interior()
             corner = {

@@ -144,7 +144,8 @@ class _Lexicon:
                 else:
                     self.ambiguous[surface] = tuple(sorted(owners))
         self.objects = tuple(o.name for o in layout.objects)
-        self.positions = {o.name: (float(o.position[0]), float(o.position[1])) for o in layout.objects}
+        self.positions = {o.name: (float(o.position[0]), float(o.position[1])) for o in layout.objects}  # world
+        self.reach = 20.0 * float(layout.world_size) / float(layout.annotation_size)  # 20 annotation units
         palette = tuple(layout.tiles.palette)
         self.palette = palette
         self.colours = {c.lower(): c for c in palette}
@@ -374,20 +375,20 @@ _COMMON = frozenset(_COMMON_WORDS.split())
 
 
 def _near_tile(lex: _Lexicon, obj: str, colour: str) -> bool:
-    """Whether ``obj`` lies on, or within reach of, a tile of ``colour`` (annotation frame)."""
+    """Whether ``obj`` lies on, or within reach of, a tile of ``colour`` (world frame, row 0 at the top)."""
     x, y = lex.positions[obj]
     tiles = lex.tiles
     rows, cols = len(tiles.colors), len(tiles.colors[0])
     x0, y0, x1, y1 = tiles.bounds
     w, h = (x1 - x0) / cols, (y1 - y0) / rows
-    reach = 20.0
+    reach = lex.reach
     for r, row in enumerate(tiles.colors):
         for c, name in enumerate(row):
             if name != colour:
                 continue
             tx0, tx1 = x0 + c * w, x0 + (c + 1) * w
-            ty1 = y1 - r * h
-            ty0 = ty1 - h
+            ty0 = y0 + r * h
+            ty1 = ty0 + h
             dx = max(tx0 - x, 0.0, x - tx1)
             dy = max(ty0 - y, 0.0, y - ty1)
             if dx * dx + dy * dy <= reach * reach:

@@ -6,7 +6,7 @@
 * :func:`evaluate_genomes`: roll out MLP genomes in one batch, or over any executor's workers
   (a Dask ``Client`` too: :func:`as_executor`).
 * :func:`coverage`, :func:`coverage_grid`, :class:`CoverageGrid`: how much of the reachable maze
-  a set of behaviour descriptors covers.
+  a set of behaviour descriptors covers; :func:`qd_score`: the QD score of the same grid.
 * :class:`NoveltySearch`, :class:`MapElites` (configs :class:`NoveltySearchConfig`,
   :class:`MapElitesConfig`): ask/tell QD algorithms; :func:`run` drives one with checkpoints
   and exact resume and returns a :class:`RunResult`; :class:`GenerationStats` per generation.
@@ -14,7 +14,9 @@
 * :class:`MLPPolicy`, :func:`genome_size`: the paper's controller; :func:`novelty`,
   :func:`polynomial_bounded_mutation`, :func:`uniform_genomes`: the building blocks.
 * :mod:`langqd.qd.plots` (extra ``plot``) and :func:`to_minari` / :func:`from_minari` /
-  :func:`minari_dataset_exists` (extra ``minari``) load their optional dependencies only when called.
+  :func:`minari_dataset_exists` (extra ``minari``) and :func:`to_ribs_archive` /
+  :func:`repertoire_from_ribs` / :func:`ribs_evaluate` / :func:`ribs_search` (extra ``ribs``: pyribs archives and
+  schedulers) load their optional dependencies only when called.
 
 ``langqd.qd.split`` (the three parts as repertoires) still resolves for one release, with a
 :class:`DeprecationWarning`: use :func:`split_rows` and ``Repertoire.select``.
@@ -30,7 +32,7 @@ import typing as _typing
 from langqd._core._deprecation import moved_attribute as _moved_attribute
 from langqd.qd._checks import check_qd_algorithm
 from langqd.qd._config import MapElitesConfig, NoveltySearchConfig
-from langqd.qd._coverage import CoverageGrid, coverage, coverage_grid
+from langqd.qd._coverage import CoverageGrid, coverage, coverage_grid, qd_score
 from langqd.qd._descriptors import route_descriptors, route_timesteps
 from langqd.qd._evaluate import as_executor, evaluate_genomes
 from langqd.qd._loop import RunResult, run
@@ -42,6 +44,7 @@ from langqd.qd._novelty_search import NoveltySearch
 from langqd.qd._operators import polynomial_bounded_mutation, uniform_genomes
 from langqd.qd._protocol import GenerationStats, QDAlgorithm
 from langqd.qd._repertoire import Elite, Repertoire, RunProvenance, merge, split_rows
+from langqd.qd._ribs import repertoire_from_ribs, ribs_evaluate, ribs_search, to_ribs_archive
 
 __all__ = [
     "DEFAULT_LAYER_SIZES",
@@ -69,11 +72,16 @@ __all__ = [
     "minari_descriptions",
     "novelty",
     "polynomial_bounded_mutation",
+    "qd_score",
+    "repertoire_from_ribs",
+    "ribs_evaluate",
+    "ribs_search",
     "route_descriptors",
     "route_timesteps",
     "run",
     "split_rows",
     "to_minari",
+    "to_ribs_archive",
     "uniform_genomes",
 ]
 

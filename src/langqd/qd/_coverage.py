@@ -22,7 +22,7 @@ from langqd._core._types import BoolArray, FloatArray, IntArray
 from langqd.envs import MazeLayout
 from langqd.errors import ConfigError, InputError
 
-__all__ = ["CoverageGrid", "CoverageHistory", "coverage", "coverage_grid", "coverage_history"]
+__all__ = ["CoverageGrid", "CoverageHistory", "coverage", "coverage_grid", "coverage_history", "qd_score"]
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -149,6 +149,40 @@ def coverage_grid(
     if not cell_mask.any():
         raise InputError("no cell of the grid is reachable; check the layout, robot_radius or the reachable mask")
     return CoverageGrid(counts, cell_mask, (x0, y0, x1, y1))
+
+
+def qd_score(
+    bds_or_repertoire: Any,
+    layout: MazeLayout,
+    *,
+    objective: FloatArray | None = None,
+    cells: int | tuple[int, int] = (20, 20),
+    offset: float = 0.0,
+) -> float:
+    """The QD score of BDs on a ``cells`` grid over the BD bounds: sum of (best objective - offset) per filled cell.
+
+    ``objective`` is one number per BD (larger is better); None gives every BD 1, so the QD
+    score counts the filled cells (pure diversity, as Novelty Search has no objective): beside
+    :func:`coverage`, which divides that count by the reachable cells. It is pyribs' QD score of
+    the same grid (:func:`langqd.qd.to_ribs_archive` with the same objective and
+    ``qd_score_offset``).
+
+    >>> from langqd.envs import paper_layout
+    >>> qd_score([[60.0, 450.0], [70.0, 460.0], [500.0, 100.0]], paper_layout(), cells=(2, 2))
+    2.0
+    """
+    rows, cols = _cells(cells)
+    bds = _as_bds(bds_or_repertoire)
+    values = np.ones(len(bds)) if objective is None else np.asarray(objective, dtype=np.float64).reshape(-1)
+    if values.shape != (len(bds),) or not np.all(np.isfinite(values)):
+        raise InputError(f"objective must be {len(bds)} finite numbers (one per BD), got shape {values.shape}")
+    coverage_grid(bds, layout, cells=(rows, cols), reachable=np.ones((rows, cols), dtype=bool))  # checks the BDs
+    lo, hi = (np.asarray(b, dtype=np.float64) for b in layout.bd_bounds)
+    flat = _bin(bds[:, 1], lo[1], hi[1], rows) * cols + _bin(bds[:, 0], lo[0], hi[0], cols)
+    best = np.full(rows * cols, -np.inf)
+    np.maximum.at(best, flat, values)
+    filled = best[np.isfinite(best)]
+    return float(np.sum(filled - float(offset)))
 
 
 def _reachable_cells(
