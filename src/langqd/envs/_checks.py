@@ -141,8 +141,8 @@ def _check_objects(layout: SemanticLayout, size: float, palette: tuple[str, ...]
         if np.any(position < 0.0) or np.any(position > size):
             raise AssertionError(
                 f"object {name!r} at {position.tolist()} lies outside the world square [0, {size:g}]^2 "
-                "(positions are in the world frame since langqd 0.2; convert annotation-frame ones with "
-                "layout.from_annotation_frame)"
+                "(positions are in the world frame, y down, since layout files version 2; convert "
+                "annotation-frame ones with layout.from_annotation_frame)"
             )
         tile = layout.tile_at(position)
         if tile not in palette:

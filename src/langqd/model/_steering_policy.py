@@ -199,8 +199,8 @@ class SteeringPolicy:
         differs from it in anything (walls, start, tiles, objects, name) is refused, as a policy
         is best on the maze it learnt, unless ``any_layout=True``: then the policy runs on the
         layout given (zero-shot transfer; its odometry uses that layout's walls, its inputs are
-        the lasers, the dead-reckoned pose and the goal: the shipped policy reaches 73.5 % of the
-        targets of a generated maze in one rollout, see ``docs/results.md``). A checkpoint that
+        the lasers, the dead-reckoned pose and the goal; how well depends on the maze, see
+        ``docs/results.md``, "Your own maze"). A checkpoint that
         records only another layout's name needs ``layout=`` of that name. ``maze`` defaults to
         the checkpoint's.
         """
