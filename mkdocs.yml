@@ -63,6 +63,7 @@ nav:
       - A new LLM backend: extending/llm_backend.md
       - A new planner: extending/planner.md
       - A new judge: extending/judge.md
+      - A new generative policy: extending/policy.md
   - File formats: formats.md
   - Benchmarks: benchmarks.md
   - Results: results.md

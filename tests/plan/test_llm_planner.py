@@ -18,7 +18,7 @@ from langqd.llm import OpenAICompatibleBackend, RetryPolicy
 from langqd.llm.errors import LLMAuthError
 from langqd.plan._checks import check_planner
 from langqd.plan._llm import LLMPlanner
-from langqd.plan._protocol import GroundingError, Planner
+from langqd.plan._protocols import GroundingError, Planner
 from langqd.plan._records import Landmark, Plan
 from tests.llm.conftest import TEST_KEY, TEST_KEY_ENV, LLMServer, Reply
 

@@ -31,10 +31,10 @@ from langqd.envs._layout import MazeLayout, Pose, SemanticObject, TileGrid, layo
 from langqd.envs._layout_file import LAYOUT_FORMAT, layout_from_json, layout_to_json, load_layout, save_layout
 from langqd.envs._maze_env import SemanticMazeEnv
 from langqd.envs._odometry import Odometry, dead_reckon, odometry_drift
-from langqd.envs._protocols import SemanticEnv, SemanticLayout, SemanticTiles
+from langqd.envs._protocols import Policy, SemanticEnv, SemanticLayout, SemanticTiles
 from langqd.envs._registration import SEMANTIC_MAZE_GOAL_ID, SEMANTIC_MAZE_ID, register_envs
 from langqd.envs._render import render_layout
-from langqd.envs._rollout import Policy, Rollouts, Trajectory, rollout
+from langqd.envs._rollout import Rollouts, Trajectory, rollout
 from langqd.envs._sim import BatchSimulator
 from langqd.envs._vector_env import SemanticMazeVectorEnv
 

@@ -1,10 +1,10 @@
-"""Extension points of ``langqd.envs``: what a semantic layout and a semantic environment must offer.
+"""Extension points of ``langqd.envs``: what a semantic layout, a semantic environment and a policy must offer.
 
 :class:`SemanticLayout` (with its :class:`SemanticTiles`) is what every stage after the
 simulator reads; :class:`SemanticEnv` is what the QD search drives. All three are
 runtime-checkable structural protocols with read-only properties, so frozen dataclasses
 (like :class:`MazeLayout` and :class:`TileGrid`) and Gymnasium envs conform without
-inheriting.
+inheriting. :class:`Policy` is anything :func:`~langqd.envs.rollout` can drive.
 :func:`check_semantic_env` tests the behaviour that ``isinstance`` cannot.
 """
 
@@ -19,7 +19,7 @@ from gymnasium import spaces
 from langqd._core._types import FloatArray
 from langqd.envs._layout import SemanticObject
 
-__all__ = ["SemanticEnv", "SemanticLayout", "SemanticTiles"]
+__all__ = ["Policy", "SemanticEnv", "SemanticLayout", "SemanticTiles"]
 
 
 @runtime_checkable
@@ -164,4 +164,21 @@ class SemanticEnv(Protocol):
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         """Advance one step; returns ``(observation, reward, terminated, truncated, info)``."""
+        ...
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """Anything :func:`rollout` can drive: maps a batch of observations to wheel commands.
+
+    ``reset(n)`` is called once before an episode of ``n`` robots; ``act`` receives the
+    (n, obs_dim) observations and returns (n, 2) ``[v_left, v_right]`` actions.
+    """
+
+    def reset(self, n: int) -> None:
+        """Prepare for an episode of ``n`` robots (clear any recurrent state)."""
+        ...
+
+    def act(self, observations: FloatArray) -> FloatArray:
+        """Return (n, 2) wheel displacements for (n, obs_dim) observations."""
         ...

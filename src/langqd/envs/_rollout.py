@@ -1,37 +1,20 @@
-"""Policies, trajectory records and batched rollouts."""
+"""Trajectory records and batched rollouts of any :class:`~langqd.envs.Policy` (``_protocols.py``)."""
 
 from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from langqd._core._checks import frozen
 from langqd._core._progress import progress as _progress
 from langqd._core._types import FloatArray
+from langqd.envs._protocols import Policy
 from langqd.envs._sim import BatchSimulator
 from langqd.errors import InputError
 
-__all__ = ["Policy", "Rollouts", "Trajectory", "rollout"]
-
-
-@runtime_checkable
-class Policy(Protocol):
-    """Anything :func:`rollout` can drive: maps a batch of observations to wheel commands.
-
-    ``reset(n)`` is called once before an episode of ``n`` robots; ``act`` receives the
-    (n, obs_dim) observations and returns (n, 2) ``[v_left, v_right]`` actions.
-    """
-
-    def reset(self, n: int) -> None:
-        """Prepare for an episode of ``n`` robots (clear any recurrent state)."""
-        ...
-
-    def act(self, observations: FloatArray) -> FloatArray:
-        """Return (n, 2) wheel displacements for (n, obs_dim) observations."""
-        ...
+__all__ = ["Rollouts", "Trajectory", "rollout"]
 
 
 @dataclass(frozen=True, slots=True, eq=False)

@@ -14,7 +14,8 @@ public submodules:
 * :mod:`langqd.evaluate.plots` (extra ``plot``): score and BD-error histograms, judge
   calibration and trajectory galleries.
 
-This stage evaluates *any* policy with ``condition(prompts, target_bds)``: it never imports
+This stage evaluates *any* policy with ``condition(prompts, target_bds)`` (the
+:class:`GenerativePolicy` protocol; :func:`check_generative_policy` tests one): it never imports
 ``langqd.model``. Names that moved to a submodule still resolve here for one release, with a
 :class:`DeprecationWarning`.
 """
@@ -25,11 +26,10 @@ from langqd._core._deprecation import moved_attribute as _moved_attribute
 from langqd.evaluate._agreement import agreement
 from langqd.evaluate._bd_error import bd_error
 from langqd.evaluate._cases import EvalCase, cases_from_split, load_cases, save_cases
-from langqd.evaluate._checks import check_judge
+from langqd.evaluate._checks import check_generative_policy, check_judge
 from langqd.evaluate._deploy import (
     BDErrorSummary,
     Deployment,
-    GenerativePolicy,
     RandomElitePolicy,
     RandomMLPPolicy,
     RetrievalPolicy,
@@ -37,9 +37,10 @@ from langqd.evaluate._deploy import (
     deploy,
 )
 from langqd.evaluate._event_judge import EventJudge
-from langqd.evaluate._judges import Judge, Judgement
+from langqd.evaluate._judges import Judgement
 from langqd.evaluate._llm_judge import LLMJudge
 from langqd.evaluate._path_metrics import PathJudge
+from langqd.evaluate._protocols import GenerativePolicy, Judge
 from langqd.evaluate._report import EvalReport, build_report, write_report
 from langqd.evaluate._selection import compare_judges
 
@@ -64,6 +65,7 @@ __all__ = [  # noqa: RUF022 - grouped by topic (the groups are the docs), not so
     # Judges: the protocol and its record, the conformance check and the three judges
     "Judge",
     "Judgement",
+    "check_generative_policy",
     "check_judge",
     "EventJudge",
     "PathJudge",

@@ -13,11 +13,10 @@ here, :class:`RetrievalPolicy` and :class:`RandomMLPPolicy`.
 from __future__ import annotations
 
 import dataclasses
-import inspect
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal, Protocol, cast, runtime_checkable
+from typing import Any, Literal, cast
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -30,6 +29,7 @@ from langqd.envs import BatchSimulator, MazeConfig, MazeLayout, Policy, Rollouts
 from langqd.errors import ConfigError, InputError
 from langqd.evaluate._bd_error import bd_error
 from langqd.evaluate._cases import EvalCase, check_cases_in_world, check_unique_ids
+from langqd.evaluate._protocols import GenerativePolicy, accepts_seed
 from langqd.plan import Planner, Route
 from langqd.qd import DEFAULT_LAYER_SIZES, MLPPolicy, Repertoire, genome_size, uniform_genomes
 
@@ -37,7 +37,6 @@ __all__ = [
     "SUCCESS_RADIUS",
     "BDErrorSummary",
     "Deployment",
-    "GenerativePolicy",
     "RandomElitePolicy",
     "RandomMLPPolicy",
     "RetrievalPolicy",
@@ -49,32 +48,6 @@ _SEED_BOUND = 2**31 - 1
 
 #: A rollout "reaches" its target when it ends within this fraction of the maze diagonal (5 %).
 SUCCESS_RADIUS = 0.05
-
-
-@runtime_checkable
-class GenerativePolicy(Protocol):
-    """A policy steered by text and a target behaviour descriptor: what :func:`deploy` evaluates.
-
-    ``condition`` binds B prompts and (B, 2) world-frame target BDs and returns a
-    :class:`langqd.envs.Policy` that drives B robots (robot i follows prompt i towards target i).
-    If ``condition`` also accepts a ``seed=`` keyword, :func:`deploy` passes one seed per
-    batch so that stochastic policies are reproducible; otherwise the policy owns its
-    randomness. ``langqd.model.TransformerPolicy`` is one implementation.
-    """
-
-    def condition(self, prompts: Sequence[str], target_bds: FloatArray) -> Policy:
-        """Bind B prompts and (B, 2) world-frame targets; return a Policy for B robots."""
-        ...
-
-
-def _accepts_seed(policy: GenerativePolicy) -> bool:
-    """Whether ``policy.condition`` takes a ``seed`` keyword (explicitly named, not via ``**kwargs``)."""
-    try:
-        parameters = inspect.signature(policy.condition).parameters
-    except (TypeError, ValueError):  # builtins or C callables without a signature
-        return False
-    param = parameters.get("seed")
-    return param is not None and param.kind in (param.POSITIONAL_OR_KEYWORD, param.KEYWORD_ONLY)
 
 
 #: The leading axes of a Deployment's arrays, named in their rank error.
@@ -397,7 +370,7 @@ def deploy(
     starts = list(range(0, total, size))
     rng = as_generator(seed)
     chunk_seeds = [int(rng.integers(0, _SEED_BOUND)) for _ in starts]
-    seeded = _accepts_seed(policy)
+    seeded = accepts_seed(policy)
     prompts = [case.prompt for case in items for _ in range(reps)]
     targets = np.repeat(np.stack([case.target for case in items]), reps, axis=0)
     obs, act, poses = _roll_out_chunks(

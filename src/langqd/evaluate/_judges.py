@@ -1,4 +1,4 @@
-"""The judge extension point: the ``Judge`` Protocol, the ``Judgement`` record and the score scale.
+"""What a judge returns: the ``Judgement`` record and the score scale (the ``Judge`` Protocol is in ``_protocols.py``).
 
 A judge reads a prompt (what the user asked for) and the :class:`~langqd.annotate.Annotation`
 of the trajectory a policy produced, optionally with a reference trajectory, and says how
@@ -17,16 +17,14 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 import numpy as np
 
 from langqd._core._checks import is_number
-from langqd.annotate import Annotation
-from langqd.envs import Trajectory
 from langqd.errors import InputError
 
-__all__ = ["SCORES", "Judge", "Judgement", "is_score", "quantise_score"]
+__all__ = ["SCORES", "Judgement", "is_score", "quantise_score"]
 
 #: The eleven scores a judge may give, increasing: 0.0, 0.1, ..., 1.0 (SPEC section 7).
 SCORES: tuple[float, ...] = tuple(round(i / 10, 1) for i in range(11))
@@ -149,30 +147,3 @@ class Judgement:
             raise InputError(
                 f"not a Judgement JSON object ({exc!r}); expected the keys of Judgement.to_json()"
             ) from None
-
-
-@runtime_checkable
-class Judge(Protocol):
-    """What every judge provides: a ``name`` and ``judge(prompt, annotation, *, reference=None)``.
-
-    * ``name``: a short, stable identifier (``"event"``, ``"llm:<backend>:default"``);
-      :attr:`Judgement.judge` carries it.
-    * ``judge(prompt, annotation, *, reference=None)``: a :class:`Judgement` of how well the
-      trajectory annotated by ``annotation`` follows ``prompt``; ``reference`` is an optional
-      trajectory that does what the prompt asks (path metrics use it, other judges may
-      ignore it). Every prompt, the empty one included, gives a Judgement: a score of
-      :data:`SCORES`, or a missing one (``parsed=False``, ``score=nan``) with the reason.
-      Deterministic judges give equal judgements for equal inputs.
-
-    :func:`~langqd.evaluate.check_judge` tests an implementation; ``docs/extending/judge.md``
-    shows a complete example.
-    """
-
-    @property
-    def name(self) -> str:
-        """A short, stable identifier of the judge (and its settings, when they matter)."""
-        ...
-
-    def judge(self, prompt: str, annotation: Annotation, *, reference: Trajectory | None = None) -> Judgement:
-        """Score how well the annotated trajectory follows ``prompt``."""
-        ...

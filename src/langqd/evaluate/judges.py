@@ -20,9 +20,10 @@
 
 from langqd.evaluate._checks import CHECK_PROMPTS, check_judge, example_pair
 from langqd.evaluate._event_judge import EventJudge, ParsedPrompt, Place, parse_prompt, route_places
-from langqd.evaluate._judges import SCORES, Judge, Judgement, is_score, quantise_score
+from langqd.evaluate._judges import SCORES, Judgement, is_score, quantise_score
 from langqd.evaluate._llm_judge import JUDGE_PROMPT_VERSION, JUDGE_RESPONSE_SCHEMA, PROMPT_VARIANTS, LLMJudge
 from langqd.evaluate._path_metrics import PathJudge, PathScores, cls_score, dtw, ndtw, path_scores, sdtw
+from langqd.evaluate._protocols import Judge
 from langqd.evaluate._score_parse import parse_score, read_score_value
 
 __all__ = [  # noqa: RUF022 - grouped by topic (the groups are the docs), not sorted

@@ -35,7 +35,7 @@ from langqd.llm._http import OllamaBackend, OpenAICompatibleBackend
 from langqd.llm._offline import TemplateBackend
 from langqd.llm._paraphrase import paraphrase
 from langqd.llm._prompts import STYLES, build_request, system_prompt
-from langqd.llm._protocol import AsyncLLMBackend, LLMBackend
+from langqd.llm._protocols import AsyncLLMBackend, LLMBackend
 from langqd.llm._records import ChatMessage, Completion, CompletionRequest
 from langqd.llm._retry import RetryPolicy
 from langqd.llm._validator import Validator

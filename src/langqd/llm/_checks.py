@@ -9,7 +9,7 @@ from typing import Any, cast
 from langqd.errors import InputError
 from langqd.llm._errors import LLMError
 from langqd.llm._prompts import describe_request
-from langqd.llm._protocol import LLMBackend
+from langqd.llm._protocols import LLMBackend
 from langqd.llm._records import Completion, CompletionRequest
 
 __all__ = ["check_backend"]

@@ -19,7 +19,7 @@ from langqd._core._checks import check_int
 from langqd._core._progress import ProgressBar
 from langqd.errors import InputError
 from langqd.llm._errors import LLMError
-from langqd.llm._protocol import LLMBackend
+from langqd.llm._protocols import LLMBackend
 from langqd.llm._records import Completion, CompletionRequest
 
 __all__ = ["complete_many"]

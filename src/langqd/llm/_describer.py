@@ -46,7 +46,7 @@ from langqd.llm._cache import CachedBackend, Durability, JsonlLog, ResponseCache
 from langqd.llm._concurrency import complete_many
 from langqd.llm._errors import LLMError, LLMTruncated
 from langqd.llm._prompts import PROMPT_VERSION, STYLES, Style, build_request
-from langqd.llm._protocol import LLMBackend
+from langqd.llm._protocols import LLMBackend
 from langqd.llm._records import ChatMessage, Completion, CompletionRequest
 from langqd.llm._redact import sanitise_text
 from langqd.llm._validator import HallucinationReport, ValidationIssue, Validator, result_from_issues, summarise

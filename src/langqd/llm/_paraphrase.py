@@ -29,7 +29,7 @@ from langqd.llm._concurrency import complete_many
 from langqd.llm._describer import Description, _base_seed, _clean
 from langqd.llm._errors import LLMError
 from langqd.llm._offline import DESCRIPTOR
-from langqd.llm._protocol import LLMBackend
+from langqd.llm._protocols import LLMBackend
 from langqd.llm._records import ChatMessage, Completion, CompletionRequest
 from langqd.llm._validator import Mention, Validator
 

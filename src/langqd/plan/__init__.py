@@ -12,7 +12,7 @@
 
 from langqd.plan._checks import check_planner
 from langqd.plan._llm import LLMPlanner
-from langqd.plan._protocol import GroundingError, Planner
+from langqd.plan._protocols import GroundingError, Planner
 from langqd.plan._records import CORNERS, LANDMARK_KINDS, RELATIONS, Landmark, Plan
 from langqd.plan._route import FreeSpace, Route, free_space, route, shortest_route
 from langqd.plan._rules import THESAURUS, RulePlanner

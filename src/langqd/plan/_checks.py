@@ -7,7 +7,7 @@ from typing import Any
 
 from langqd.envs import SemanticLayout, layout_or_paper
 from langqd.errors import ConfigError, InputError
-from langqd.plan._protocol import GroundingError
+from langqd.plan._protocols import GroundingError
 from langqd.plan._records import Plan
 
 __all__ = ["check_planner"]

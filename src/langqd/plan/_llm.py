@@ -26,7 +26,7 @@ from langqd._core._jsonl import JsonlLog, read_jsonl
 from langqd.envs import MazeLayout, SemanticLayout, layout_to_json
 from langqd.errors import ConfigError, FormatError, InputError
 from langqd.llm import ChatMessage, CompletionRequest, LLMBackend
-from langqd.plan._protocol import GroundingError
+from langqd.plan._protocols import GroundingError
 from langqd.plan._records import CORNERS, LANDMARK_KINDS, RELATIONS, Plan
 
 __all__ = ["PLAN_CACHE_FORMAT", "PLAN_PROMPT_VERSION", "LLMPlanner"]

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 from langqd._core._memo import cache_key
 from langqd.envs import SemanticLayout
-from langqd.plan._protocol import GroundingError
+from langqd.plan._protocols import GroundingError
 from langqd.plan._records import Landmark, Plan
 
 __all__ = ["THESAURUS", "RulePlanner"]

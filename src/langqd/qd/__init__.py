@@ -42,7 +42,7 @@ from langqd.qd._mlp_policy import DEFAULT_LAYER_SIZES, MLPPolicy, genome_size
 from langqd.qd._novelty import novelty
 from langqd.qd._novelty_search import NoveltySearch
 from langqd.qd._operators import polynomial_bounded_mutation, uniform_genomes
-from langqd.qd._protocol import GenerationStats, QDAlgorithm
+from langqd.qd._protocols import GenerationStats, QDAlgorithm
 from langqd.qd._repertoire import Elite, Repertoire, RunProvenance, merge, split_rows
 from langqd.qd._ribs import repertoire_from_ribs, ribs_evaluate, ribs_search, to_ribs_archive
 

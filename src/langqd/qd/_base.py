@@ -28,7 +28,7 @@ from langqd.qd._descriptors import Descriptor, route_descriptors
 from langqd.qd._mlp_policy import genome_size
 from langqd.qd._novelty import novelty
 from langqd.qd._operators import polynomial_bounded_mutation, uniform_genomes
-from langqd.qd._protocol import GenerationStats
+from langqd.qd._protocols import GenerationStats
 from langqd.qd._repertoire import Repertoire
 from langqd.qd._store import ColumnStore
 

@@ -12,7 +12,7 @@ from langqd._core._types import FloatArray
 from langqd.envs import MazeConfig, Rollouts
 from langqd.errors import InputError, LangQDError
 from langqd.qd._loop import default_evaluate
-from langqd.qd._protocol import GenerationStats, QDAlgorithm
+from langqd.qd._protocols import GenerationStats, QDAlgorithm
 from langqd.qd._repertoire import Repertoire
 
 __all__ = ["check_qd_algorithm"]

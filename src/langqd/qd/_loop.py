@@ -17,7 +17,7 @@ from langqd._core._progress import ProgressBar
 from langqd._core._types import FloatArray
 from langqd.envs import MazeConfig, Rollouts
 from langqd.errors import ConfigError, FormatError, InputError
-from langqd.qd._protocol import GenerationStats, QDAlgorithm
+from langqd.qd._protocols import GenerationStats, QDAlgorithm
 from langqd.qd._repertoire import Repertoire
 
 __all__ = ["Callback", "Evaluate", "RunResult", "run"]
