@@ -284,3 +284,76 @@ def test_architecture_page_pipeline_order_is_stages() -> None:
     assert re.split(r"\s*─>\s*", flow.group(1).strip()) == list(STAGES)
     rows = [re.match(r"\| `(\w+)` \| `(\w+)` \|", row) for row in _table_rows(text, "| stage | configuration |")]
     assert [(m.group(1), m.group(2)) for m in rows if m] == [(s, c.__name__) for s, c in STAGES.items()]
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(SRC.parent).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _runtime_import_graph() -> dict[str, set[str]]:
+    """Module -> the langqd modules it imports when it runs: top-level and function-level imports alike.
+
+    Imports under ``if TYPE_CHECKING:`` never run and are left out. ``from langqd.x import y``
+    points at the module ``langqd.x.y`` when there is one, else at the package ``langqd.x``.
+    """
+    modules = {_module_name(p): p for p in SRC.rglob("*.py")}
+    graph: dict[str, set[str]] = {m: set() for m in modules}
+    for name, path in modules.items():
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        typing_only = {
+            id(n)
+            for node in ast.walk(tree)
+            if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test)
+            for n in ast.walk(node)
+        }
+        for node in ast.walk(tree):
+            if id(node) in typing_only:
+                continue
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                targets = [
+                    f"{node.module}.{a.name}" if f"{node.module}.{a.name}" in modules else node.module
+                    for a in node.names
+                ]
+            else:
+                continue
+            for target in targets:
+                while target and target not in modules:
+                    target = target.rpartition(".")[0]
+                if target and target != name:
+                    graph[name].add(target)
+    return graph
+
+
+def test_no_import_circles() -> None:
+    """No module reaches itself through imports, function-level ones included (a circle closed inside a function
+    only hides the tangle until that function runs)."""
+    graph = _runtime_import_graph()
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+    path: list[str] = []
+
+    def visit(module: str) -> None:
+        state[module] = 1
+        path.append(module)
+        for target in sorted(graph[module]):
+            if state.get(target) == 1:
+                circle = path[path.index(target) :] + [target]
+                raise AssertionError("import circle: " + " -> ".join(circle))
+            if target not in state:
+                visit(target)
+        path.pop()
+        state[module] = 2
+
+    for module in sorted(graph):
+        if module not in state:
+            visit(module)
+
+
+def test_the_model_configs_import_nothing_above_core() -> None:
+    """``_model_configs.py`` is the model stage's torch-free half: the pipeline reads it without the networks."""
+    for name in _imports(SRC / "_model_configs.py"):
+        parts = name.split(".")
+        if parts[0] == "langqd":
+            assert parts[1] in {"_core", "errors"}, f"_model_configs.py imports {name}"

@@ -4,24 +4,25 @@
 :class:`SteeringTrainConfig` are declared here once: :mod:`langqd.model` re-exports them beside
 the networks and trainers they configure, and the ``train`` stage's configuration
 (:class:`langqd.pipeline.TrainStageConfig`) holds them, so ``import langqd.pipeline`` stays free
-of torch. This module sits outside the ``langqd.model`` package because importing any module of
-the package runs its ``__init__``, which imports torch.
+of torch. :class:`ActionGrid` (the steering head's action alphabet, NumPy only) is here too, so
+that :meth:`SteeringConfig.grid` needs no import of the model package. This module sits outside the
+``langqd.model`` package because importing any module of the package runs its ``__init__``, which
+imports torch; it imports nothing of langqd but ``_core`` and ``errors``.
 """
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any, Literal, Protocol
+from typing import Any, Literal, Protocol
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from langqd._core._checks import check_memory
 from langqd.errors import InputError
 
-if TYPE_CHECKING:
-    from langqd.model import ActionGrid
-
 __all__ = [
+    "ActionGrid",
     "Head",
     "Schedule",
     "SteeringConfig",
@@ -39,6 +40,35 @@ def check_grid(limit: float, step: float) -> None:
     """Raise :class:`~langqd.errors.InputError` unless ``limit`` is a positive multiple of the positive ``step``."""
     if not (limit > 0 and step > 0) or abs(round(limit / step) - limit / step) > 1e-6:
         raise InputError(f"the grid limit must be a positive multiple of its step, got {limit} and {step}")
+
+
+class ActionGrid:
+    """Wheel displacements on a regular grid: ``-limit, -limit + step, ..., +limit`` (81 values by default).
+
+    ``encode`` clips to the limit (as the simulator does) and rounds to the nearest grid value,
+    so the index of an action the simulator applies is exact.
+    """
+
+    def __init__(self, limit: float = 4.0, step: float = 0.1) -> None:
+        check_grid(limit, step)
+        self.limit = float(limit)
+        self.step = float(step)
+        self.size = round(2 * limit / step) + 1
+
+    def encode(self, actions: np.ndarray) -> np.ndarray:
+        """(..., 2) wheel displacements -> (..., 2) int64 grid indices."""
+        a = np.clip(np.asarray(actions, dtype=np.float64), -self.limit, self.limit)
+        return np.rint((a + self.limit) / self.step).astype(np.int64)
+
+    def decode(self, indices: Any) -> np.ndarray:
+        """(..., 2) grid indices (an array or a torch tensor) -> (..., 2) float32 wheel displacements."""
+        idx = indices.cpu().numpy() if hasattr(indices, "cpu") else np.asarray(indices)  # a tensor: no torch here
+        values = idx.astype(np.float64) * self.step - self.limit
+        decimals = max(0, -math.floor(math.log10(self.step) + 1e-9))
+        return np.round(values, decimals).astype(np.float32)
+
+    def __repr__(self) -> str:
+        return f"ActionGrid(limit={self.limit:g}, step={self.step:g}, size={self.size})"
 
 
 class Schedule(Protocol):
@@ -347,8 +377,6 @@ class SteeringConfig(BaseModel):
 
     def grid(self) -> ActionGrid:
         """The action grid of the head."""
-        from langqd.model import ActionGrid  # torch-importing: only when a model is built
-
         return ActionGrid(self.max_speed, self.grid_step)
 
 

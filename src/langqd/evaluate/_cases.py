@@ -25,6 +25,7 @@ from langqd._core._io import atomic_write_text
 from langqd._core._types import FloatArray, IntArray
 from langqd.envs import SemanticLayout, Trajectory, layout_or_paper
 from langqd.errors import FormatError, InputError
+from langqd.llm.offline import DESCRIPTOR
 from langqd.qd import Repertoire
 
 __all__ = ["EvalCase", "cases_from_split", "load_cases", "save_cases"]
@@ -298,3 +299,15 @@ def load_cases(path: str | os.PathLike[str], *, layout: SemanticLayout | None = 
     if not cases:
         raise FormatError(f"{source} holds no test cases; write one JSON object per line (see save_cases)")
     return tuple(cases)
+
+
+def readable_prompt(text: str, target: Sequence[float] | None = None) -> str:
+    """``text`` with the describers' ``<DESCRIPTOR>`` placeholder written out for a reader.
+
+    It becomes "the target (x, y)" with ``target`` (world frame, rounded to whole units), else
+    "the target": a report shows what the placeholder stands for, never the raw token.
+    """
+    if DESCRIPTOR not in text:
+        return text
+    where = "the target" if target is None else f"the target ({float(target[0]):.0f}, {float(target[1]):.0f})"
+    return text.replace(DESCRIPTOR, where)

@@ -25,8 +25,8 @@ from langqd import __version__
 from langqd._core._checks import is_number
 from langqd._core._io import atomic_write_json, atomic_write_text
 from langqd.errors import InputError
+from langqd.evaluate._cases import readable_prompt
 from langqd.evaluate._deploy import BDErrorSummary, Deployment
-from langqd.llm.offline import DESCRIPTOR
 
 __all__ = ["REPORT_FORMAT", "CaseRow", "EvalReport", "JudgeSummary", "StyleSummary", "build_report", "write_report"]
 
@@ -347,18 +347,6 @@ def markdown_text(text: object) -> str:
 def markdown_link_target(path: str) -> str:
     """A relative path as a Markdown link or image target: percent-encoded, ``/`` kept."""
     return quote(path, safe="/")
-
-
-def readable_prompt(text: str, target: Sequence[float] | None = None) -> str:
-    """``text`` with the describers' ``<DESCRIPTOR>`` placeholder written out for a reader.
-
-    It becomes "the target (x, y)" with ``target`` (world frame, rounded to whole units), else
-    "the target": a report shows what the placeholder stands for, never the raw token.
-    """
-    if DESCRIPTOR not in text:
-        return text
-    where = "the target" if target is None else f"the target ({float(target[0]):.0f}, {float(target[1]):.0f})"
-    return text.replace(DESCRIPTOR, where)
 
 
 def _cell(text: str) -> str:

@@ -33,8 +33,8 @@ from langqd._core._types import Float64Array, FloatArray
 from langqd.envs import MazeLayout, Rollouts, Trajectory
 from langqd.envs.plots import TrajectoryLike, _as_paths, plot_layout
 from langqd.errors import InputError
+from langqd.evaluate._cases import readable_prompt
 from langqd.evaluate._deploy import Deployment, RolloutResult
-from langqd.evaluate._report import readable_prompt
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes

@@ -26,44 +26,14 @@ from __future__ import annotations
 import math
 from typing import Any, NamedTuple, cast
 
-import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from langqd._model_configs import SteeringConfig, check_grid
+from langqd._model_configs import ActionGrid, SteeringConfig
 from langqd.errors import InputError
 
 __all__ = ["ActionGrid", "PromptMemory", "SteeringConfig", "SteeringModel", "goal_features"]
-
-
-class ActionGrid:
-    """Wheel displacements on a regular grid: ``-limit, -limit + step, ..., +limit`` (81 values by default).
-
-    ``encode`` clips to the limit (as the simulator does) and rounds to the nearest grid value,
-    so the index of an action the simulator applies is exact.
-    """
-
-    def __init__(self, limit: float = 4.0, step: float = 0.1) -> None:
-        check_grid(limit, step)
-        self.limit = float(limit)
-        self.step = float(step)
-        self.size = round(2 * limit / step) + 1
-
-    def encode(self, actions: np.ndarray) -> np.ndarray:
-        """(..., 2) wheel displacements -> (..., 2) int64 grid indices."""
-        a = np.clip(np.asarray(actions, dtype=np.float64), -self.limit, self.limit)
-        return np.rint((a + self.limit) / self.step).astype(np.int64)
-
-    def decode(self, indices: np.ndarray | Tensor) -> np.ndarray:
-        """(..., 2) grid indices -> (..., 2) float32 wheel displacements (rounded to the grid's decimals)."""
-        idx = indices.cpu().numpy() if isinstance(indices, Tensor) else np.asarray(indices)
-        values = idx.astype(np.float64) * self.step - self.limit
-        decimals = max(0, -math.floor(math.log10(self.step) + 1e-9))
-        return np.round(values, decimals).astype(np.float32)
-
-    def __repr__(self) -> str:
-        return f"ActionGrid(limit={self.limit:g}, step={self.step:g}, size={self.size})"
 
 
 def _fourier(values: Tensor, frequencies: int) -> Tensor:

@@ -6,7 +6,7 @@ import difflib
 import os
 import re
 import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, ClassVar, Literal, Self, get_args
 
@@ -27,6 +27,23 @@ __all__ = [
     "check_tables",
     "config_error",
 ]
+
+#: Every stage's TOML tables, as the registry lists them: ``_registry.py`` (which imports every stage
+#: module, each of which imports this one) hands its lister over when it is imported, so this base
+#: module never imports the registry back (``import langqd.pipeline`` imports both).
+_TABLE_LISTERS: list[Callable[[], dict[str, str]]] = []
+
+
+def register_table_lister(lister: Callable[[], dict[str, str]]) -> None:
+    """Let :meth:`StageConfig.from_toml` know every stage's tables (called once, by the registry)."""
+    _TABLE_LISTERS[:] = [lister]
+
+
+def _registered_tables() -> dict[str, str]:
+    if not _TABLE_LISTERS:  # pragma: no cover - langqd.pipeline's __init__ imports the registry
+        raise RuntimeError("the stage registry is not loaded: import langqd.pipeline")
+    return _TABLE_LISTERS[0]()
+
 
 Preset = Literal["paper", "cpu"]
 #: The presets every stage configuration offers (:meth:`StageConfig.preset`).
@@ -226,10 +243,8 @@ class StageConfig(BaseModel):
                 raise ConfigError(f"cannot read config file {path}: {exc.strerror or exc}") from None
             except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
                 raise ConfigError(f"config file {path} is not valid TOML: {exc}") from None
-        from langqd.pipeline._registry import known_tables  # the registry imports every stage's module
-
         reads = (name, *cls.EXTRA_TABLES)
-        check_tables(data, reads=reads, known=known_tables(), command=f"the {cls.stage} stage", where=where)
+        check_tables(data, reads=reads, known=_registered_tables(), command=f"the {cls.stage} stage", where=where)
         values = dict(data.get(name, {}))
         if "preset" in values:  # the table's preset is --preset's: one meaning, in every stage table
             chosen = values["preset"] if "preset" in cls.model_fields else values.pop("preset")

@@ -7,7 +7,7 @@ from collections.abc import Mapping
 
 from langqd.errors import ConfigError
 from langqd.pipeline._annotate import AnnotateStageConfig
-from langqd.pipeline._config import StageConfig
+from langqd.pipeline._config import StageConfig, register_table_lister
 from langqd.pipeline._deploy import DeployStageConfig
 from langqd.pipeline._describe import DescribeStageConfig
 from langqd.pipeline._evaluate import EvaluateStageConfig
@@ -35,6 +35,9 @@ STAGES: Mapping[str, type[StageConfig]] = {
 def known_tables() -> dict[str, str]:
     """Every top-level TOML table a stage reads (``repertoire``, ``env``, ...) with that stage, in pipeline order."""
     return {table: stage for stage, cls in STAGES.items() for table in cls.tables()}
+
+
+register_table_lister(known_tables)
 
 
 def load_config(stage: str, path: str | os.PathLike[str] | None = None, *, preset: str | None = None) -> StageConfig:

@@ -16,12 +16,12 @@ from langqd._core._io import atomic_write_json, atomic_write_text
 from langqd._core._jsonl import read_jsonl
 from langqd.errors import ConfigError
 from langqd.evaluate import agreement, build_report, write_report
+from langqd.evaluate._cases import readable_prompt
 from langqd.evaluate._report import (
     PAPER_MAZE,
     is_paper_maze,
     markdown_link_target,
     markdown_text,
-    readable_prompt,
 )
 from langqd.evaluate.human import read_scores
 from langqd.evaluate.selection import AgreementReport
