@@ -90,6 +90,20 @@ class ClashingJudge(TileJudge):
         return "event"
 
 
+class Nameless(TileJudge):
+    """A part of every kind (backend, judge, planner) whose name is empty."""
+
+    @property
+    def name(self) -> str:
+        return " "
+
+    def complete(self, request):
+        raise AssertionError("never called")
+
+    def plan(self, prompt, layout):
+        raise AssertionError("never called")
+
+
 class MyPlanner(RulePlanner):
     def __init__(self, tag: str = "v1") -> None:
         super().__init__()
@@ -412,3 +426,16 @@ def test_the_default_check_backend_request_is_a_describers() -> None:
     assert request.context is not None and request.context["task"] == "describe"
     assert isinstance(request.context["events"], dict) and request.temperature == 0.0
     check_backend(TemplateBackend(seed=0))  # the offline grammar answers it (it did not answer the old default)
+
+
+def test_a_plugin_whose_name_is_empty_is_one_line_naming_its_kind(plugins: str) -> None:
+    spec = f"{plugins}:Nameless"
+    with pytest.raises(ConfigError) as info:
+        make_backend(DescribeStageConfig.create(backend=spec), table="describe")
+    assert _one_line(info) == f"[describe] backend = {spec!r}: its backend's name must be a non-empty str, got ' '"
+    with pytest.raises(ConfigError) as info:
+        plugin_judges(EvaluateStageConfig.create(judges=[spec]), paper_layout())
+    assert _one_line(info) == f"[evaluate] judges = {spec!r}: its judge's name must be a non-empty str, got ' '"
+    with pytest.raises(ConfigError) as info:
+        make_planner(DeployStageConfig.create(targets="planned", planner=spec))
+    assert _one_line(info) == f"[deploy] planner = {spec!r}: its planner's name must be a non-empty str, got ' '"

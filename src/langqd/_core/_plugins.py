@@ -231,6 +231,7 @@ def build(
     offered: Mapping[str, Any] | None = None,
     required: Collection[str] = (),
     options: Mapping[str, Any] | None = None,
+    named: str | None = None,
 ) -> Any:
     """Call a resolved ``factory`` and check that it gave a ``protocol`` instance; one-line ConfigError if not.
 
@@ -240,7 +241,8 @@ def build(
     them must be accepted. ``what`` names the protocol in messages
     (``"langqd.llm.LLMBackend (a name property and complete(request))"``). Arguments the
     factory refuses, an exception it raises and an object that is not a ``protocol`` (a
-    ``runtime_checkable`` Protocol) are reported naming ``setting`` and ``spec``.
+    ``runtime_checkable`` Protocol) are reported naming ``setting`` and ``spec``; with ``named``
+    (the part's kind: ``"backend"``, ``"planner"``, ...) so is a ``name`` that is not a non-empty str.
     """
     given = _accepted(factory, offered or {})
     refused = [name for name in required if name not in given]
@@ -271,4 +273,8 @@ def build(
         raise ConfigError(f"{setting} = {spec!r}: building it raised {type(exc).__name__}: {_one_line(exc)}") from exc
     if not isinstance(part, protocol):
         raise ConfigError(f"{setting} = {spec!r} gave an object of type {type(part).__name__}, which is not a {what}")
+    if named is not None:
+        name = getattr(part, "name", None)
+        if not isinstance(name, str) or not name.strip():
+            raise ConfigError(f"{setting} = {spec!r}: its {named}'s name must be a non-empty str, got {name!r}")
     return part

@@ -74,10 +74,8 @@ def _plugin_backend(
         what="langqd.llm.LLMBackend (it needs a `name` property and `complete(request)`)",
         offered={"seed": seed},
         options=settings.backend_options,
+        named="backend",
     )
-    name = backend.name
-    if not isinstance(name, str) or not name.strip():
-        raise ConfigError(f"{setting} = {settings.backend!r}: its backend's name must be a non-empty str, got {name!r}")
     return backend
 
 

@@ -145,10 +145,8 @@ def make_planner(config: DeployStageConfig) -> Planner:
         protocol=Planner,
         what="langqd.plan.Planner (it needs a `name` property and `plan(prompt, layout)`)",
         options=config.planner_options,
+        named="planner",
     )
-    name = planner.name
-    if not isinstance(name, str) or not name.strip():
-        raise ConfigError(f"{setting} = {config.planner!r}: its planner's name must be a non-empty str, got {name!r}")
     return planner
 
 

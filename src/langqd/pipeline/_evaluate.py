@@ -146,10 +146,9 @@ def plugin_judges(config: EvaluateStageConfig, layout: MazeLayout) -> dict[str, 
             protocol=Judge,
             what="langqd.evaluate.Judge (it needs a `name` property and `judge(prompt, annotation, *, reference)`)",
             offered={"layout": layout},
+            named="judge",
         )
         name = judge.name
-        if not isinstance(name, str) or not name.strip():
-            raise ConfigError(f"{setting}: {spec!r} gave a judge whose name is {name!r}; it must be a non-empty str")
         if name in taken:
             raise ConfigError(
                 f"{setting}: {spec!r} and {taken[name]!r} give judges of one name, {name!r}; "
