@@ -248,9 +248,8 @@ class TrainStageConfig(StageConfig):
                 default = _check_table(key, defaults(preset), model, fixed, **extra)
                 _refuse_with_init(values["init"], [k for k in given if getattr(values[key], k) != getattr(default, k)])
         if values.get("init") is not None:
-            _refuse_with_init(
-                values["init"], [k for k, d in (("vocab_size", 1500), ("min_frequency", 2)) if values.get(k, d) != d]
-            )
+            tokenizer_fields = {k: cls.model_fields[k].default for k in ("vocab_size", "min_frequency")}
+            _refuse_with_init(values["init"], [k for k, d in tokenizer_fields.items() if values.get(k, d) != d])
         return values
 
     @field_serializer("transformer", "trainer", "steering", "steering_trainer", mode="wrap")
@@ -568,8 +567,7 @@ def _train_steering(
         if not tok_path.exists():
             tokenizer.save(tok_path)
         barrier(ctx)
-    base = None if start is None else start.model.config
-    model_config, train_data, val_data = _steering_data(config, data, tokenizer, rows, base=base)
+    model_config, train_data, val_data = _steering_data(config, data, tokenizer, rows)
     model = SteeringModel(model_config, seed=data.seed)
     if start is not None:
         model.load_state_dict({k: v.float() for k, v in start.model.state_dict().items()})
@@ -671,16 +669,14 @@ def _steering_data(
     data: _Data,
     tokenizer: TextTokenizer,
     rows: tuple[np.ndarray, np.ndarray, np.ndarray],
-    *,
-    base: SteeringConfig | None = None,
 ) -> tuple[SteeringConfig, GoalDataset, GoalDataset | None]:
-    """The steering model's configuration (sized from the tokenizer and the maze, or ``base``'s) and its datasets."""
+    """The steering model's configuration (from the tokenizer and the maze, or the init checkpoint's) and datasets."""
     from langqd.model import GoalDataset
 
     train_rows, val_rows, _ = rows
     rep, layout, maze = data.rep, data.layout, data.maze
-    if base is not None:  # a checkpoint to fine-tune: its sizes and vocabulary (its inputs were checked)
-        model_config = base
+    if data.start is not None:  # a checkpoint to fine-tune: its sizes and vocabulary (its inputs were checked)
+        model_config = data.start.model.config
     else:
         model_config = SteeringConfig(
             **{**config.steering.model_dump(), "vocab_size": tokenizer.vocab_size_, **_data_inputs(data)}
