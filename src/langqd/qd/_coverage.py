@@ -108,6 +108,28 @@ def _bin(values: FloatArray, low: float, high: float, n: int) -> np.ndarray:
     return np.clip(idx, 0, n - 1)
 
 
+def _bounds_holding(bds: np.ndarray, layout: MazeLayout) -> tuple[float, float, float, float]:
+    """The layout's BD bounds ``(x0, y0, x1, y1)``; InputError naming the first BD outside them."""
+    lo, hi = (np.asarray(b, dtype=np.float64) for b in layout.bd_bounds)
+    x0, y0, x1, y1 = float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
+    outside = (bds[:, 0] < x0) | (bds[:, 0] > x1) | (bds[:, 1] < y0) | (bds[:, 1] > y1)
+    if outside.any():
+        bad = bds[np.flatnonzero(outside)[0]]
+        raise InputError(
+            f"BD ({bad[0]:g}, {bad[1]:g}) lies outside the layout's BD bounds [{x0:g}, {x1:g}] x [{y0:g}, {y1:g}]; "
+            "BDs must be final positions in the world frame of this layout"
+        )
+    return x0, y0, x1, y1
+
+
+def _cell_of(
+    bds: np.ndarray, bounds: tuple[float, float, float, float], rows: int, cols: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The (row, column) of the grid cell of each BD (row = world y, top row first)."""
+    x0, y0, x1, y1 = bounds
+    return _bin(bds[:, 1], y0, y1, rows), _bin(bds[:, 0], x0, x1, cols)
+
+
 def coverage_grid(
     bds_or_repertoire: Any,
     layout: MazeLayout,
@@ -126,17 +148,9 @@ def coverage_grid(
     """
     rows, cols = _cells(cells)
     bds = _as_bds(bds_or_repertoire)
-    lo, hi = (np.asarray(b, dtype=np.float64) for b in layout.bd_bounds)
-    x0, y0, x1, y1 = float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
-    outside = (bds[:, 0] < x0) | (bds[:, 0] > x1) | (bds[:, 1] < y0) | (bds[:, 1] > y1)
-    if outside.any():
-        bad = bds[np.flatnonzero(outside)[0]]
-        raise InputError(
-            f"BD ({bad[0]:g}, {bad[1]:g}) lies outside the layout's BD bounds [{x0:g}, {x1:g}] x [{y0:g}, {y1:g}]; "
-            "BDs must be final positions in the world frame of this layout"
-        )
+    x0, y0, x1, y1 = _bounds_holding(bds, layout)
     counts = np.zeros((rows, cols), dtype=np.int64)
-    np.add.at(counts, (_bin(bds[:, 1], y0, y1, rows), _bin(bds[:, 0], x0, x1, cols)), 1)
+    np.add.at(counts, _cell_of(bds, (x0, y0, x1, y1), rows, cols), 1)
     if reachable is None:
         cell_mask = _reachable_cells(layout, robot_radius, (rows, cols), (x0, y0, x1, y1))
     else:
@@ -176,9 +190,8 @@ def qd_score(
     values = np.ones(len(bds)) if objective is None else np.asarray(objective, dtype=np.float64).reshape(-1)
     if values.shape != (len(bds),) or not np.all(np.isfinite(values)):
         raise InputError(f"objective must be {len(bds)} finite numbers (one per BD), got shape {values.shape}")
-    coverage_grid(bds, layout, cells=(rows, cols), reachable=np.ones((rows, cols), dtype=bool))  # checks the BDs
-    lo, hi = (np.asarray(b, dtype=np.float64) for b in layout.bd_bounds)
-    flat = _bin(bds[:, 1], lo[1], hi[1], rows) * cols + _bin(bds[:, 0], lo[0], hi[0], cols)
+    row, col = _cell_of(bds, _bounds_holding(bds, layout), rows, cols)
+    flat = row * cols + col
     best = np.full(rows * cols, -np.inf)
     np.maximum.at(best, flat, values)
     filled = best[np.isfinite(best)]
