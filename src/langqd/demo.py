@@ -138,7 +138,8 @@ class DemoSettings:
             cases, rollouts, val_rows, batch = 40, 5, 40, 50
         deploy = {"max_cases": cases, "n_rollouts": rollouts, "batch_size": batch, "num_threads": 1}
         env = {} if self.layout is None else {"env": {"layout": str(self.layout)}}
-        if self.fine_tunes:  # another maze: the shipped policy, fine-tuned on this one's rows
+        fine_tunes = self.fine_tunes  # reads the layout file and the shipped checkpoint's layout: once
+        if fine_tunes:  # another maze: the shipped policy, fine-tuned on this one's rows
             model: dict[str, Any] = {"init": "pretrained", "steering_trainer": {**trainer, **self.FINE_TUNE}}
             if self.quick:
                 model["steering_trainer"].update(max_steps=12, warmup_steps=4, eval_every=12, checkpoint_every=6)
@@ -151,7 +152,7 @@ class DemoSettings:
             "train": TrainStageConfig.cpu(max_val_rows=val_rows, **model),
             "deploy": DeployStageConfig.cpu(**deploy),
             "deploy-retrieval": DeployStageConfig.cpu(policy="retrieval", **deploy),
-            "deploy-pretrained": DeployStageConfig.cpu(policy="pretrained", any_layout=self.fine_tunes, **deploy),
+            "deploy-pretrained": DeployStageConfig.cpu(policy="pretrained", any_layout=fine_tunes, **deploy),
             "evaluate": EvaluateStageConfig.cpu(),
             "evaluate-retrieval": EvaluateStageConfig.cpu(),
             "evaluate-pretrained": EvaluateStageConfig.cpu(),
@@ -272,7 +273,8 @@ def run_demo(settings: DemoSettings) -> dict[str, Any]:
     if not run.done:
         run.start()
     _say(settings, f"langqd demo -> {settings.out}" + (" (quick)" if settings.quick else ""))
-    if settings.fine_tunes:
+    fine_tunes = settings.fine_tunes  # once: it reads the layout file and the shipped checkpoint's layout
+    if fine_tunes:
         _say(
             settings,
             f"(on {settings.layout}: train fine-tunes the shipped paper-maze policy on this maze; "
@@ -284,7 +286,7 @@ def run_demo(settings: DemoSettings) -> dict[str, Any]:
         if _complete(folder):
             _say(settings, f"[{k}/{len(configs)}] {name}: done already ({folder})")
             continue
-        what = _WHAT_FINE_TUNE.get(name, _WHAT[name]) if settings.fine_tunes else _WHAT[name]
+        what = _WHAT_FINE_TUNE.get(name, _WHAT[name]) if fine_tunes else _WHAT[name]
         _say(settings, f"[{k}/{len(configs)}] {name}: {what}")
         _run_stage(name, config, settings)
         _say(settings, f"      {name}: {read_manifest(folder).elapsed_s:.1f} s")

@@ -128,13 +128,14 @@ def _objects(r: _Reader, value: Any, size: float, from_v1: float | None) -> tupl
         raise r.fail("objects", "must be a list of {name, position, synonyms} tables")
     objects: list[SemanticObject] = []
     seen: dict[str, str] = {}
-    square = f"[0, {size:g}] world square" if from_v1 is None else f"[0, {from_v1:g}] annotation square"
+    side = size if from_v1 is None else from_v1
+    square = f"[0, {side:g}] {'world' if from_v1 is None else 'annotation'} square"
     for i, raw in enumerate(value):
         field = f"objects[{i}]"
         entry = r.table(raw, field, ("name", "position", "synonyms"), ("name", "position"))
         name = r.name(entry["name"], f"{field}.name")
         x, y = r.numbers(entry["position"], f"{field}.position", 2)
-        if not (0 <= x <= (size if from_v1 is None else from_v1) and 0 <= y <= (size if from_v1 is None else from_v1)):
+        if not (0 <= x <= side and 0 <= y <= side):
             raise r.fail(f"{field}.position", f"({x:g}, {y:g}) lies outside the {square}")
         if from_v1 is not None:
             x, y = (float(v) for v in _annotation_to_world(np.array([x, y]), size, from_v1))
