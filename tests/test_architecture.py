@@ -16,7 +16,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "langqd"
 ORDER = ["envs", "qd", "annotate", "llm", "plan", "model", "evaluate", "pipeline"]
 HEAVY = {"torch", "tokenizers", "sklearn"}  # allowed only in langqd.model (the pipeline reaches torch through it)
 #: Allowed direct torch use outside langqd.model: the deploy stage sets the torch thread count.
-TORCH_ALLOWED = {"pipeline/_deploy.py"}
+TORCH_ALLOWED = {"pipeline/_deploy_stage.py"}
 
 
 def _imports(path: Path) -> set[str]:

@@ -156,7 +156,7 @@ TINY_ME = (
 def test_map_elites_builds_the_repertoire_and_resumes_exactly(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import langqd.pipeline._repertoire as stage
+    import langqd.pipeline._repertoire_stage as stage
 
     cfg = tmp_path / "me.toml"
     cfg.write_text(TINY_ME)

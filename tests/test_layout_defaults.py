@@ -16,7 +16,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "langqd"
 
 #: Modules (relative to ``src/langqd``) that may call ``paper_layout()``, with the reason.
 ALLOWED: dict[str, str] = {
-    "pipeline/_layout.py": "the configuration default [env] layout = 'paper', and old repertoires without a layout",
+    "pipeline/_world.py": "the configuration default [env] layout = 'paper', and old repertoires without a layout",
     "evaluate/_checks.py": "the judges' self-check is a hand-made trajectory through the paper maze's objects "
     "(fridge, bathtub, fan, sofa waypoints): it is the paper's maze by construction",
     "qd/_minari.py": "compares with the paper's maze to leave it out of the dataset's env_spec",

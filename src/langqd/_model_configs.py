@@ -18,7 +18,7 @@ from typing import Any, Literal, Protocol
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from langqd._core._checks import check_memory
+from langqd._core._validate import check_memory
 from langqd.errors import InputError
 
 __all__ = [

@@ -217,8 +217,8 @@ def _print_summary(stage: str, out: Path) -> None:
 def _cmd_stage(command: StageCommand, args: argparse.Namespace) -> int:
     _plugin_path()
     config = _load_stage_config(command.stage, args)  # every value checked before any work
-    if command.stage == "train":  # --nproc N: torchrun runs N `langqd train` workers (see langqd.pipeline._ddp)
-        from langqd.pipeline._ddp import check_processes, join_torchrun, launch_train, launched_by_torchrun
+    if command.stage == "train":  # --nproc N: torchrun runs N `langqd train` workers (see langqd.pipeline._torchrun)
+        from langqd.pipeline._torchrun import check_processes, join_torchrun, launch_train, launched_by_torchrun
 
         if launched_by_torchrun():
             join_torchrun(args)

@@ -22,8 +22,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from langqd._core._checks import is_int
 from langqd._core._io import atomic_write_json
+from langqd._core._validate import is_int
 from langqd.envs import MazeLayout, layout_to_json, load_layout
 from langqd.errors import ConfigError, InputError
 from langqd.plan import Plan, Planner, Route

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from langqd.envs import BatchSimulator, MazeConfig, MazeLayout, Pose, generate_maze, paper_layout, reachable_mask
-from langqd.envs._layout import PAPER_OBJECTS, PAPER_TILE_COLORS
+from langqd.envs._maze_layout import PAPER_OBJECTS, PAPER_TILE_COLORS
 from langqd.errors import ConfigError, LayoutError
 
 WORLD, BORDER = 600.0, 30.0

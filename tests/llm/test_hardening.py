@@ -19,7 +19,7 @@ from langqd.llm._cache import JsonlLog, read_jsonl
 from langqd.llm._redact import redact, sanitise_text
 from langqd.llm.errors import LLMBadRequest, LLMError, LLMTimeout
 from langqd.pipeline import DescribeStageConfig, make_backend
-from langqd.pipeline._describe import _describe_summary
+from langqd.pipeline._describe_stage import _describe_summary
 from tests.llm.conftest import TEST_KEY, TEST_KEY_ENV, LLMServer, Reply
 
 NEWLINE_KEY = "sk-abc\nX-Evil: 1"

@@ -34,7 +34,7 @@ from langqd.pipeline import (
     run_repertoire,
     run_train,
 )
-from langqd.pipeline._annotate import read_annotations
+from langqd.pipeline._annotate_stage import read_annotations
 from tests.llm.conftest import FaultMix, LLMServer, Reply
 from tests.pipeline.conftest import REPERTOIRE, TRAIN
 

@@ -75,7 +75,7 @@ class Run:
 @pytest.fixture(scope="module")
 def generated(tmp_path_factory: pytest.TempPathFactory) -> Run:
     """Every stage, quick budgets, on a generated maze whose objects have none of the paper's names."""
-    import langqd.pipeline._report as report_module
+    import langqd.pipeline._report_stage as report_module
 
     root = tmp_path_factory.mktemp("generated")
     texts: list[str] = []
@@ -156,7 +156,7 @@ def test_a_legacy_repertoire_without_a_layout_is_the_paper_maze(chain: Chain, tm
 def test_generate_deploys_on_the_checkpoint_layout_and_refuses_another(generated: Run, tmp_path: Path) -> None:
     from langqd.generate import generate
     from langqd.model import load_checkpoint
-    from langqd.pipeline._train import checkpoint_dir
+    from langqd.pipeline._train_stage import checkpoint_dir
 
     checkpoint = checkpoint_dir(generated.train, "best")
     layout = run_world(generated.train).layout
@@ -189,7 +189,7 @@ def test_the_shipped_checkpoints_say_they_are_the_paper_maze() -> None:
 def test_seven_lasers_through_the_pipeline(tmp_path: Path) -> None:
     """Another sensor set: the model takes its observation size from the data and refuses another one."""
     from langqd.model import load_policy
-    from langqd.pipeline._train import checkpoint_dir
+    from langqd.pipeline._train_stage import checkpoint_dir
 
     angles = [90.0, 60.0, 30.0, 0.0, -30.0, -60.0, -90.0]
     env = {"laser_angles_deg": angles, "laser_range": 150.0}

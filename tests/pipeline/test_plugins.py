@@ -32,8 +32,8 @@ from langqd.pipeline import (
     run_describe,
     run_repertoire,
 )
-from langqd.pipeline._deploy import make_planner
-from langqd.pipeline._evaluate import plugin_judges
+from langqd.pipeline._deploy_stage import make_planner
+from langqd.pipeline._evaluate_stage import plugin_judges
 from langqd.plan import RulePlanner
 
 #: A user's plugins: a backend, a judge, a planner and a QD algorithm factory, plus broken ones.

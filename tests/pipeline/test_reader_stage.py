@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-import langqd.pipeline._reader
+import langqd.pipeline._train_reader
 from langqd.envs import MazeConfig
 from langqd.errors import ConfigError
 from langqd.evaluate import EvalCase, deploy
@@ -170,7 +170,7 @@ def test_a_resumed_train_stage_keeps_its_reader(
     def refit(*args: Any, **kwargs: Any) -> Any:
         raise AssertionError("the resumed stage fitted its reader again")
 
-    monkeypatch.setattr(langqd.pipeline._reader.RouteReaderTrainer, "fit", refit)
+    monkeypatch.setattr(langqd.pipeline._train_reader.RouteReaderTrainer, "fit", refit)
     with pytest.raises(ConfigError, match=r"config\.reader_steps: 5 in the directory, 6 now"):
         run_train(STEERING.model_copy(update={"reader_steps": 6}), described, out=copy, resume=True, progress=False)
     run_train(STEERING, described, out=copy, resume=True, progress=False)

@@ -31,7 +31,7 @@ from langqd.pipeline import (
     run_repertoire,
     run_train,
 )
-from langqd.pipeline._ddp import _worker_args, check_processes, launched_by_torchrun
+from langqd.pipeline._torchrun import _worker_args, check_processes, launched_by_torchrun
 from tests.pipeline.conftest import DEPLOY, REPERTOIRE, TRAIN
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -17,8 +17,8 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from langqd._core._checks import check_int
 from langqd._core._types import FloatArray
+from langqd._core._validate import check_int
 from langqd.annotate._directions import RELATIONS, relation_codes
 from langqd.annotate._records import AnnotatedPoint, Annotation, _round1
 from langqd.envs import Rollouts, SemanticLayout, TileGrid, Trajectory, layout_or_paper

@@ -23,13 +23,13 @@ from langqd._core._deps import require as _require
 _require("numpy", "scipy", "gymnasium")
 
 from langqd.envs._checks import check_semantic_env, check_semantic_layout
-from langqd.envs._config import MazeConfig, Perturbation
 from langqd.envs._generator import generate_maze, reachable_mask
 from langqd.envs._geometry import RayCaster, ray_box_distance, wrap_angle
 from langqd.envs._goal_env import GoalMazeEnv
-from langqd.envs._layout import MazeLayout, Pose, SemanticObject, TileGrid, layout_or_paper, paper_layout
 from langqd.envs._layout_file import LAYOUT_FORMAT, layout_from_json, layout_to_json, load_layout, save_layout
+from langqd.envs._maze_config import MazeConfig, Perturbation
 from langqd.envs._maze_env import SemanticMazeEnv
+from langqd.envs._maze_layout import MazeLayout, Pose, SemanticObject, TileGrid, layout_or_paper, paper_layout
 from langqd.envs._odometry import Odometry, dead_reckon, odometry_drift
 from langqd.envs._protocols import Policy, SemanticEnv, SemanticLayout, SemanticTiles
 from langqd.envs._registration import SEMANTIC_MAZE_GOAL_ID, SEMANTIC_MAZE_ID, register_envs

@@ -11,8 +11,8 @@ import numpy as np
 from gymnasium import Env
 from gymnasium.utils.env_checker import check_env
 
-from langqd._core._checks import is_number
 from langqd._core._types import FloatArray
+from langqd._core._validate import is_number
 from langqd.envs._protocols import SemanticEnv, SemanticLayout, SemanticTiles
 from langqd.errors import InputError
 

@@ -15,10 +15,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from langqd._core._checks import check_int, is_int
 from langqd._core._rng import as_generator
 from langqd._core._types import BoolArray, Float64Array
-from langqd.envs._layout import PAPER_OBJECTS, PAPER_TILE_COLORS, MazeLayout, Pose, SemanticObject, TileGrid
+from langqd._core._validate import check_int, is_int
+from langqd.envs._maze_layout import PAPER_OBJECTS, PAPER_TILE_COLORS, MazeLayout, Pose, SemanticObject, TileGrid
 from langqd.errors import ConfigError, LayoutError
 
 __all__ = ["generate_maze", "reachable_mask"]

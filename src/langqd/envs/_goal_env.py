@@ -19,12 +19,12 @@ import numpy as np
 import numpy.typing as npt
 from gymnasium import Env, spaces
 
-from langqd._core._checks import is_number
 from langqd._core._types import BoolArray, Float32Array, Float64Array, FloatArray
-from langqd.envs._config import MazeConfig
+from langqd._core._validate import is_number
 from langqd.envs._generator import reachable_mask
-from langqd.envs._layout import MazeLayout
+from langqd.envs._maze_config import MazeConfig
 from langqd.envs._maze_env import RENDER_FPS, RENDER_MODES, SemanticMazeEnv
+from langqd.envs._maze_layout import MazeLayout
 from langqd.errors import ConfigError, InputError, LangQDError
 
 __all__ = ["GOAL_SUCCESS_FRACTION", "REWARD_TYPES", "GoalMazeEnv", "GoalObservation"]

@@ -19,10 +19,10 @@ from typing import Any
 
 import numpy as np
 
-from langqd._core._checks import is_number
 from langqd._core._io import atomic_write_json, read_json
+from langqd._core._validate import is_number
 from langqd.envs._generator import reachable_mask
-from langqd.envs._layout import MazeLayout, Pose, SemanticObject, TileGrid, _annotation_to_world, _points_in_walls
+from langqd.envs._maze_layout import MazeLayout, Pose, SemanticObject, TileGrid, _annotation_to_world, _points_in_walls
 from langqd.errors import FormatError, LayoutError
 
 __all__ = ["LAYOUT_FORMAT", "layout_from_json", "layout_to_json", "load_layout", "save_layout"]

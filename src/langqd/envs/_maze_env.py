@@ -10,9 +10,9 @@ from gymnasium import Env, spaces
 from pydantic import ValidationError
 
 from langqd._core._types import Float32Array, Float64Array, FloatArray
-from langqd.envs._config import MazeConfig
-from langqd.envs._layout import MazeLayout
 from langqd.envs._layout_file import layout_from_json
+from langqd.envs._maze_config import MazeConfig
+from langqd.envs._maze_layout import MazeLayout
 from langqd.envs._render import render_layout
 from langqd.envs._sim import BatchSimulator
 from langqd.errors import ConfigError, InputError

@@ -25,11 +25,11 @@ from typing import Literal
 
 import numpy as np
 
-from langqd._core._checks import is_int
 from langqd._core._types import BoolArray, Float64Array, FloatArray
-from langqd.envs._config import MazeConfig
+from langqd._core._validate import is_int
 from langqd.envs._geometry import wrap_angle
-from langqd.envs._layout import MazeLayout, paper_layout
+from langqd.envs._maze_config import MazeConfig
+from langqd.envs._maze_layout import MazeLayout, paper_layout
 from langqd.envs._sim import BatchSimulator, tentative_poses
 from langqd.errors import ConfigError, InputError
 

@@ -17,7 +17,7 @@ import numpy as np
 from gymnasium import spaces
 
 from langqd._core._types import FloatArray
-from langqd.envs._layout import SemanticObject
+from langqd.envs._maze_layout import SemanticObject
 
 __all__ = ["Policy", "SemanticEnv", "SemanticLayout", "SemanticTiles"]
 

@@ -19,7 +19,7 @@ import warnings
 import gymnasium
 from gymnasium.envs.registration import EnvSpec
 
-from langqd.envs._config import MazeConfig
+from langqd.envs._maze_config import MazeConfig
 from langqd.errors import ConfigError
 
 __all__ = ["SEMANTIC_MAZE_GOAL_ID", "SEMANTIC_MAZE_ID", "register_envs"]

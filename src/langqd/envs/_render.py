@@ -14,8 +14,8 @@ import numpy as np
 import numpy.typing as npt
 
 from langqd._core._types import FloatArray
-from langqd.envs._config import MazeConfig
-from langqd.envs._layout import MazeLayout
+from langqd.envs._maze_config import MazeConfig
+from langqd.envs._maze_layout import MazeLayout
 from langqd.errors import ConfigError, InputError
 
 __all__ = ["MAX_IMAGE_SIZE", "color_rgb", "render_layout"]

@@ -15,7 +15,7 @@ import numpy as np
 import numpy.typing as npt
 
 from langqd._core._types import FloatArray
-from langqd.envs._layout import MazeLayout
+from langqd.envs._maze_layout import MazeLayout
 from langqd.envs._render import UInt8Image, _disc_offsets, _paint, render_layout
 from langqd.errors import InputError
 

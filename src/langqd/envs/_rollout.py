@@ -7,9 +7,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from langqd._core._checks import frozen
 from langqd._core._progress import progress as _progress
 from langqd._core._types import FloatArray
+from langqd._core._validate import frozen
 from langqd.envs._protocols import Policy
 from langqd.envs._sim import BatchSimulator
 from langqd.errors import InputError

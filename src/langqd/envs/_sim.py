@@ -16,7 +16,6 @@ from typing import Any
 import numpy as np
 
 from langqd._core._types import BoolArray, Float32Array, Float64Array, FloatArray
-from langqd.envs._config import MazeConfig
 from langqd.envs._geometry import (
     RayCaster,
     closest_points,
@@ -25,7 +24,8 @@ from langqd.envs._geometry import (
     wrap_angle,
 )
 from langqd.envs._kernel import numba_available, step_kernel
-from langqd.envs._layout import MazeLayout, paper_layout
+from langqd.envs._maze_config import MazeConfig
+from langqd.envs._maze_layout import MazeLayout, paper_layout
 from langqd.errors import ConfigError, InputError, LayoutError
 
 __all__ = ["BatchSimulator", "check_actions", "tentative_poses"]

@@ -9,10 +9,9 @@ import numpy.typing as npt
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from langqd._core._checks import is_int
 from langqd._core._types import BoolArray, Float32Array, Float64Array, FloatArray
-from langqd.envs._config import MazeConfig
-from langqd.envs._layout import MazeLayout
+from langqd._core._validate import is_int
+from langqd.envs._maze_config import MazeConfig
 from langqd.envs._maze_env import (
     RENDER_FPS,
     RENDER_MODES,
@@ -20,6 +19,7 @@ from langqd.envs._maze_env import (
     maze_action_space,
     maze_observation_space,
 )
+from langqd.envs._maze_layout import MazeLayout
 from langqd.envs._render import render_layout
 from langqd.envs._sim import BatchSimulator, check_actions
 from langqd.errors import ConfigError, InputError

@@ -26,7 +26,7 @@ import numpy as np
 
 from langqd._core._deps import require
 from langqd._core._types import FloatArray
-from langqd.envs._layout import MazeLayout
+from langqd.envs._maze_layout import MazeLayout
 from langqd.envs._rollout import Rollouts, Trajectory
 from langqd.errors import ConfigError, InputError
 

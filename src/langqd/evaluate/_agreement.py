@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from langqd._core._checks import check_int, is_number
+from langqd._core._validate import check_int, is_number
 from langqd.errors import ConfigError, InputError
 from langqd.evaluate._judges import SCORES
 

@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 
-from langqd._core._checks import is_number
 from langqd._core._types import Float64Array, FloatArray
+from langqd._core._validate import is_number
 from langqd.envs import SemanticLayout
 from langqd.errors import InputError
 

@@ -20,9 +20,9 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from langqd._core._checks import is_number
 from langqd._core._io import atomic_write_text
 from langqd._core._types import FloatArray, IntArray
+from langqd._core._validate import is_number
 from langqd.envs import SemanticLayout, Trajectory, layout_or_paper
 from langqd.errors import FormatError, InputError
 from langqd.llm.offline import DESCRIPTOR

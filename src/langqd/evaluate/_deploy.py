@@ -21,10 +21,10 @@ from typing import Any, Literal, cast
 import numpy as np
 from scipy.spatial import cKDTree
 
-from langqd._core._checks import check_memory, frozen, is_int
 from langqd._core._progress import ProgressBar
 from langqd._core._rng import as_generator
 from langqd._core._types import Float64Array, FloatArray, IntArray
+from langqd._core._validate import check_memory, frozen, is_int
 from langqd.envs import BatchSimulator, MazeConfig, MazeLayout, Policy, Rollouts, Trajectory, layout_or_paper, rollout
 from langqd.errors import ConfigError, InputError
 from langqd.evaluate._bd_error import bd_error

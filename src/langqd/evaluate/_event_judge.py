@@ -23,8 +23,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from langqd._core._checks import is_number
 from langqd._core._memo import cache_key
+from langqd._core._validate import is_number
 from langqd.annotate import Annotation, EventProgram, event_program, parse_semantic
 from langqd.envs import SemanticLayout, Trajectory, layout_or_paper
 from langqd.errors import ConfigError, InputError

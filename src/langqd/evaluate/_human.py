@@ -20,9 +20,9 @@ from typing import Any
 
 import numpy as np
 
-from langqd._core._checks import check_int, is_int
 from langqd._core._jsonl import read_jsonl
 from langqd._core._types import FloatArray
+from langqd._core._validate import check_int, is_int
 from langqd.envs import Trajectory
 from langqd.envs._render_paths import check_point
 from langqd.errors import ConfigError, FormatError, InputError

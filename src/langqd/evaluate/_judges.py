@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from langqd._core._checks import is_number
+from langqd._core._validate import is_number
 from langqd.errors import InputError
 
 __all__ = ["SCORES", "Judgement", "is_score", "quantise_score"]

@@ -26,7 +26,7 @@ from typing import Any, Literal, get_args
 
 import numpy as np
 
-from langqd._core._checks import check_int
+from langqd._core._validate import check_int
 from langqd.annotate import Annotation, event_program
 from langqd.envs import SemanticLayout, Trajectory, layout_or_paper
 from langqd.errors import ConfigError, InputError

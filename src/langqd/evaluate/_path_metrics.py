@@ -28,8 +28,8 @@ from typing import Any
 
 import numpy as np
 
-from langqd._core._checks import is_number
 from langqd._core._types import FloatArray
+from langqd._core._validate import is_number
 from langqd.annotate import Annotation
 from langqd.envs import SemanticLayout, Trajectory, layout_or_paper
 from langqd.errors import ConfigError, InputError

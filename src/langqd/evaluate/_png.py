@@ -12,7 +12,7 @@ import zlib
 import numpy as np
 import numpy.typing as npt
 
-from langqd._core._checks import is_int
+from langqd._core._validate import is_int
 from langqd.errors import ConfigError, InputError
 
 __all__ = ["PNG_SIGNATURE", "encode_png"]

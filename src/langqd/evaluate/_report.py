@@ -22,8 +22,8 @@ from urllib.parse import quote
 import numpy as np
 
 from langqd import __version__
-from langqd._core._checks import is_number
 from langqd._core._io import atomic_write_json, atomic_write_text
+from langqd._core._validate import is_number
 from langqd.errors import InputError
 from langqd.evaluate._cases import readable_prompt
 from langqd.evaluate._deploy import BDErrorSummary, Deployment

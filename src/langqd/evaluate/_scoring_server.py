@@ -36,7 +36,7 @@ from importlib import resources
 from typing import Any
 from urllib.parse import parse_qs, quote, unquote, urlsplit
 
-from langqd._core._checks import is_int
+from langqd._core._validate import is_int
 from langqd.errors import ConfigError, InputError
 from langqd.evaluate._human import _MAX_NAME, ScoringItem, _check_text
 from langqd.evaluate._scoring_session import ScoringSession

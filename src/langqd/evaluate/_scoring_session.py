@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from langqd._core._checks import is_int
 from langqd._core._jsonl import JsonlLog
+from langqd._core._validate import is_int
 from langqd.envs import MazeLayout, Trajectory, layout_or_paper, render_layout
 from langqd.envs._render_paths import render_trajectory
 from langqd.errors import ConfigError, InputError

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any, Literal
 
-from langqd._core._checks import is_int
+from langqd._core._validate import is_int
 from langqd.errors import ConfigError, InputError
 from langqd.evaluate._agreement import AgreementReport, Estimate, agreement
 

@@ -26,10 +26,10 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-from langqd._core._checks import is_int
 from langqd._core._deps import require
 from langqd._core._io import atomic_write_bytes
 from langqd._core._types import Float64Array, FloatArray
+from langqd._core._validate import is_int
 from langqd.envs import MazeLayout, Rollouts, Trajectory
 from langqd.envs.plots import TrajectoryLike, _as_paths, plot_layout
 from langqd.errors import InputError

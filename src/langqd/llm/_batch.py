@@ -25,8 +25,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from langqd._core._checks import is_int
 from langqd._core._io import atomic_write_text
+from langqd._core._validate import is_int
 from langqd.annotate import Annotation
 from langqd.envs import SemanticLayout, layout_or_paper
 from langqd.errors import ConfigError, FormatError

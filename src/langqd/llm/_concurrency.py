@@ -15,8 +15,8 @@ import inspect
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
-from langqd._core._checks import check_int
 from langqd._core._progress import ProgressBar
+from langqd._core._validate import check_int
 from langqd.errors import InputError
 from langqd.llm._errors import LLMError
 from langqd.llm._protocols import LLMBackend

@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Literal, NoReturn
 
 import httpx
 
-from langqd._core._checks import check_int, is_int, is_number
+from langqd._core._validate import check_int, is_int, is_number
 from langqd.errors import ConfigError
 from langqd.llm._errors import (
     LLMAuthError,

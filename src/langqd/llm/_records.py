@@ -13,7 +13,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal, get_args
 
-from langqd._core._checks import check_int, is_int, is_number
+from langqd._core._validate import check_int, is_int, is_number
 from langqd.errors import InputError
 
 __all__ = ["ChatMessage", "Completion", "CompletionRequest", "MessageDict", "Role"]

@@ -25,10 +25,10 @@ import numpy as np
 import numpy.typing as npt
 
 from langqd import __version__
-from langqd._core._checks import is_int
 from langqd._core._io import atomic_write_json, read_versioned_json
 from langqd._core._options import CODEC_MODES, CodecMode
 from langqd._core._rng import as_generator
+from langqd._core._validate import is_int
 from langqd.errors import ConfigError, FormatError, InputError
 
 __all__ = ["CODEC_FORMAT", "CODEC_VERSION", "KMeansActionCodec"]

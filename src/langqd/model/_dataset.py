@@ -28,8 +28,8 @@ import numpy.typing as npt
 import torch
 from torch.utils.data import Dataset
 
-from langqd._core._checks import check_int, frozen, is_int
 from langqd._core._rng import as_generator
+from langqd._core._validate import check_int, frozen, is_int
 from langqd.envs import MazeConfig, MazeLayout, layout_or_paper
 from langqd.errors import ConfigError, InputError
 from langqd.llm import Description

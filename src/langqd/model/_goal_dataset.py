@@ -28,9 +28,9 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
-from langqd._core._checks import is_number
 from langqd._core._options import RELABEL_TEXTS, RelabelText
 from langqd._core._rng import as_generator
+from langqd._core._validate import is_number
 from langqd.envs import MazeConfig, MazeLayout, dead_reckon
 from langqd.errors import ConfigError, InputError
 from langqd.llm import Description

@@ -16,7 +16,7 @@ Files under ``out_dir``: ``metrics.jsonl`` (one JSON record per line), ``best/``
 ``checkpoints/step-XXXXXXXX/`` (the model plus the optimiser state, safetensors + JSON).
 
 Under an initialised ``torch.distributed`` process group (``langqd train --nproc N``, see
-:mod:`langqd.pipeline._ddp`) training is data-parallel, as the transformer's
+:mod:`langqd.pipeline._torchrun`) training is data-parallel, as the transformer's
 :class:`~langqd.model.Trainer` is: the loss is computed under ``DistributedDataParallel``
 (rank 0's initial weights are broadcast, the gradients averaged); rank ``r`` of ``N`` takes
 the slots ``r, r + N, ...`` of every batch (``n_traj / N`` each: :meth:`GoalDataset.batch`

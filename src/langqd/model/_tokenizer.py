@@ -29,8 +29,8 @@ import numpy.typing as npt
 from tokenizers import AddedToken, Tokenizer, decoders, models, normalizers, pre_tokenizers
 
 from langqd import __version__
-from langqd._core._checks import check_int
 from langqd._core._io import atomic_write_json, read_versioned_json
+from langqd._core._validate import check_int
 from langqd.errors import ConfigError, FormatError, InputError
 from langqd.llm.offline import DESCRIPTOR
 

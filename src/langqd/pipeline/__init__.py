@@ -33,13 +33,11 @@ The command line (``langqd <stage> ...``) and the demo are thin layers over thes
 
 from __future__ import annotations
 
-from langqd.pipeline._annotate import AnnotateStageConfig, read_annotations, run_annotate
+from langqd.pipeline._annotate_stage import AnnotateStageConfig, read_annotations, run_annotate
 from langqd.pipeline._backend import make_backend, probe_backend
-from langqd.pipeline._config import PRESETS, BackendSettings, StageConfig
-from langqd.pipeline._deploy import DeployStageConfig, load_deployment, run_deploy
-from langqd.pipeline._describe import DescribeStageConfig, run_describe
-from langqd.pipeline._evaluate import EvaluateStageConfig, read_judgements, run_evaluate
-from langqd.pipeline._layout import LAYOUT_FILE, EnvSettings, GeneratorSettings, RunWorld, run_world, same_world
+from langqd.pipeline._deploy_stage import DeployStageConfig, load_deployment, run_deploy
+from langqd.pipeline._describe_stage import DescribeStageConfig, run_describe
+from langqd.pipeline._evaluate_stage import EvaluateStageConfig, read_judgements, run_evaluate
 from langqd.pipeline._manifest import (
     MANIFEST_FILE,
     MANIFEST_FORMAT,
@@ -51,10 +49,12 @@ from langqd.pipeline._manifest import (
     require_stage,
 )
 from langqd.pipeline._registry import STAGES, load_config
-from langqd.pipeline._repertoire import RepertoireStageConfig, run_repertoire
-from langqd.pipeline._report import PIPELINE_REPORT_FORMAT, ReportStageConfig, run_report
-from langqd.pipeline._score import ScoreStageConfig, open_scoring
-from langqd.pipeline._train import TrainStageConfig, read_split, run_train
+from langqd.pipeline._repertoire_stage import RepertoireStageConfig, run_repertoire
+from langqd.pipeline._report_stage import PIPELINE_REPORT_FORMAT, ReportStageConfig, run_report
+from langqd.pipeline._score_stage import ScoreStageConfig, open_scoring
+from langqd.pipeline._stage_config import PRESETS, BackendSettings, StageConfig
+from langqd.pipeline._train_stage import TrainStageConfig, read_split, run_train
+from langqd.pipeline._world import LAYOUT_FILE, EnvSettings, GeneratorSettings, RunWorld, run_world, same_world
 
 __all__ = [
     "LAYOUT_FILE",

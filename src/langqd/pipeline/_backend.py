@@ -11,9 +11,9 @@ from langqd._core._plugins import build, resolve
 from langqd.errors import ConfigError
 from langqd.llm import LLMBackend, LLMError, OllamaBackend, OpenAICompatibleBackend, RetryPolicy, TemplateBackend
 from langqd.llm._offline import Wording
-from langqd.pipeline._config import BUILTIN_BACKENDS, BackendSettings
+from langqd.pipeline._stage_config import BUILTIN_BACKENDS, BackendSettings
 
-__all__ = ["make_backend", "probe_backend"]
+__all__ = ["close_backend", "make_backend", "probe_backend"]
 
 
 #: The built-in backends by name (``make_backend`` builds them from the settings).
@@ -133,3 +133,10 @@ def probe_backend(
             backend.probe()
         except LLMError as exc:
             raise ConfigError(f"[{table}] {exc}") from None
+
+
+def close_backend(backend: object) -> None:
+    """Call ``backend.close()`` when the backend has one (HTTP backends hold a connection pool)."""
+    close = getattr(backend, "close", None)
+    if callable(close):
+        close()

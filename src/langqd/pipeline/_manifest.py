@@ -25,10 +25,10 @@ from typing import Any, Literal
 import numpy as np
 
 from langqd import __version__
-from langqd._core._checks import check_int
 from langqd._core._io import atomic_write_json, read_versioned_json
+from langqd._core._validate import check_int
 from langqd.errors import ConfigError, FormatError
-from langqd.pipeline._config import StageConfig
+from langqd.pipeline._stage_config import StageConfig
 
 __all__ = [
     "MANIFEST_FILE",

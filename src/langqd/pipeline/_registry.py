@@ -6,14 +6,14 @@ import os
 from collections.abc import Mapping
 
 from langqd.errors import ConfigError
-from langqd.pipeline._annotate import AnnotateStageConfig
-from langqd.pipeline._config import StageConfig, register_table_lister
-from langqd.pipeline._deploy import DeployStageConfig
-from langqd.pipeline._describe import DescribeStageConfig
-from langqd.pipeline._evaluate import EvaluateStageConfig
-from langqd.pipeline._repertoire import RepertoireStageConfig
-from langqd.pipeline._report import ReportStageConfig
-from langqd.pipeline._train import TrainStageConfig
+from langqd.pipeline._annotate_stage import AnnotateStageConfig
+from langqd.pipeline._deploy_stage import DeployStageConfig
+from langqd.pipeline._describe_stage import DescribeStageConfig
+from langqd.pipeline._evaluate_stage import EvaluateStageConfig
+from langqd.pipeline._repertoire_stage import RepertoireStageConfig
+from langqd.pipeline._report_stage import ReportStageConfig
+from langqd.pipeline._stage_config import StageConfig, register_table_lister
+from langqd.pipeline._train_stage import TrainStageConfig
 
 __all__ = ["STAGES", "known_tables", "load_config"]
 

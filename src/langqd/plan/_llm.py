@@ -21,8 +21,8 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from langqd._core._checks import check_int, is_number
 from langqd._core._jsonl import JsonlLog, read_jsonl
+from langqd._core._validate import check_int, is_number
 from langqd.envs import MazeLayout, SemanticLayout, layout_to_json
 from langqd.errors import ConfigError, FormatError, InputError
 from langqd.llm import ChatMessage, CompletionRequest, LLMBackend

@@ -30,8 +30,8 @@ _require("numpy", "scipy")
 import typing as _typing
 
 from langqd._core._deprecation import moved_attribute as _moved_attribute
+from langqd.qd._algorithm_config import MapElitesConfig, NoveltySearchConfig
 from langqd.qd._checks import check_qd_algorithm
-from langqd.qd._config import MapElitesConfig, NoveltySearchConfig
 from langqd.qd._coverage import CoverageGrid, coverage, coverage_grid, qd_score
 from langqd.qd._descriptors import route_descriptors, route_timesteps
 from langqd.qd._evaluate import as_executor, evaluate_genomes

@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from langqd._core._checks import is_int
 from langqd._core._types import BoolArray, FloatArray, IntArray
+from langqd._core._validate import is_int
 from langqd.envs import MazeLayout
 from langqd.errors import ConfigError, InputError
 

@@ -10,9 +10,9 @@ from typing import Any
 
 import numpy as np
 
-from langqd._core._checks import is_int
 from langqd._core._progress import ProgressBar
 from langqd._core._types import FloatArray
+from langqd._core._validate import is_int
 from langqd.envs import BatchSimulator, MazeConfig, MazeLayout, Rollouts, rollout
 from langqd.errors import ConfigError, InputError
 from langqd.qd._mlp_policy import DEFAULT_LAYER_SIZES, MLPPolicy, genome_size

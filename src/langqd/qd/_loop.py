@@ -11,10 +11,10 @@ from typing import Any
 
 import numpy as np
 
-from langqd._core._checks import check_int, is_int
 from langqd._core._io import atomic_write_json, read_versioned_json
 from langqd._core._progress import ProgressBar
 from langqd._core._types import FloatArray
+from langqd._core._validate import check_int, is_int
 from langqd.envs import MazeConfig, Rollouts
 from langqd.errors import ConfigError, FormatError, InputError
 from langqd.qd._protocols import GenerationStats, QDAlgorithm

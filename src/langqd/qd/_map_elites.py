@@ -10,8 +10,8 @@ from langqd._core._grid import grid_cells
 from langqd._core._types import IntArray
 from langqd.envs import MazeLayout, Rollouts
 from langqd.errors import FormatError
+from langqd.qd._algorithm_config import MapElitesConfig
 from langqd.qd._base import AskTellBase
-from langqd.qd._config import MapElitesConfig
 from langqd.qd._store import ColumnStore
 
 __all__ = ["MapElites"]

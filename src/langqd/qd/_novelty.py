@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from langqd._core._checks import is_int
 from langqd._core._types import Float64Array, FloatArray
+from langqd._core._validate import is_int
 from langqd.errors import ConfigError, InputError
 
 __all__ = ["novelty"]

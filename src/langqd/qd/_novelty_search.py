@@ -7,8 +7,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from langqd.envs import MazeLayout, Rollouts
+from langqd.qd._algorithm_config import NoveltySearchConfig
 from langqd.qd._base import AskTellBase
-from langqd.qd._config import NoveltySearchConfig
 from langqd.qd._store import ColumnStore
 
 __all__ = ["NoveltySearch"]

@@ -24,10 +24,10 @@ from typing import Any, Literal
 import numpy as np
 
 from langqd import __version__
-from langqd._core._checks import check_int, frozen, is_int
 from langqd._core._io import atomic_write_json, atomic_write_npz, check_header, read_json, read_npz
 from langqd._core._rng import as_generator
 from langqd._core._types import FloatArray, IntArray
+from langqd._core._validate import check_int, frozen, is_int
 from langqd.envs import Rollouts, Trajectory
 from langqd.errors import ConfigError, FormatError, InputError
 from langqd.qd._columns import ELITE_COLUMNS, REPERTOIRE_COLUMNS, elite_arrays

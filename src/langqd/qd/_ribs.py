@@ -27,10 +27,10 @@ from typing import Any
 
 import numpy as np
 
-from langqd._core._checks import check_int
 from langqd._core._deps import require
 from langqd._core._progress import ProgressBar
 from langqd._core._types import FloatArray
+from langqd._core._validate import check_int
 from langqd.envs import MazeConfig, MazeLayout, Rollouts, layout_or_paper
 from langqd.errors import InputError
 from langqd.qd._coverage import _as_bds, _cells

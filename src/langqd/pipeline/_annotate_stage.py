@@ -2,20 +2,22 @@
 
 from __future__ import annotations
 
+import json
 import os
+from collections.abc import Iterable
 from pathlib import Path
 from typing import ClassVar
 
+from langqd._core._io import atomic_write_text
 from langqd._core._jsonl import read_jsonl
 from langqd.annotate import Annotation, Annotator, AnnotatorConfig, event_program
 from langqd.errors import FormatError
-from langqd.pipeline._config import StageConfig
-from langqd.pipeline._layout import repertoire_files, run_world
 from langqd.pipeline._manifest import StageInput, StageRun, require_stage
-from langqd.pipeline._stage import write_annotations
+from langqd.pipeline._stage_config import StageConfig
+from langqd.pipeline._world import repertoire_files, run_world
 from langqd.qd import Repertoire
 
-__all__ = ["AnnotateStageConfig", "read_annotations", "run_annotate"]
+__all__ = ["AnnotateStageConfig", "read_annotations", "run_annotate", "write_annotations"]
 
 
 class AnnotateStageConfig(StageConfig, AnnotatorConfig):
@@ -111,3 +113,11 @@ def run_annotate(
     }
     stage.complete({"annotations": "annotations.jsonl"}, summary)
     return stage.out
+
+
+def write_annotations(path: Path, annotations: Iterable[Annotation]) -> None:
+    """Write ``annotations`` to ``path`` atomically: one compact, key-sorted JSON envelope per line."""
+    text = "".join(
+        json.dumps(a.to_dict(), sort_keys=True, separators=(",", ":"), allow_nan=False) + "\n" for a in annotations
+    )
+    atomic_write_text(path, text)

@@ -13,12 +13,11 @@ from langqd.errors import IncompleteStageError
 from langqd.llm import DescribeConfig, RetryPolicy, describe
 from langqd.llm._describer import DescribeResult
 from langqd.llm._offline import Wording
-from langqd.pipeline._annotate import read_annotations
-from langqd.pipeline._backend import make_backend, probe_backend
-from langqd.pipeline._config import BackendSettings, StageConfig
-from langqd.pipeline._layout import run_world
+from langqd.pipeline._annotate_stage import read_annotations
+from langqd.pipeline._backend import close_backend, make_backend, probe_backend
 from langqd.pipeline._manifest import StageInput, StageRun, require_stage
-from langqd.pipeline._stage import close_backend
+from langqd.pipeline._stage_config import BackendSettings, StageConfig
+from langqd.pipeline._world import run_world
 
 __all__ = ["DescribeStageConfig", "run_describe"]
 

@@ -18,11 +18,11 @@ from langqd._core._options import Checkpoint, CodecMode, RelabelText
 from langqd._model_configs import SteeringConfig, SteeringTrainConfig, TrainConfig, TransformerConfig
 from langqd.errors import ConfigError, FormatError
 from langqd.llm import Description, read_descriptions
-from langqd.pipeline._annotate import load_repertoire
-from langqd.pipeline._config import PRESETS, Preset, StageConfig
-from langqd.pipeline._ddp import stage_processes, write_rank_report
-from langqd.pipeline._layout import RunWorld, repertoire_files, same_world
+from langqd.pipeline._annotate_stage import load_repertoire
 from langqd.pipeline._manifest import StageInput, StageRun, find_upstream, require_stage
+from langqd.pipeline._stage_config import PRESETS, Preset, StageConfig
+from langqd.pipeline._torchrun import stage_processes, write_rank_report
+from langqd.pipeline._world import RunWorld, repertoire_files, same_world
 from langqd.qd import Repertoire, split_rows
 
 if TYPE_CHECKING:
@@ -596,7 +596,7 @@ def _train_steering(
     }
     outputs = {"split": "split.json", "tokenizer": "tokenizer.json", **_run_outputs(result, folder)}
     if config.reader and ctx.is_main:
-        from langqd.pipeline._reader import READER_DIR, train_reader
+        from langqd.pipeline._train_reader import READER_DIR, train_reader
 
         summary.update(
             train_reader(

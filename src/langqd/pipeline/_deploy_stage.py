@@ -29,11 +29,11 @@ from langqd.evaluate import (
 )
 from langqd.evaluate._deploy import check_deploy_memory
 from langqd.llm import read_descriptions
-from langqd.pipeline._annotate import load_repertoire
-from langqd.pipeline._config import StageConfig
-from langqd.pipeline._layout import RunWorld, repertoire_files, run_world
+from langqd.pipeline._annotate_stage import load_repertoire
 from langqd.pipeline._manifest import StageInput, StageRun, find_upstream, require_stage
-from langqd.pipeline._train import read_split
+from langqd.pipeline._stage_config import StageConfig
+from langqd.pipeline._train_stage import read_split
+from langqd.pipeline._world import RunWorld, repertoire_files, run_world
 from langqd.plan import Planner, RulePlanner, route
 
 __all__ = ["DeployStageConfig", "load_deployment", "run_deploy"]
@@ -167,7 +167,7 @@ def _policy(
     if config.policy == "random":
         return RandomMLPPolicy(seed)
     from langqd.model import load_policy, pretrained_path
-    from langqd.pipeline._train import checkpoint_dir
+    from langqd.pipeline._train_stage import checkpoint_dir
 
     if config.policy == "pretrained":
         directory = pretrained_path(config.pretrained)
@@ -187,7 +187,7 @@ def _policy(
     if not config.reader:
         return policy
     from langqd.model import SteeringPolicy, load_route_reader, pretrained_reader
-    from langqd.pipeline._reader import READER_DIR
+    from langqd.pipeline._train_reader import READER_DIR
 
     if not isinstance(policy, SteeringPolicy):
         raise ConfigError("[deploy] reader = true needs a steering policy (the route reader sets its goals)")

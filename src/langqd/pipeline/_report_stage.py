@@ -25,13 +25,13 @@ from langqd.evaluate._report import (
 )
 from langqd.evaluate.human import read_scores
 from langqd.evaluate.selection import AgreementReport
-from langqd.pipeline._annotate import load_repertoire
-from langqd.pipeline._config import StageConfig
-from langqd.pipeline._deploy import deployment_meta, load_deployment
-from langqd.pipeline._evaluate import read_judgements
-from langqd.pipeline._layout import RunWorld, same_world
+from langqd.pipeline._annotate_stage import load_repertoire
+from langqd.pipeline._deploy_stage import deployment_meta, load_deployment
+from langqd.pipeline._evaluate_stage import read_judgements
 from langqd.pipeline._manifest import Manifest, StageInput, StageRun, find_upstream, read_manifest, require_stage
-from langqd.pipeline._score import scored_deployment
+from langqd.pipeline._score_stage import scored_deployment
+from langqd.pipeline._stage_config import StageConfig
+from langqd.pipeline._world import RunWorld, same_world
 
 __all__ = ["PIPELINE_REPORT_FORMAT", "ReportStageConfig", "run_report"]
 

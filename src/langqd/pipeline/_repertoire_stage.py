@@ -14,15 +14,15 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 from pydantic import Field, field_serializer, field_validator, model_validator
 
-from langqd._core._checks import check_memory
 from langqd._core._io import atomic_write_json, read_json
 from langqd._core._plugins import build, check_spec, resolve
+from langqd._core._validate import check_memory
 from langqd.envs import MazeConfig, MazeLayout, layout_to_json, load_layout, save_layout
 from langqd.errors import ConfigError, InputError
-from langqd.pipeline._config import StageConfig
 from langqd.pipeline._executor import EXECUTOR_FIELDS, ExecutorKind, check_executor, stage_executor
-from langqd.pipeline._layout import LAYOUT_FILE, EnvSettings
 from langqd.pipeline._manifest import StageRun, sha256_file
+from langqd.pipeline._stage_config import StageConfig
+from langqd.pipeline._world import LAYOUT_FILE, EnvSettings
 from langqd.qd import (
     MapElites,
     MapElitesConfig,

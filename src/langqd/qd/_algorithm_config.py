@@ -7,7 +7,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from langqd._core._checks import check_memory
+from langqd._core._validate import check_memory
 from langqd.qd._descriptors import Descriptor
 from langqd.qd._mlp_policy import DEFAULT_LAYER_SIZES, genome_size
 

@@ -28,13 +28,12 @@ from langqd.evaluate import (
 )
 from langqd.evaluate._report import EvalReport
 from langqd.evaluate.judges import PROMPT_VARIANTS
-from langqd.pipeline._annotate import load_repertoire
-from langqd.pipeline._backend import make_backend, probe_backend
-from langqd.pipeline._config import BackendSettings, StageConfig
-from langqd.pipeline._deploy import deployment_meta, load_deployment
-from langqd.pipeline._layout import repertoire_files, run_world
+from langqd.pipeline._annotate_stage import load_repertoire, write_annotations
+from langqd.pipeline._backend import close_backend, make_backend, probe_backend
+from langqd.pipeline._deploy_stage import deployment_meta, load_deployment
 from langqd.pipeline._manifest import StageInput, StageRun, find_upstream, require_stage
-from langqd.pipeline._stage import close_backend, write_annotations
+from langqd.pipeline._stage_config import BackendSettings, StageConfig
+from langqd.pipeline._world import repertoire_files, run_world
 
 __all__ = ["EvaluateStageConfig", "read_judgements", "run_evaluate"]
 
