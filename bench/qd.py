@@ -123,7 +123,7 @@ def bookkeeping_cost(cfg: NoveltySearchConfig, archive_size: int, steps: int, re
     g = ns.ask()
     ns.tell(g, fake(len(g)))
     filler = fake(archive_size)
-    ns._archive.append(  # type: ignore[union-attr]
+    ns._archive.store.append(  # type: ignore[union-attr]
         {
             "genomes": rng.uniform(-1, 1, (archive_size, genome_size(cfg.layer_sizes))),
             "observations": filler.observations,

@@ -7,7 +7,7 @@ uses; so it stands exactly where an HTTP model would. It is validated with `chec
 then used by the resumable `describe` job over a Novelty Search repertoire; the validator
 checks its answers and a figure shows trajectories titled with their descriptions.
 The pipeline's describe stage takes it by name, from this folder:
-    [describe]
+    [describe.backend]
     backend = "custom_backend:RuleBasedBackend"      # in describe.toml
     langqd describe --annotations runs/x/annotate --out runs/x/describe --config describe.toml
     langqd describe --annotations runs/x/annotate --out runs/x/describe --backend custom_backend:RuleBasedBackend

@@ -52,7 +52,7 @@ def test_cli_and_demo_sit_on_top_of_everything() -> None:
         rel = path.relative_to(SRC).as_posix()
         for name in _imports(path):
             if name in ("langqd.cli", "langqd.demo"):
-                assert (rel, name) in {("__main__.py", "langqd.cli"), ("cli.py", "langqd.demo")}, (
+                assert (rel, name) in {("__main__.py", "langqd.cli"), ("cli/_commands.py", "langqd.demo")}, (
                     f"{rel} imports {name}"
                 )
     for name in _imports(SRC / "demo.py"):
@@ -74,6 +74,8 @@ def test_core_uses_only_stdlib_and_numpy() -> None:
 @pytest.mark.parametrize("stage", [s for s in ORDER if (SRC / s).is_dir()])
 def test_all_lists_exactly_the_public_names(stage: str) -> None:
     module = importlib.import_module(f"langqd.{stage}")
+    for name in module.__all__:  # a lazy package (PEP 562) binds its names on first access
+        getattr(module, name)
     public = {n for n, v in vars(module).items() if not n.startswith("_") and not _is_submodule(v, stage)}
     public -= {"annotations"}
     assert set(module.__all__) == public
@@ -118,12 +120,27 @@ def test_every_public_submodule_is_listed() -> None:
     assert found == set(SUBMODULES)
 
 
+def _defined_at_top(path: Path) -> set[str]:
+    """The names a module defines itself at its top level (functions, classes, assignments), not its imports."""
+    names: set[str] = set()
+    for node in ast.parse(path.read_text(encoding="utf-8")).body:
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+            names.add(node.name)
+        elif isinstance(node, ast.Assign):
+            names.update(t.id for t in node.targets if isinstance(t, ast.Name))
+        elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            names.add(node.target.id)
+    return names
+
+
 @pytest.mark.parametrize("name", SUBMODULES)
 def test_a_submodules_all_is_importable_and_documented(name: str) -> None:
     module = importlib.import_module(name)
     assert module.__doc__, f"{name} has no docstring"
-    public = {n for n, v in vars(module).items() if not n.startswith("_") and not _is_submodule(v, name)}
-    assert set(module.__all__) == public
+    defined = _defined_at_top(Path(module.__file__))
+    missing = {n for n in defined if not n.startswith("_")} - set(module.__all__)
+    assert not missing, f"{name} defines public names its __all__ does not list: {sorted(missing)}"
+    assert set(module.__all__) <= set(vars(module)), f"{name}.__all__ names what it does not have"
     assert len(set(module.__all__)) == len(module.__all__)
     for attr in module.__all__:
         assert getattr(module, attr).__doc__, f"{name}.{attr} has no docstring"
@@ -352,8 +369,8 @@ def test_no_import_circles() -> None:
 
 
 def test_the_model_configs_import_nothing_above_core() -> None:
-    """``_model_configs.py`` is the model stage's torch-free half: the pipeline reads it without the networks."""
-    for name in _imports(SRC / "_model_configs.py"):
+    """``model/_configs.py`` is the model stage's torch-free half: the pipeline reads it without the networks."""
+    for name in _imports(SRC / "model" / "_configs.py"):
         parts = name.split(".")
         if parts[0] == "langqd":
-            assert parts[1] in {"_core", "errors"}, f"_model_configs.py imports {name}"
+            assert parts[1] in {"_core", "errors"}, f"model/_configs.py imports {name}"

@@ -57,7 +57,7 @@ def test_from_import_of_a_moved_name_warns_at_the_import_line() -> None:
 
 def test_qd_split_is_deprecated_in_favour_of_split_rows() -> None:
     import langqd.qd
-    from langqd.qd._repertoire import split
+    from langqd.qd._split import split
 
     with pytest.warns(DeprecationWarning, match=r"^langqd\.qd\.split is deprecated; use split_rows\(") as w:
         old = langqd.qd.split

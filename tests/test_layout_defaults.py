@@ -17,12 +17,13 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "langqd"
 #: Modules (relative to ``src/langqd``) that may call ``paper_layout()``, with the reason.
 ALLOWED: dict[str, str] = {
     "pipeline/_world.py": "the configuration default [env] layout = 'paper', and old repertoires without a layout",
-    "evaluate/_checks.py": "the judges' self-check is a hand-made trajectory through the paper maze's objects "
+    "evaluate/judges.py": "the judges' self-check is a hand-made trajectory through the paper maze's objects "
     "(fridge, bathtub, fan, sofa waypoints): it is the paper's maze by construction",
     "qd/_minari.py": "compares with the paper's maze to leave it out of the dataset's env_spec",
-    "llm/_prompts.py": "describe_request(), check_backend's default, describes synthetic_annotations' walk, "
+    "llm/prompts.py": "describe_request(), check_backend's default, describes synthetic_annotations' walk, "
     "which is through the paper maze by construction",
-    "cli.py": "`langqd layout show paper`: the name 'paper' means the paper's maze, as [env] layout = 'paper'",
+    "cli/_commands.py": "`langqd layout show paper`: the name 'paper' means the paper's maze, "
+    "as [env] layout = 'paper'",
 }
 
 

@@ -18,7 +18,7 @@ from langqd.cli import main
 from langqd.envs import paper_layout
 from langqd.errors import InputError
 from langqd.evaluate import Deployment, EvalCase, build_report, write_report
-from langqd.llm._offline import Wording
+from langqd.llm._grammar import Wording
 from langqd.llm.offline import DESCRIPTOR, realise
 from langqd.pipeline import ReportStageConfig
 
@@ -119,7 +119,7 @@ def test_an_evaluation_report_compares_to_the_paper_only_on_its_maze(tmp_path: P
 
 
 def test_the_pipeline_report_is_titled_with_its_layout_and_drops_all_na_columns() -> None:
-    from langqd.pipeline._report_stage import _markdown
+    from langqd.pipeline._report_markdown import report_markdown as _markdown
 
     policy = {
         "label": "steering",
@@ -258,7 +258,7 @@ class _TrainManifest:
 
 
 def _drawn_training_figure(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, logged: list[int], steps: int) -> Any:
-    import langqd.pipeline._report_stage as report
+    import langqd.pipeline._report_figures as report
 
     rows = [{"step": s, "loss": 9.0 - 0.01 * s, **({"val_mean_error": 0.3} if s == steps else {})} for s in logged]
     metrics = tmp_path / "metrics.jsonl"

@@ -34,6 +34,7 @@ the whole demo takes well under two minutes (what the tests run).
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
@@ -44,6 +45,7 @@ from langqd._core._io import atomic_write_json
 from langqd.errors import LangQDError
 from langqd.pipeline import (
     MANIFEST_FILE,
+    STAGES,
     AnnotateStageConfig,
     DeployStageConfig,
     DescribeStageConfig,
@@ -87,6 +89,16 @@ class _DemoConfig(StageConfig):
 
     quick: bool = False
     stages: dict[str, Any] = Field(default_factory=dict)
+
+    @classmethod
+    def upgrade_recorded(cls, recorded: Mapping[str, Any]) -> dict[str, Any]:
+        """The recorded settings, each stage's in today's layout (its directory name starts with the stage's)."""
+        stages = dict(recorded.get("stages") or {})
+        for name, values in stages.items():
+            stage = STAGES.get(name.split("-")[0])
+            if stage is not None and isinstance(values, Mapping):
+                stages[name] = stage.upgrade_recorded(values)
+        return {**recorded, "stages": stages}
 
 
 @dataclass(frozen=True, slots=True)

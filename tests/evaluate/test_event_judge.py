@@ -13,7 +13,7 @@ from langqd.errors import ConfigError, InputError
 from langqd.evaluate import EventJudge, Judgement, check_judge
 from langqd.evaluate.judges import ParsedPrompt, Place, parse_prompt, route_places
 from langqd.llm import STYLES
-from langqd.llm._prompts import object_aliases
+from langqd.llm._vocabulary import object_aliases
 from langqd.llm.offline import DESCRIPTOR, WORDINGS, realise
 
 

@@ -18,13 +18,13 @@ import pytest
 
 from langqd.envs import Trajectory, paper_layout
 from langqd.errors import ConfigError, FormatError, InputError
-from langqd.evaluate._scoring_server import _page_html
 from langqd.evaluate.human import (
     HUMAN_SCORES_FORMAT,
     HumanScores,
     ScoringItem,
     ScoringServer,
     ScoringSession,
+    _page_html,
     encode_png,
     read_scores,
     render_trajectory,

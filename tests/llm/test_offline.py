@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from langqd.annotate import Annotation, EventProgram, event_program, synthetic_annotations
 from langqd.envs import paper_layout
 from langqd.llm import STYLES, CompletionRequest, TemplateBackend, Validator, build_request, check_backend
-from langqd.llm._prompts import object_aliases
+from langqd.llm._vocabulary import object_aliases
 from langqd.llm.errors import LLMBadRequest
 from langqd.llm.offline import DESCRIPTOR, PHRASES, SLOTS, grammar, realise
 

@@ -10,8 +10,7 @@ from langqd.annotate import EventProgram, event_program
 from langqd.envs import paper_layout
 from langqd.errors import ConfigError
 from langqd.llm import STYLES, build_request, system_prompt
-from langqd.llm._prompts import unambiguous_aliases
-from langqd.llm.prompts import PROMPT_VERSION
+from langqd.llm.prompts import PROMPT_VERSION, unambiguous_aliases
 from tests.llm.test_offline import synthetic_annotations
 
 

@@ -14,8 +14,9 @@ from langqd.annotate import AnnotatedPoint, Annotation
 from langqd.envs import SemanticObject, paper_layout
 from langqd.errors import InputError
 from langqd.llm import Validator
-from langqd.llm._validator import ValidationIssue, result_from_issues, summarise
-from langqd.llm.validation import HallucinationReport
+from langqd.llm.validation import HallucinationReport, ValidationIssue
+from langqd.llm.validation import _result_from_issues as result_from_issues
+from langqd.llm.validation import _summarise as summarise
 
 LAYOUT = paper_layout()
 NAMES = [o.name for o in LAYOUT.objects]
@@ -206,7 +207,7 @@ def test_never_crashes_and_issues_match_validity(text: str) -> None:
     | st.text(alphabet="xy=:(,[ 1.-abcdefghijklmnopqrstuvwxyz", max_size=30)
 )
 def test_the_fast_path_never_hides_an_issue(text: str) -> None:
-    from langqd.llm._validator import _CHECKS, _check_issues
+    from langqd.llm.validation import _CHECKS, _check_issues
 
     assert _check_issues(text) == [name for name, pattern in _CHECKS if pattern.search(text)]
 

@@ -24,7 +24,7 @@ from langqd.model import (
     normalise_obs,
 )
 from langqd.qd import Repertoire, split_rows
-from langqd.qd._repertoire import split  # deprecated as langqd.qd.split
+from langqd.qd._split import split  # deprecated as langqd.qd.split
 
 N, T = 5, 8
 LAYERS = (5, 2)  # 12 genes: a tiny MLP keeps the hand-made repertoire small

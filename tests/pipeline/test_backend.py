@@ -25,7 +25,7 @@ from tests.pipeline.conftest import Chain
 
 def _server(port: int, **extra: object) -> DescribeStageConfig:
     return DescribeStageConfig.create(
-        backend="openai-compatible", base_url=f"http://127.0.0.1:{port}/v1", model="m", **extra
+        backend={"backend": "openai-compatible", "base_url": f"http://127.0.0.1:{port}/v1", "model": "m", **extra}
     )
 
 
@@ -35,7 +35,7 @@ def test_offline_and_server_backends_are_built_from_the_config(monkeypatch: pyte
     monkeypatch.setenv(TEST_KEY_ENV, "sk-test")
     openai = make_backend(_server(1, api_key_env=TEST_KEY_ENV))
     assert isinstance(openai, OpenAICompatibleBackend) and openai.url == "http://127.0.0.1:1/v1/chat/completions"
-    ollama = make_backend(DescribeStageConfig.create(backend="ollama", model="llama3"))
+    ollama = make_backend(DescribeStageConfig.create(backend={"backend": "ollama", "model": "llama3"}))
     assert isinstance(ollama, OllamaBackend) and ollama.base_url == "http://127.0.0.1:11434"
 
 
@@ -46,7 +46,9 @@ def test_an_unreachable_server_fails_before_the_job(chain: Chain, closed_port: i
     ):
         run_describe(_server(closed_port), chain.annotate, out=out, progress=False)
     assert not out.exists()
-    ollama = DescribeStageConfig.create(backend="ollama", model="m", base_url=f"http://127.0.0.1:{closed_port}")
+    ollama = DescribeStageConfig.create(
+        backend={"backend": "ollama", "model": "m", "base_url": f"http://127.0.0.1:{closed_port}"}
+    )
     with pytest.raises(ConfigError, match="cannot reach the ollama server"):
         run_describe(ollama, chain.annotate, out=out, progress=False)
     assert not out.exists()
@@ -57,7 +59,12 @@ def test_a_missing_key_fails_before_the_job(
 ) -> None:
     monkeypatch.delenv(TEST_KEY_ENV, raising=False)
     config = DescribeStageConfig.create(
-        backend="openai-compatible", base_url=llm_server.openai_url, model="m", api_key_env=TEST_KEY_ENV
+        backend={
+            "backend": "openai-compatible",
+            "base_url": llm_server.openai_url,
+            "model": "m",
+            "api_key_env": TEST_KEY_ENV,
+        }
     )
     with pytest.raises(ConfigError, match=rf"environment variable {TEST_KEY_ENV} is not set") as info:
         run_describe(config, chain.annotate, out=tmp_path / "d", progress=False)
@@ -87,19 +94,25 @@ def test_the_probe_reads_auth_failures_and_the_model_list(monkeypatch: pytest.Mo
         probe_backend(config, client=answer(200, {"data": [{"id": "a"}, {"id": "b"}]}))
     probe_backend(config, client=answer(200, {"data": [{"id": "m"}]}))
     probe_backend(config, client=answer(404, {}))  # a live server without /models
-    ollama = DescribeStageConfig.create(backend="ollama", model="llama3")
+    ollama = DescribeStageConfig.create(backend={"backend": "ollama", "model": "llama3"})
     probe_backend(ollama, client=answer(200, {"models": [{"name": "llama3:latest"}]}))
     assert seen[-1].url == "http://127.0.0.1:11434/api/tags"
     with pytest.raises(ConfigError, match="ollama pull qwen"):
-        probe_backend(ollama.model_copy(update={"model": "qwen"}), client=answer(200, {"models": [{"name": "x"}]}))
+        probe_backend(
+            ollama.backend.model_copy(update={"model": "qwen"}), client=answer(200, {"models": [{"name": "x"}]})
+        )
 
 
 def test_describe_through_a_real_openai_compatible_server(
     chain: Chain, llm_server: LLMServer, api_key: str, tmp_path: Path
 ) -> None:
-    config = DescribeStageConfig.create(
-        backend="openai-compatible", base_url=llm_server.openai_url, model="m", api_key_env=TEST_KEY_ENV, concurrency=4
-    )
+    server = {
+        "backend": "openai-compatible",
+        "base_url": llm_server.openai_url,
+        "model": "m",
+        "api_key_env": TEST_KEY_ENV,
+    }
+    config = DescribeStageConfig.create(backend=server, concurrency=4)
     out = run_describe(config, chain.annotate, out=tmp_path / "d", progress=False)
     manifest = read_manifest(out)
     n = read_manifest(chain.annotate).summary["annotations"]
@@ -115,7 +128,8 @@ def test_describe_through_a_real_openai_compatible_server(
 
 def test_the_llm_judge_through_a_real_server(chain: Chain, llm_server: LLMServer, tmp_path: Path) -> None:
     config = EvaluateStageConfig.create(
-        judges=["event", "llm"], backend="openai-compatible", base_url=llm_server.openai_url, model="judge"
+        judges=["event", "llm"],
+        backend={"backend": "openai-compatible", "base_url": llm_server.openai_url, "model": "judge"},
     )
     out = run_evaluate(config, chain.deploy, out=tmp_path / "e", progress=False)
     judgements = read_judgements(out)

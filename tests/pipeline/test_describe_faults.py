@@ -48,17 +48,15 @@ def annotated(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _config(tmp_path: Path, server: LLMServer, **extra: Any) -> Path:
+    backend = {"backend": "openai-compatible", "base_url": server.openai_url, "model": "test-model", "timeout_s": 5.0}
     values = {
-        "backend": "openai-compatible",
-        "base_url": server.openai_url,
-        "model": "test-model",
-        "timeout_s": 5.0,
         "concurrency": 2,
         "retry_delay_s": 0.005,
         "retry_max_elapsed_s": 20.0,
         **extra,
     }
     lines = ["[describe]"] + [f"{k} = {json.dumps(v)}" for k, v in values.items()]
+    lines += ["", "[describe.backend]"] + [f"{k} = {json.dumps(v)}" for k, v in backend.items()]
     path = tmp_path / "describe.toml"
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return path

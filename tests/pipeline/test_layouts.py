@@ -75,7 +75,7 @@ class Run:
 @pytest.fixture(scope="module")
 def generated(tmp_path_factory: pytest.TempPathFactory) -> Run:
     """Every stage, quick budgets, on a generated maze whose objects have none of the paper's names."""
-    import langqd.pipeline._report_stage as report_module
+    import langqd.pipeline._report_figures as report_module
 
     root = tmp_path_factory.mktemp("generated")
     texts: list[str] = []

@@ -249,12 +249,14 @@ def test_an_installed_entry_point_is_found_by_name(plugins: str, tmp_path: Path)
     assert "path-reader" in _plugins.installed("backends")
     factory = resolve("backends", "path-reader", {"offline": None})
     assert factory.__name__ == "PathBackend"
-    config = DescribeStageConfig.create(backend="path-reader", backend_options={"word": "route"})  # checked on read
+    config = DescribeStageConfig.create(
+        backend={"backend": "path-reader", "backend_options": {"word": "route"}}
+    )  # checked on read
     assert make_backend(config).name == "path-reader:route"
     with pytest.raises(ConfigError) as info:
-        DescribeStageConfig.create(backend="path-raeder")
+        DescribeStageConfig.create(backend={"backend": "path-raeder"})
     message = _one_line(info)
-    assert "describe.backend = 'path-raeder'" in message and "(did you mean 'path-reader'?)" in message
+    assert "describe.backend.backend = 'path-raeder'" in message and "(did you mean 'path-reader'?)" in message
     assert "plugins: 'path-reader'" in message
 
 
@@ -283,15 +285,17 @@ def test_a_failing_entry_point_load_names_it(monkeypatch: pytest.MonkeyPatch) ->
 
 
 def test_a_plugin_backend_gets_its_options_and_the_seed_it_asks_for(plugins: str) -> None:
-    config = DescribeStageConfig.create(backend=f"{plugins}:PathBackend", backend_options={"word": "route"})
+    config = DescribeStageConfig.create(
+        backend={"backend": f"{plugins}:PathBackend", "backend_options": {"word": "route"}}
+    )
     assert make_backend(config, seed=5).name == "path-reader:route"
-    assert make_backend(DescribeStageConfig.create(backend=f"{plugins}:SeededBackend"), seed=5).name == (
+    assert make_backend(DescribeStageConfig.create(backend={"backend": f"{plugins}:SeededBackend"}), seed=5).name == (
         "path-reader:seed5"
     )
     with pytest.raises(ConfigError, match="does not read base_url, model"):
-        DescribeStageConfig.create(backend=f"{plugins}:PathBackend", model="m", base_url="http://x")
+        DescribeStageConfig.create(backend={"backend": f"{plugins}:PathBackend", "model": "m", "base_url": "http://x"})
     with pytest.raises(ConfigError, match="backend_options are the keyword arguments of a plugin"):
-        DescribeStageConfig.create(backend_options={"word": "x"})
+        DescribeStageConfig.create(backend={"backend_options": {"word": "x"}})
 
 
 @pytest.mark.parametrize(
@@ -306,7 +310,7 @@ def test_a_plugin_backend_gets_its_options_and_the_seed_it_asks_for(plugins: str
 def test_a_backend_that_cannot_be_built_is_one_line(
     plugins: str, spec: str, options: dict[str, object], expected: str
 ) -> None:
-    config = DescribeStageConfig.create(backend=f"{plugins}:{spec}", backend_options=options)
+    config = DescribeStageConfig.create(backend={"backend": f"{plugins}:{spec}", "backend_options": options})
     with pytest.raises(ConfigError) as info:
         make_backend(config, table="describe")
     message = _one_line(info)
@@ -346,22 +350,24 @@ def test_a_plugin_planner_grounds_planned_targets_only(plugins: str) -> None:
 def test_the_describe_stage_runs_a_user_backend_named_in_toml(plugins: str, annotated: Path, tmp_path: Path) -> None:
     toml = tmp_path / "describe.toml"
     toml.write_text(
-        f'[describe]\nbackend = "{plugins}:PathBackend"\n\n[describe.backend_options]\nword = "route"\n',
+        f'[describe.backend]\nbackend = "{plugins}:PathBackend"\n\n'
+        '[describe.backend.backend_options]\nword = "route"\n',
         encoding="utf-8",
     )
     config = DescribeStageConfig.from_toml(toml)
     assert config == load_config("describe", toml)
-    assert config.to_toml().count("[describe.backend_options]") == 1  # written back as it was read
+    assert config.to_toml().count("[describe.backend.backend_options]") == 1  # written back as it was read
     out = run_describe(config, annotated, out=tmp_path / "describe", progress=False)
     manifest = read_manifest(out)
     assert manifest.complete and manifest.summary["backend"] == "path-reader:route"
-    assert manifest.config["backend"] == f"{plugins}:PathBackend" and manifest.config["backend_options"] == {
-        "word": "route"
-    }
+    recorded = manifest.config["backend"]
+    assert recorded["backend"] == f"{plugins}:PathBackend" and recorded["backend_options"] == {"word": "route"}
     assert manifest.summary["descriptions"] == manifest.summary["requests"] > 0
     assert manifest.summary["examples"][0]["text"].startswith("The robot follows a route of 2 points and ")  # t = 0, 39
     assert run_describe(config, annotated, out=out, resume=True, progress=False) == out  # complete: nothing sent
-    other = config.model_copy(update={"backend_options": {"word": "way"}})
+    other = config.model_copy(
+        update={"backend": config.backend.model_copy(update={"backend_options": {"word": "way"}})}
+    )
     with pytest.raises(ConfigError, match="backend_options"):
         run_describe(other, annotated, out=out, resume=True, progress=False)
 
@@ -431,7 +437,7 @@ def test_the_default_check_backend_request_is_a_describers() -> None:
 def test_a_plugin_whose_name_is_empty_is_one_line_naming_its_kind(plugins: str) -> None:
     spec = f"{plugins}:Nameless"
     with pytest.raises(ConfigError) as info:
-        make_backend(DescribeStageConfig.create(backend=spec), table="describe")
+        make_backend(DescribeStageConfig.create(backend={"backend": spec}), table="describe")
     assert _one_line(info) == f"[describe] backend = {spec!r}: its backend's name must be a non-empty str, got ' '"
     with pytest.raises(ConfigError) as info:
         plugin_judges(EvaluateStageConfig.create(judges=[spec]), paper_layout())

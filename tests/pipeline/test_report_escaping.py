@@ -6,7 +6,7 @@ import json
 import re
 
 from langqd.pipeline import ReportStageConfig
-from langqd.pipeline._report_stage import _markdown
+from langqd.pipeline._report_markdown import report_markdown as _markdown
 from tests.pipeline.conftest import Chain
 
 EVIL = "<script>alert(1)</script> a | b & <img src=x onerror=alert(2)>\nnext line [x](javascript:y)"

@@ -182,7 +182,7 @@ def test_report_compares_the_policies_with_figures(chain: Chain) -> None:
 
 
 def test_report_without_matplotlib_says_so(chain: Chain, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from langqd.pipeline import _report
+    from langqd.pipeline import _report_stage as _report
 
     monkeypatch.setattr(_report, "_has_matplotlib", lambda: False)
     out = run_report(ReportStageConfig(), [chain.evaluate], out=tmp_path / "r", progress=False)

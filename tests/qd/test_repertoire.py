@@ -11,7 +11,8 @@ import pytest
 from langqd.envs import Rollouts, Trajectory
 from langqd.errors import ConfigError, FormatError, InputError
 from langqd.qd import Elite, Repertoire, RunProvenance, genome_size, merge
-from langqd.qd._repertoire import FORMAT_NAME, FORMAT_VERSION, split  # split: deprecated as langqd.qd.split
+from langqd.qd._repertoire_files import FORMAT_NAME, FORMAT_VERSION
+from langqd.qd._split import split  # deprecated as langqd.qd.split
 
 COLUMNS = ("genomes", "observations", "actions", "poses", "generation", "novelty", "source")
 

@@ -24,25 +24,20 @@ import typing as _typing
 
 from langqd._core._deprecation import moved_attribute as _moved_attribute
 from langqd.evaluate._agreement import agreement
+from langqd.evaluate._baselines import RandomElitePolicy, RandomMLPPolicy, RetrievalPolicy
 from langqd.evaluate._bd_error import bd_error
 from langqd.evaluate._cases import EvalCase, cases_from_split, load_cases, save_cases
-from langqd.evaluate._checks import check_generative_policy, check_judge
-from langqd.evaluate._deploy import (
-    BDErrorSummary,
-    Deployment,
-    RandomElitePolicy,
-    RandomMLPPolicy,
-    RetrievalPolicy,
-    RolloutResult,
-    deploy,
-)
+from langqd.evaluate._checks import check_generative_policy
+from langqd.evaluate._deploy import deploy
+from langqd.evaluate._deployment import BDErrorSummary, Deployment, RolloutResult
 from langqd.evaluate._event_judge import EventJudge
-from langqd.evaluate._judges import Judgement
+from langqd.evaluate._judgement import Judgement
 from langqd.evaluate._llm_judge import LLMJudge
 from langqd.evaluate._path_metrics import PathJudge
 from langqd.evaluate._protocols import GenerativePolicy, Judge
-from langqd.evaluate._report import EvalReport, build_report, write_report
-from langqd.evaluate._selection import compare_judges
+from langqd.evaluate.judges import check_judge
+from langqd.evaluate.report import EvalReport, build_report, write_report
+from langqd.evaluate.selection import compare_judges
 
 __all__ = [  # noqa: RUF022 - grouped by topic (the groups are the docs), not sorted
     # Test cases: (prompt, target BD) pairs from held-out repertoire rows or JSON Lines files

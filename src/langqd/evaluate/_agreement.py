@@ -34,7 +34,7 @@ import numpy as np
 
 from langqd._core._validate import check_int, is_number
 from langqd.errors import ConfigError, InputError
-from langqd.evaluate._judges import SCORES
+from langqd.evaluate._judgement import SCORES
 
 __all__ = ["AgreementReport", "CalibrationBin", "Estimate", "agreement", "as_scores"]
 

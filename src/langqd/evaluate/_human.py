@@ -6,7 +6,7 @@ the same item replacing the earlier one). The scores file is JSON Lines: a heade
 (``format`` :data:`HUMAN_SCORES_FORMAT`, ``version``, ``created``), then one
 :meth:`ScoreRecord.to_json` object per line; :func:`read_scores` reads it for the agreement
 metrics. The session that appends to it is in ``_scoring_session``; the page and its server in
-``_scoring_server``; the picture in :mod:`langqd.envs._render_paths`.
+:mod:`langqd.evaluate.human`; the picture in :mod:`langqd.envs._render_paths`.
 """
 
 from __future__ import annotations

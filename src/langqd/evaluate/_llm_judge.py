@@ -30,7 +30,7 @@ from langqd._core._validate import check_int
 from langqd.annotate import Annotation, event_program
 from langqd.envs import SemanticLayout, Trajectory, layout_or_paper
 from langqd.errors import ConfigError, InputError
-from langqd.evaluate._judges import Judgement
+from langqd.evaluate._judgement import Judgement
 from langqd.evaluate._score_parse import parse_score, read_score_value
 from langqd.llm import ChatMessage, Completion, CompletionRequest, LLMBackend, LLMError, complete_many
 

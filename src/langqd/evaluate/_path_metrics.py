@@ -33,7 +33,7 @@ from langqd._core._validate import is_number
 from langqd.annotate import Annotation
 from langqd.envs import SemanticLayout, Trajectory, layout_or_paper
 from langqd.errors import ConfigError, InputError
-from langqd.evaluate._judges import Judgement, quantise_score
+from langqd.evaluate._judgement import Judgement, quantise_score
 
 __all__ = ["PathJudge", "PathScores", "cls_score", "dtw", "ndtw", "path_scores", "sdtw"]
 

@@ -15,7 +15,7 @@ from typing import Protocol, runtime_checkable
 from langqd._core._types import FloatArray
 from langqd.annotate import Annotation
 from langqd.envs import Policy, Trajectory
-from langqd.evaluate._judges import Judgement
+from langqd.evaluate._judgement import Judgement
 
 __all__ = ["GenerativePolicy", "Judge", "accepts_seed"]
 

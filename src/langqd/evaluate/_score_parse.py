@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 import re
 
-from langqd.evaluate._judges import quantise_score
+from langqd.evaluate._judgement import quantise_score
 
 __all__ = ["parse_score", "read_score_value"]
 

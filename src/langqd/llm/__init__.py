@@ -29,16 +29,17 @@ from langqd.llm._batch import export_batch, import_batch
 from langqd.llm._cache import CachedBackend, ResponseCache
 from langqd.llm._checks import check_backend
 from langqd.llm._concurrency import complete_many
-from langqd.llm._describer import DescribeConfig, Description, describe, read_descriptions
-from langqd.llm._errors import LLMError
-from langqd.llm._http import OllamaBackend, OpenAICompatibleBackend
-from langqd.llm._offline import TemplateBackend
+from langqd.llm._ollama import OllamaBackend
+from langqd.llm._openai import OpenAICompatibleBackend
 from langqd.llm._paraphrase import paraphrase
-from langqd.llm._prompts import STYLES, build_request, system_prompt
 from langqd.llm._protocols import AsyncLLMBackend, LLMBackend
 from langqd.llm._records import ChatMessage, Completion, CompletionRequest
 from langqd.llm._retry import RetryPolicy
-from langqd.llm._validator import Validator
+from langqd.llm.describer import DescribeConfig, Description, describe, read_descriptions
+from langqd.llm.errors import LLMError
+from langqd.llm.offline import TemplateBackend
+from langqd.llm.prompts import STYLES, build_request, system_prompt
+from langqd.llm.validation import Validator
 
 __all__ = [  # noqa: RUF022 - grouped by topic (the groups are the docs), not sorted
     # Records: what backends exchange; CompletionRequest.hash() is the cache key

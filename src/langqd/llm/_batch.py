@@ -31,9 +31,7 @@ from langqd.annotate import Annotation
 from langqd.envs import SemanticLayout, layout_or_paper
 from langqd.errors import ConfigError, FormatError
 from langqd.llm._cache import read_jsonl
-from langqd.llm._describer import (
-    DescribeConfig,
-    DescribeResult,
+from langqd.llm._describe_job import (
     _open_job,
     _pending,
     _plans,
@@ -44,7 +42,9 @@ from langqd.llm._describer import (
     _Task,
     _task,
 )
-from langqd.llm._errors import (
+from langqd.llm._describe_records import DescribeConfig, DescribeResult
+from langqd.llm._records import Completion, CompletionRequest
+from langqd.llm.errors import (
     LLMBadRequest,
     LLMError,
     LLMRateLimited,
@@ -52,8 +52,7 @@ from langqd.llm._errors import (
     LLMServerError,
     LLMTruncated,
 )
-from langqd.llm._records import Completion, CompletionRequest
-from langqd.llm._validator import Validator
+from langqd.llm.validation import Validator
 
 __all__ = ["BATCH_URL", "BatchExport", "batch_body", "export_batch", "import_batch"]
 

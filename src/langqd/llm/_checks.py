@@ -7,10 +7,10 @@ import inspect
 from typing import Any, cast
 
 from langqd.errors import InputError
-from langqd.llm._errors import LLMError
-from langqd.llm._prompts import describe_request
 from langqd.llm._protocols import LLMBackend
 from langqd.llm._records import Completion, CompletionRequest
+from langqd.llm.errors import LLMError
+from langqd.llm.prompts import describe_request
 
 __all__ = ["check_backend"]
 

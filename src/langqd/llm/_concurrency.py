@@ -18,9 +18,9 @@ from typing import Any
 from langqd._core._progress import ProgressBar
 from langqd._core._validate import check_int
 from langqd.errors import InputError
-from langqd.llm._errors import LLMError
 from langqd.llm._protocols import LLMBackend
 from langqd.llm._records import Completion, CompletionRequest
+from langqd.llm.errors import LLMError
 
 __all__ = ["complete_many"]
 

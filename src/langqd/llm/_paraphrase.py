@@ -26,12 +26,13 @@ from langqd.envs import SemanticLayout, layout_or_paper
 from langqd.errors import ConfigError, FormatError, InputError
 from langqd.llm._cache import Durability, JsonlLog, read_jsonl
 from langqd.llm._concurrency import complete_many
-from langqd.llm._describer import Description, _base_seed, _clean
-from langqd.llm._errors import LLMError
-from langqd.llm._offline import DESCRIPTOR
+from langqd.llm._describe_job import _base_seed, _clean
+from langqd.llm._describe_records import Description
+from langqd.llm._grammar import DESCRIPTOR
 from langqd.llm._protocols import LLMBackend
 from langqd.llm._records import ChatMessage, Completion, CompletionRequest
-from langqd.llm._validator import Mention, Validator
+from langqd.llm.errors import LLMError
+from langqd.llm.validation import Mention, Validator
 
 __all__ = [
     "PARAPHRASE_SYSTEM",

@@ -20,7 +20,7 @@ from typing import TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from langqd.llm._errors import LLMError
+from langqd.llm.errors import LLMError
 
 __all__ = ["RetryPolicy", "aretry_call", "parse_retry_after", "retry_call"]
 

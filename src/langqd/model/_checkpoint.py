@@ -10,7 +10,8 @@ A checkpoint is a **directory**; :func:`save_checkpoint` writes, in this order,
 Each file is written atomically and ``checkpoint.json`` only once the others are complete, so a
 crash leaves either a loadable checkpoint or one that :func:`load_checkpoint` refuses with a
 :class:`~langqd.errors.FormatError` (never a half-loaded model). The checksums turn a truncated or
-overwritten weights file into the same clear error.
+overwritten weights file into the same clear error. The steering model's checkpoints (the same
+files, without the codec) are written and read by :mod:`langqd.model._steering_checkpoint`.
 """
 
 from __future__ import annotations
@@ -35,25 +36,21 @@ from langqd._core._io import atomic_write_bytes, atomic_write_json, read_version
 from langqd.envs import MazeConfig, MazeLayout, layout_from_json, layout_or_paper, layout_to_json
 from langqd.errors import ConfigError, FormatError, LangQDError
 from langqd.model._action_codec import KMeansActionCodec
-from langqd.model._dataset import Normalisation
-from langqd.model._steering import SteeringConfig, SteeringModel
+from langqd.model._configs import TransformerConfig
+from langqd.model._normalisation import Normalisation
 from langqd.model._tokenizer import TextTokenizer
-from langqd.model._transformer import LanguageBDTransformer, TransformerConfig
+from langqd.model._transformer import LanguageBDTransformer
 
 __all__ = [
     "CHECKPOINT_FORMAT",
     "CHECKPOINT_VERSION",
     "CheckpointMeta",
     "LoadedCheckpoint",
-    "LoadedSteering",
-    "SteeringMeta",
     "checkpoint_kind",
     "checkpoint_world",
     "load_checkpoint",
-    "load_steering_checkpoint",
     "load_tensors",
     "save_checkpoint",
-    "save_steering_checkpoint",
     "save_tensors",
 ]
 
@@ -106,7 +103,7 @@ class LoadedCheckpoint(NamedTuple):
     meta: CheckpointMeta
 
 
-def _sha256(data: bytes) -> str:
+def sha256_hex(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
@@ -121,7 +118,7 @@ def save_tensors(
     plain = {name: t.detach().to("cpu").clone().contiguous() for name, t in tensors.items()}
     data = st_save(plain, metadata=dict(metadata) if metadata else None)
     atomic_write_bytes(path, data)
-    return _sha256(data)
+    return sha256_hex(data)
 
 
 def load_tensors(
@@ -135,7 +132,7 @@ def load_tensors(
     if not source.is_file():
         raise FormatError(f"{what} not found: {source}; the checkpoint is incomplete, copy the whole directory")
     data = source.read_bytes()
-    if sha256 is not None and _sha256(data) != sha256:
+    if sha256 is not None and sha256_hex(data) != sha256:
         raise FormatError(
             f"{what} {source} does not match the checksum recorded beside it (truncated or overwritten); "
             "restore the file from a good copy of the checkpoint or use an earlier checkpoint"
@@ -188,8 +185,8 @@ def save_checkpoint(
         "maze": None if maze is None else maze.model_dump(mode="json"),
         "files": {
             "weights": {"name": WEIGHTS, "sha256": weights_sha},
-            "tokenizer": {"name": TOKENIZER, "sha256": _sha256((out / TOKENIZER).read_bytes())},
-            "codec": {"name": CODEC, "sha256": _sha256((out / CODEC).read_bytes())},
+            "tokenizer": {"name": TOKENIZER, "sha256": sha256_hex((out / TOKENIZER).read_bytes())},
+            "codec": {"name": CODEC, "sha256": sha256_hex((out / CODEC).read_bytes())},
         },
         "extra": payload,
     }
@@ -227,12 +224,12 @@ def read_manifest(directory: str | os.PathLike[str]) -> dict[str, Any]:
     return manifest
 
 
-def _checked_file(directory: Path, entry: Mapping[str, Any], what: str) -> Path:
+def checked_file(directory: Path, entry: Mapping[str, Any], what: str) -> Path:
     path = directory / str(entry["name"])
     if not path.is_file():
         raise FormatError(f"{what} {path} is missing; the checkpoint is incomplete, copy the whole directory")
     expected = entry.get("sha256")
-    if isinstance(expected, str) and _sha256(path.read_bytes()) != expected:
+    if isinstance(expected, str) and sha256_hex(path.read_bytes()) != expected:
         raise FormatError(f"{what} {path} does not match the checksum in {MANIFEST} (corrupted or replaced)")
     return path
 
@@ -305,8 +302,8 @@ def load_checkpoint(directory: str | os.PathLike[str], *, config: TransformerCon
         )
     files = manifest["files"]
     weights_path = source / str(files["weights"]["name"])
-    tokenizer_path = _checked_file(source, files["tokenizer"], "tokenizer file")
-    codec_path = _checked_file(source, files["codec"], "codec file")
+    tokenizer_path = checked_file(source, files["tokenizer"], "tokenizer file")
+    codec_path = checked_file(source, files["codec"], "codec file")
     tensors = load_tensors(weights_path, sha256=files["weights"].get("sha256"), what="weights file")
     model = LanguageBDTransformer(stored)
     load_state_into(model, tensors, weights_path)
@@ -326,13 +323,13 @@ def load_checkpoint(directory: str | os.PathLike[str], *, config: TransformerCon
         model_config=stored,
         normalisation=norm,
         extra=extra if isinstance(extra, dict) else {},
-        layout=layout_or_paper(_recorded_layout(manifest, source)),
+        layout=layout_or_paper(recorded_layout(manifest, source)),
         maze=manifest["maze"] if isinstance(manifest.get("maze"), dict) else {},
     )
     return LoadedCheckpoint(model, tokenizer, codec, meta)
 
 
-def _recorded_layout(manifest: Mapping[str, Any], source: Path) -> MazeLayout | None:
+def recorded_layout(manifest: Mapping[str, Any], source: Path) -> MazeLayout | None:
     """The layout ``checkpoint.json`` records: the whole layout, or the paper's for none or the paper's name.
 
     None when only another layout's name is recorded (a steering checkpoint saved with
@@ -368,143 +365,9 @@ def checkpoint_world(directory: str | os.PathLike[str]) -> tuple[MazeLayout | No
             else str(exc)
         )
         raise FormatError(f"{source / MANIFEST} records maze settings this langqd cannot read: {problem}") from None
-    return _recorded_layout(manifest, source), maze
-
-
-# -- the steering model's checkpoints ---------------------------------------------------------------
-class LoadedSteering(NamedTuple):
-    """The result of :func:`load_steering_checkpoint`; unpacks as ``model, tokenizer, meta``.
-
-    ``meta.maze`` holds the :class:`~langqd.envs.MazeConfig` (as JSON) and ``meta.layout`` the
-    layout the model was trained on (see :func:`save_steering_checkpoint`).
-    """
-
-    model: SteeringModel
-    tokenizer: TextTokenizer
-    meta: SteeringMeta
-
-
-@dataclass(frozen=True, slots=True)
-class SteeringMeta:
-    """What a steering checkpoint's ``checkpoint.json`` says besides its files.
-
-    ``layout`` is the maze the model was trained on (the paper's for a checkpoint that records
-    none); None when the checkpoint records only the name ``layout_name`` of another layout
-    (saved with ``layout="name"``: deploying it needs that layout).
-    """
-
-    path: Path
-    version: int
-    langqd_version: str
-    model_config: SteeringConfig
-    layout_name: str
-    layout: MazeLayout | None
-    maze: Mapping[str, Any]
-    extra: Mapping[str, Any] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "extra", MappingProxyType(dict(self.extra)))
-        object.__setattr__(self, "maze", MappingProxyType(dict(self.maze)))
-
-
-def save_steering_checkpoint(
-    directory: str | os.PathLike[str],
-    model: SteeringModel,
-    tokenizer: TextTokenizer,
-    *,
-    layout: MazeLayout | str,
-    maze: Mapping[str, Any],
-    extra: Mapping[str, Any] | None = None,
-    weights_dtype: str = "float32",
-) -> Path:
-    """Write a loadable checkpoint of a :class:`~langqd.model.SteeringModel` and its tokenizer.
-
-    ``layout`` is the layout it was trained on, recorded whole (a name alone is accepted for
-    the paper's maze, ``"paper-maze"``, or for a layout the deployer will pass), ``maze`` the
-    :class:`~langqd.envs.MazeConfig` as JSON (``config.model_dump(mode="json")``): the policy's
-    odometry needs both, and a deployment on another maze is refused. Same file layout and
-    atomicity as :func:`save_checkpoint`, without the codec. ``weights_dtype="bfloat16"`` stores
-    the floating-point tensors in half the bytes (the shipped checkpoint); loading casts them
-    back into the model's float32 parameters.
-    """
-    if weights_dtype not in ("float32", "bfloat16"):
-        raise ConfigError(f"weights_dtype must be 'float32' or 'bfloat16', got {weights_dtype!r}")
-    out = Path(directory)
-    payload = dict(extra or {})
-    try:
-        json.dumps(payload, allow_nan=False)
-        json.dumps(dict(maze))
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"checkpoint extra and maze must be JSON-serialisable: {exc}") from exc
-    out.mkdir(parents=True, exist_ok=True)
-    state = model.state_dict()
-    if weights_dtype == "bfloat16":
-        state = {k: v.to(torch.bfloat16) if v.is_floating_point() else v for k, v in state.items()}
-    weights_sha = save_tensors(out / WEIGHTS, state, metadata={"format": f"{CHECKPOINT_FORMAT}.weights"})
-    tokenizer.save(out / TOKENIZER)
-    manifest = {
-        "format": CHECKPOINT_FORMAT,
-        "version": CHECKPOINT_VERSION,
-        "langqd_version": __version__,
-        "model_class": STEERING_CLASS,
-        "weights_dtype": weights_dtype,
-        "model_config": model.config.model_dump(mode="json"),
-        "layout": layout_to_json(layout) if isinstance(layout, MazeLayout) else str(layout),
-        "maze": dict(maze),
-        "files": {
-            "weights": {"name": WEIGHTS, "sha256": weights_sha},
-            "tokenizer": {"name": TOKENIZER, "sha256": _sha256((out / TOKENIZER).read_bytes())},
-        },
-        "extra": payload,
-    }
-    atomic_write_json(out / MANIFEST, manifest)
-    return out
+    return recorded_layout(manifest, source), maze
 
 
 def checkpoint_kind(directory: str | os.PathLike[str]) -> str:
     """``"steering"`` or ``"transformer"``: which model a checkpoint directory holds."""
     return "steering" if read_manifest(directory).get("model_class") == STEERING_CLASS else "transformer"
-
-
-def load_steering_checkpoint(directory: str | os.PathLike[str]) -> LoadedSteering:
-    """Read a checkpoint of :func:`save_steering_checkpoint` back as ``(model, tokenizer, meta)`` (eval mode)."""
-    source = Path(directory)
-    manifest = read_manifest(source)
-    if manifest.get("model_class") != STEERING_CLASS:
-        raise FormatError(
-            f"{source} holds a {manifest.get('model_class', 'LanguageBDTransformer')}, not a SteeringModel; load it "
-            "with load_checkpoint(), or get a ready policy of either kind with load_policy()"
-        )
-    try:
-        config = SteeringConfig.model_validate(dict(manifest["model_config"]))
-    except ValidationError as exc:
-        raise FormatError(
-            f"{source / MANIFEST} holds a steering configuration this langqd cannot read: {exc.errors()[0]['msg']}"
-        ) from exc
-    files = manifest["files"]
-    weights_path = source / str(files["weights"]["name"])
-    tokenizer_path = _checked_file(source, files["tokenizer"], "tokenizer file")
-    tensors = load_tensors(weights_path, sha256=files["weights"].get("sha256"), what="weights file")
-    model = SteeringModel(config, seed=None)
-    load_state_into(model, tensors, weights_path)
-    model.eval()
-    maze = manifest.get("maze")
-    extra = manifest.get("extra", {})
-    meta = SteeringMeta(
-        path=source,
-        version=int(manifest["version"]),
-        langqd_version=str(manifest.get("langqd_version", "unknown")),
-        model_config=config,
-        layout_name=_layout_name(manifest.get("layout")),
-        layout=_recorded_layout(manifest, source),
-        maze=maze if isinstance(maze, dict) else {},
-        extra=extra if isinstance(extra, dict) else {},
-    )
-    return LoadedSteering(model, TextTokenizer.load(tokenizer_path), meta)
-
-
-def _layout_name(raw: Any) -> str:
-    """The layout name a ``checkpoint.json`` records (whole layout or name; none: the paper's)."""
-    if isinstance(raw, Mapping) and isinstance(raw.get("name"), str):
-        return str(raw["name"])
-    return str(raw) if isinstance(raw, str) else layout_or_paper(None).name

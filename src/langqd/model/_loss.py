@@ -23,7 +23,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from langqd.errors import InputError
-from langqd.model._transformer import ModelOutput
+from langqd.model._outputs import ModelOutput
 
 __all__ = ["LossParts", "action_loss", "focal_loss", "validation_criterion"]
 

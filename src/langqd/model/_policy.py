@@ -23,9 +23,10 @@ from langqd._core._options import SAMPLINGS, Sampling
 from langqd._core._types import FloatArray
 from langqd.errors import ConfigError, InputError
 from langqd.model._action_codec import KMeansActionCodec
-from langqd.model._dataset import NORMALISATION, Normalisation, normalise_bd, normalise_obs
+from langqd.model._normalisation import NORMALISATION, Normalisation, normalise_bd, normalise_obs
+from langqd.model._outputs import KVCache
 from langqd.model._tokenizer import TextTokenizer
-from langqd.model._transformer import KVCache, LanguageBDTransformer
+from langqd.model._transformer import LanguageBDTransformer
 
 if TYPE_CHECKING:
     from langqd.model._checkpoint import LoadedCheckpoint

@@ -19,9 +19,9 @@ from langqd.envs import MazeConfig, MazeLayout
 from langqd.errors import ConfigError
 from langqd.llm import Description
 from langqd.model._action_codec import KMeansActionCodec
+from langqd.model._configs import TransformerConfig
 from langqd.model._dataset import DescribedDataset
 from langqd.model._tokenizer import TextTokenizer
-from langqd.model._transformer import TransformerConfig
 from langqd.qd import Repertoire, split_rows
 
 __all__ = ["TrainingData", "fit_tokenizer", "prepare_training"]

@@ -15,15 +15,10 @@ from typing import Any
 
 from langqd.envs import MazeLayout
 from langqd.errors import ConfigError
-from langqd.model._checkpoint import (
-    LoadedCheckpoint,
-    LoadedSteering,
-    checkpoint_kind,
-    load_checkpoint,
-    load_steering_checkpoint,
-)
+from langqd.model._checkpoint import LoadedCheckpoint, checkpoint_kind, load_checkpoint
 from langqd.model._policy import Overflow, TransformerPolicy
 from langqd.model._route_reader import LoadedReader, load_route_reader
+from langqd.model._steering_checkpoint import LoadedSteering, load_steering_checkpoint
 from langqd.model._steering_policy import SteeringPolicy
 
 __all__ = [

@@ -6,7 +6,7 @@ import math
 
 import torch
 
-from langqd._model_configs import Schedule, check_schedule
+from langqd.model._configs import Schedule, check_schedule
 
 __all__ = ["Schedule", "check_schedule", "lr_at", "set_lr"]
 

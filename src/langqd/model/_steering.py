@@ -30,8 +30,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from langqd._model_configs import ActionGrid, SteeringConfig
 from langqd.errors import InputError
+from langqd.model._configs import ActionGrid, SteeringConfig
 
 __all__ = ["ActionGrid", "PromptMemory", "SteeringConfig", "SteeringModel", "goal_features"]
 

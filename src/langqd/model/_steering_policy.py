@@ -29,7 +29,7 @@ from langqd.model._tokenizer import TextTokenizer
 from langqd.plan import Planner, Route, RulePlanner, route
 
 if TYPE_CHECKING:
-    from langqd.model._checkpoint import LoadedSteering
+    from langqd.model._steering_checkpoint import LoadedSteering
 
 __all__ = ["RouteConditioned", "SteeringConditioned", "SteeringPolicy"]
 

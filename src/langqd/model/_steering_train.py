@@ -41,10 +41,10 @@ from torch import nn
 
 from langqd._core._io import atomic_write_json, read_json
 from langqd._core._progress import ProgressBar
-from langqd._model_configs import SteeringTrainConfig
 from langqd.envs import BatchSimulator, MazeConfig, MazeLayout, layout_or_paper, rollout
 from langqd.errors import ConfigError, FormatError
-from langqd.model._checkpoint import save_steering_checkpoint, save_tensors
+from langqd.model._checkpoint import save_tensors
+from langqd.model._configs import SteeringTrainConfig
 from langqd.model._cpu import torch_threads
 from langqd.model._dist import (
     DistContext,
@@ -71,6 +71,7 @@ from langqd.model._run_dir import (
 )
 from langqd.model._schedule import lr_at, set_lr
 from langqd.model._steering import SteeringModel, goal_features
+from langqd.model._steering_checkpoint import save_steering_checkpoint
 from langqd.model._steering_policy import SteeringConditioned, SteeringPolicy
 from langqd.model._tokenizer import TextTokenizer
 

@@ -7,8 +7,8 @@ from typing import Any
 
 from torch.utils.data import Dataset
 
-from langqd._model_configs import TrainConfig
 from langqd.model._action_codec import KMeansActionCodec
+from langqd.model._configs import TrainConfig
 from langqd.model._tokenizer import TextTokenizer
 from langqd.model._transformer import LanguageBDTransformer
 

@@ -1,10 +1,11 @@
 """The language- and behaviour-conditioned causal transformer, the whole network in one file.
 
-Reading order: :class:`TransformerConfig` (every size, with the ``paper`` and ``cpu``
-presets), the pieces (:class:`_MLP`, :class:`_SelfAttention`, :class:`_Block`), the outputs
-(:class:`ModelOutput`) and the incremental state (:class:`KVCache`), then
+Reading order: the pieces (:class:`_MLP`, :class:`_SelfAttention`, :class:`_Block`), then
 :class:`LanguageBDTransformer` itself: embeddings, the attention mask, ``forward`` (training,
 the whole sequence at once) and ``prefill`` / ``step`` (deployment, a few tokens at a time).
+Its settings are :class:`~langqd.model.TransformerConfig` (every size, with the ``paper`` and
+``cpu`` presets; :mod:`langqd.model._configs`); what it returns (:class:`ModelOutput`) and the
+incremental state it carries (:class:`KVCache`) are in :mod:`langqd.model._outputs`.
 
 The sequence (SPEC section 6) is the text, then three tokens per trajectory step::
 
@@ -19,24 +20,20 @@ step t. The output at each observation token ``o_t`` predicts ``a_t``; ``a_t`` c
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from langqd._model_configs import TransformerConfig
 from langqd.errors import ConfigError, InputError
+from langqd.model._configs import TransformerConfig
+from langqd.model._outputs import KVCache, ModelOutput
 
-__all__ = ["KVCache", "LanguageBDTransformer", "ModelOutput", "TransformerConfig", "lookup_centres"]
+__all__ = ["LanguageBDTransformer"]
 
 
 # =============================================================================================
-# 1. Configuration
-# =============================================================================================
-# =============================================================================================
-# 2. Building blocks
+# 1. Building blocks
 # =============================================================================================
 class _MLP(nn.Module):
     """in -> hidden -> hidden -> out with GELU: the embeddings of b, o, a and the output heads."""
@@ -129,99 +126,7 @@ class _Block(nn.Module):
 
 
 # =============================================================================================
-# 3. Outputs and the incremental state
-# =============================================================================================
-class ModelOutput(NamedTuple):
-    """What the heads read at each observation token: cluster logits and offsets, one entry per head.
-
-    ``logits[h]`` has shape (..., bins_h): the scores of head h's clusters. ``offsets[h]`` has
-    shape (..., bins_h, dims_h): for every cluster of head h, the offset of the action
-    dimensions that head decides (``dims_h = 1`` per dimension, ``action_dim`` for a joint
-    head). So the paper's 2 heads x 4 clusters predict 2 x 4 x 1 numbers, every one of them
-    used. Leading dimensions are (B, T) from :meth:`LanguageBDTransformer.forward` and (B,)
-    from :meth:`LanguageBDTransformer.step`.
-    """
-
-    logits: tuple[Tensor, ...]
-    offsets: tuple[Tensor, ...]
-
-    def argmax(self) -> Tensor:
-        """(..., H) int64: the most likely cluster of each head."""
-        return torch.stack([lg.argmax(dim=-1) for lg in self.logits], dim=-1)
-
-    def offsets_for(self, ids: Tensor) -> Tensor:
-        """(..., H) cluster ids -> (..., action_dim): the predicted offsets of those clusters."""
-        if ids.shape[-1] != len(self.offsets) or ids.shape[:-1] != self.offsets[0].shape[:-2]:
-            raise InputError(
-                f"ids must have shape {(*self.offsets[0].shape[:-2], len(self.offsets))} (leading dims, heads), "
-                f"got {tuple(ids.shape)}"
-            )
-        parts = []
-        for h, off in enumerate(self.offsets):  # off: (..., bins_h, dims_h)
-            index = ids[..., h, None, None].expand(*off.shape[:-2], 1, off.shape[-1])  # (..., 1, dims_h)
-            parts.append(off.gather(-2, index).squeeze(-2))  # (..., dims_h)
-        return torch.cat(parts, dim=-1)
-
-    def actions(self, ids: Tensor, centres: Tensor) -> Tensor:
-        """(..., action_dim) actions ``centre(ids) + offset(ids)``.
-
-        ``centres`` is the codec's (H, max_bins, action_dim) table
-        (``torch.from_numpy(codec.centre_table())``): the centre of ``ids`` is the sum over
-        heads h of ``centres[h, ids[..., h]]``.
-        """
-        return lookup_centres(centres, ids) + self.offsets_for(ids)
-
-
-def lookup_centres(centres: Tensor, ids: Tensor) -> Tensor:
-    """(H, max_bins, D) centre table and (..., H) ids -> (..., D): ``sum_h centres[h, ids[..., h]]``."""
-    if centres.ndim != 3 or ids.shape[-1] != centres.shape[0]:
-        raise InputError(
-            f"centres must be the codec's (H, max_bins, D) table with H = ids.shape[-1] = {ids.shape[-1]}, "
-            f"got {tuple(centres.shape)}; use torch.from_numpy(codec.centre_table())"
-        )
-    heads = torch.arange(centres.shape[0], device=ids.device)
-    return centres[heads, ids].sum(dim=-2)  # (..., H, D) -> (..., D)
-
-
-@dataclass(eq=False)
-class KVCache:
-    """Keys and values of every layer for the tokens seen so far; :meth:`LanguageBDTransformer.step` extends it.
-
-    The buffers hold ``capacity`` slots and grow by doubling; the first ``n_text`` slots are
-    the text, then three slots per step. With a window, slots older than the band are dropped
-    (compacted away) before the buffers would grow, so their size stays bounded; until then
-    they are masked, which keeps every output equal to the banded full forward.
-    """
-
-    keys: list[Tensor]  # per layer (B, n_head, capacity, head_dim)
-    values: list[Tensor]  # per layer (B, n_head, capacity, head_dim)
-    slot_step: Tensor  # (capacity,) int64: the step of each trajectory slot, -1 for text and free slots
-    text_valid: Tensor | None  # (B, n_text) bool, True on attended text; None: all text attended
-    n_text: int
-    length: int = 0  # filled slots
-    next_step: int = 0  # the step the next call to step() must process
-    bd: Tensor | None = None  # (B, bd_dim) the BD given to prefill, whose embedding is memoised
-    bd_embedded: Tensor | None = None  # (B, E) bd_embedding(bd): the BD is the same at every step
-
-    @property
-    def batch_size(self) -> int:
-        """B: the number of sequences (robots) in the cache."""
-        return int(self.keys[0].shape[0])
-
-    @property
-    def capacity(self) -> int:
-        """Slots currently allocated."""
-        return int(self.keys[0].shape[2])
-
-    @property
-    def cached_steps(self) -> int:
-        """Number of distinct trajectory steps whose tokens are held."""
-        steps = self.slot_step[self.n_text : self.length]
-        return int(torch.unique(steps).numel()) if steps.numel() else 0
-
-
-# =============================================================================================
-# 4. The model
+# 2. The model
 # =============================================================================================
 class LanguageBDTransformer(nn.Module):
     """Decoder-only transformer conditioned on a text and a target BD, predicting actions (SPEC section 6).

@@ -42,8 +42,6 @@ from langqd.pipeline._manifest import (
     MANIFEST_FILE,
     MANIFEST_FORMAT,
     Manifest,
-    StageInput,
-    StageRun,
     find_upstream,
     read_manifest,
     require_stage,
@@ -53,6 +51,7 @@ from langqd.pipeline._repertoire_stage import RepertoireStageConfig, run_reperto
 from langqd.pipeline._report_stage import PIPELINE_REPORT_FORMAT, ReportStageConfig, run_report
 from langqd.pipeline._score_stage import ScoreStageConfig, open_scoring
 from langqd.pipeline._stage_config import PRESETS, BackendSettings, StageConfig
+from langqd.pipeline._stage_run import StageInput, StageRun
 from langqd.pipeline._train_stage import TrainStageConfig, read_split, run_train
 from langqd.pipeline._world import LAYOUT_FILE, EnvSettings, GeneratorSettings, RunWorld, run_world, same_world
 

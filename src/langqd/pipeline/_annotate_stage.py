@@ -12,8 +12,9 @@ from langqd._core._io import atomic_write_text
 from langqd._core._jsonl import read_jsonl
 from langqd.annotate import Annotation, Annotator, AnnotatorConfig, event_program
 from langqd.errors import FormatError
-from langqd.pipeline._manifest import StageInput, StageRun, require_stage
+from langqd.pipeline._manifest import require_stage
 from langqd.pipeline._stage_config import StageConfig
+from langqd.pipeline._stage_run import StageInput, StageRun
 from langqd.pipeline._world import repertoire_files, run_world
 from langqd.qd import Repertoire
 

@@ -4,16 +4,29 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
+from typing import Protocol
 
 import httpx
 
 from langqd._core._plugins import build, resolve
 from langqd.errors import ConfigError
 from langqd.llm import LLMBackend, LLMError, OllamaBackend, OpenAICompatibleBackend, RetryPolicy, TemplateBackend
-from langqd.llm._offline import Wording
+from langqd.llm._grammar import Wording
 from langqd.pipeline._stage_config import BUILTIN_BACKENDS, BackendSettings
 
 __all__ = ["close_backend", "make_backend", "probe_backend"]
+
+
+class _HasBackend(Protocol):
+    """A stage configuration with a ``backend`` sub-table (``describe``, ``evaluate``)."""
+
+    @property
+    def backend(self) -> BackendSettings: ...
+
+
+def _backend_settings(settings: BackendSettings | _HasBackend) -> BackendSettings:
+    """``settings`` itself, or the ``backend`` of a stage configuration."""
+    return settings if isinstance(settings, BackendSettings) else settings.backend
 
 
 #: The built-in backends by name (``make_backend`` builds them from the settings).
@@ -31,7 +44,7 @@ def _key_problem(settings: BackendSettings, table: str) -> str | None:
 
 
 def make_backend(
-    settings: BackendSettings,
+    settings: BackendSettings | _HasBackend,
     *,
     seed: int = 0,
     wording: Wording = "train",
@@ -39,6 +52,9 @@ def make_backend(
     retry: RetryPolicy | None = None,
 ) -> LLMBackend:
     """The :class:`~langqd.llm.LLMBackend` that ``settings`` names (nothing is sent yet).
+
+    ``settings`` is a :class:`BackendSettings` or a stage configuration with one as its
+    ``backend`` (:class:`~langqd.pipeline.DescribeStageConfig`, ``EvaluateStageConfig``).
 
     ``offline`` gives a :class:`~langqd.llm.TemplateBackend` seeded with ``seed`` and using
     ``wording``; the servers give an :class:`~langqd.llm.OpenAICompatibleBackend` or an
@@ -53,6 +69,7 @@ def make_backend(
     attribute missing, arguments refused, the factory raising, a result of another kind) is a
     one-line :class:`ConfigError` naming ``[table] backend``.
     """
+    settings = _backend_settings(settings)
     setting = f"[{table}] backend"
     chosen = resolve("backends", settings.backend, _BUILTINS, setting=setting)
     if settings.backend == "offline":
@@ -101,7 +118,7 @@ def _server_backend(
 
 
 def probe_backend(
-    settings: BackendSettings,
+    settings: BackendSettings | _HasBackend,
     *,
     table: str = "describe",
     client: httpx.Client | None = None,
@@ -116,8 +133,9 @@ def probe_backend(
     and, when the server lists its models, a model it does not serve. The offline backend
     needs no probe. A plugin backend is probed through the ``probe()`` method of ``backend``
     (the one :func:`make_backend` built) when it has one; an ``LLMError`` it raises becomes the
-    :class:`ConfigError`.
+    :class:`ConfigError`. ``settings`` is as :func:`make_backend` takes it.
     """
+    settings = _backend_settings(settings)
     if settings.backend == "offline":
         return
     if settings.plugin_backend:

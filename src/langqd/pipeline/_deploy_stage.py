@@ -30,8 +30,9 @@ from langqd.evaluate import (
 from langqd.evaluate._deploy import check_deploy_memory
 from langqd.llm import read_descriptions
 from langqd.pipeline._annotate_stage import load_repertoire
-from langqd.pipeline._manifest import StageInput, StageRun, find_upstream, require_stage
+from langqd.pipeline._manifest import find_upstream, require_stage
 from langqd.pipeline._stage_config import StageConfig
+from langqd.pipeline._stage_run import StageInput, StageRun
 from langqd.pipeline._train_stage import read_split
 from langqd.pipeline._world import RunWorld, repertoire_files, run_world
 from langqd.plan import Planner, RulePlanner, route

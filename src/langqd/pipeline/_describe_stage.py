@@ -4,30 +4,34 @@ from __future__ import annotations
 
 import os
 from collections import Counter
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, ClassVar
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from langqd.errors import IncompleteStageError
 from langqd.llm import DescribeConfig, RetryPolicy, describe
-from langqd.llm._describer import DescribeResult
-from langqd.llm._offline import Wording
+from langqd.llm._grammar import Wording
+from langqd.llm.describer import DescribeResult
 from langqd.pipeline._annotate_stage import read_annotations
 from langqd.pipeline._backend import close_backend, make_backend, probe_backend
-from langqd.pipeline._manifest import StageInput, StageRun, require_stage
-from langqd.pipeline._stage_config import BackendSettings, StageConfig
+from langqd.pipeline._manifest import require_stage
+from langqd.pipeline._stage_config import BackendSettings, StageConfig, nest_backend
+from langqd.pipeline._stage_run import StageInput, StageRun
 from langqd.pipeline._world import run_world
 
 __all__ = ["DescribeStageConfig", "run_describe"]
 
 
-class DescribeStageConfig(StageConfig, DescribeConfig, BackendSettings):
-    """Settings of the ``describe`` stage: the backend (:class:`BackendSettings`) and the job.
+class DescribeStageConfig(StageConfig, DescribeConfig):
+    """Settings of the ``describe`` stage: the job (flat keys of ``[describe]``) and the backend.
 
-    ``backend`` is a built-in name or a plugin (``"package.module:Factory"``, or an entry point
-    of the group ``langqd.backends``) built with ``backend_options``; see
-    ``docs/extending/llm_backend.md`` for the requests a describer sends.
+    ``backend`` (:class:`BackendSettings`, the sub-table ``[describe.backend]``) names the LLM:
+    ``backend.backend`` is a built-in name or a plugin (``"package.module:Factory"``, or an
+    entry point of the group ``langqd.backends``) built with ``backend.backend_options``; see
+    ``docs/extending/llm_backend.md`` for the requests a describer sends. The backend's keys
+    written flat in ``[describe]`` (before 0.1) are still read, with a :class:`DeprecationWarning`.
 
     The job fields are those of :class:`~langqd.llm.DescribeConfig`, declared there once and
     inherited: ``styles`` and ``style_weights`` (one style drawn per trajectory; None: uniform),
@@ -45,6 +49,9 @@ class DescribeStageConfig(StageConfig, DescribeConfig, BackendSettings):
 
     stage: ClassVar[str] = "describe"
 
+    backend: BackendSettings = Field(
+        default_factory=BackendSettings, description="the LLM backend: the table [describe.backend]"
+    )
     retry_delay_s: float = Field(
         0.5, ge=0, allow_inf_nan=False, description="wait before the first retry (doubles each retry, <= 30 s)"
     )
@@ -52,6 +59,16 @@ class DescribeStageConfig(StageConfig, DescribeConfig, BackendSettings):
         120.0, gt=0, allow_inf_nan=False, description="no retry wait ends later than this after the first attempt"
     )
     wording: Wording = Field("train", description="offline grammar phrasing split")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _nest_flat_backend_keys(cls, data: Any) -> Any:
+        return nest_backend(data, cls.stage)
+
+    @classmethod
+    def upgrade_recorded(cls, recorded: Mapping[str, Any]) -> dict[str, Any]:
+        """The recorded settings with a flat backend (a manifest written before 0.1) moved to ``backend``."""
+        return dict(nest_backend(recorded, cls.stage, warn=False))
 
     def job(self) -> DescribeConfig:
         """The :class:`~langqd.llm.DescribeConfig` of the job (its fields, without the stage's own)."""
@@ -109,9 +126,11 @@ def run_describe(
     )
     if stage.done:
         return stage.out
-    backend = make_backend(config, seed=seed, wording=config.wording, table="describe", retry=config.retry_policy(seed))
-    if config.probe:
-        probe_backend(config, table="describe", backend=backend)
+    backend = make_backend(
+        config.backend, seed=seed, wording=config.wording, table="describe", retry=config.retry_policy(seed)
+    )
+    if config.backend.probe:
+        probe_backend(config.backend, table="describe", backend=backend)
     items = read_annotations(source)
     layout = run_world(source).layout  # the layout the repertoire recorded: its objects and tiles
     stage.start()

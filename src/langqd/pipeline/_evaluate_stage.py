@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, ClassVar, Literal, get_args
 
@@ -26,13 +26,14 @@ from langqd.evaluate import (
     build_report,
     write_report,
 )
-from langqd.evaluate._report import EvalReport
 from langqd.evaluate.judges import PROMPT_VARIANTS
+from langqd.evaluate.report import EvalReport
 from langqd.pipeline._annotate_stage import load_repertoire, write_annotations
 from langqd.pipeline._backend import close_backend, make_backend, probe_backend
 from langqd.pipeline._deploy_stage import deployment_meta, load_deployment
-from langqd.pipeline._manifest import StageInput, StageRun, find_upstream, require_stage
-from langqd.pipeline._stage_config import BackendSettings, StageConfig
+from langqd.pipeline._manifest import find_upstream, require_stage
+from langqd.pipeline._stage_config import BackendSettings, StageConfig, nest_backend
+from langqd.pipeline._stage_run import StageInput, StageRun
 from langqd.pipeline._world import repertoire_files, run_world
 
 __all__ = ["EvaluateStageConfig", "read_judgements", "run_evaluate"]
@@ -43,7 +44,7 @@ JudgeName = Literal["event", "path", "llm"]
 BUILTIN_JUDGES: tuple[str, ...] = get_args(JudgeName)
 
 
-class EvaluateStageConfig(StageConfig, BackendSettings):
+class EvaluateStageConfig(StageConfig):
     """Settings of the ``evaluate`` stage.
 
     * ``judges``: which judges score each case's best rollout: ``"event"``
@@ -55,8 +56,10 @@ class EvaluateStageConfig(StageConfig, BackendSettings):
       its signature takes a ``layout``, must return a :class:`~langqd.evaluate.Judge`, and is
       asked ``judge(prompt, annotation, reference=...)`` with the case's reference trajectory;
     * ``path_d_th``: the path judge's success radius (annotation units; 15 = 45 world units);
-    * the backend fields (:class:`BackendSettings`) serve the LLM judge only: ``"llm"`` needs
-      ``backend = "openai-compatible"``, ``"ollama"`` or a plugin backend;
+    * ``backend`` (:class:`BackendSettings`, the sub-table ``[evaluate.backend]``) serves the
+      LLM judge only: ``"llm"`` needs ``backend = "openai-compatible"``, ``"ollama"`` or a plugin
+      backend there (the keys written flat in ``[evaluate]`` before 0.1 are still read, with a
+      :class:`DeprecationWarning`);
     * ``llm_prompt_variant``, ``llm_temperature``, ``llm_concurrency``, ``llm_on_error``
       (``"missing"``: a failed request is a missing score; ``"raise"``: stop).
     """
@@ -67,6 +70,9 @@ class EvaluateStageConfig(StageConfig, BackendSettings):
         ("event", "path"), min_length=1, description="judges of each best rollout: built-in names or plugins"
     )
     path_d_th: float = Field(15.0, gt=0, allow_inf_nan=False, description="path judge success radius")
+    backend: BackendSettings = Field(
+        default_factory=BackendSettings, description="the LLM judge's backend: the table [evaluate.backend]"
+    )
     llm_prompt_variant: str = Field("default", description="LLM judge prompt variant")
     llm_temperature: float = Field(0.0, ge=0, allow_inf_nan=False, description="LLM judge temperature")
     llm_concurrency: int = Field(8, ge=1, description="LLM judge requests in flight")
@@ -79,17 +85,30 @@ class EvaluateStageConfig(StageConfig, BackendSettings):
             check_spec("judges", spec, BUILTIN_JUDGES, setting=f"judges[{i}]")
         return value
 
+    @model_validator(mode="before")
+    @classmethod
+    def _nest_flat_backend_keys(cls, data: Any) -> Any:
+        return nest_backend(data, cls.stage)
+
+    @classmethod
+    def upgrade_recorded(cls, recorded: Mapping[str, Any]) -> dict[str, Any]:
+        """The recorded settings with a flat backend (a manifest written before 0.1) moved to ``backend``."""
+        return dict(nest_backend(recorded, cls.stage, warn=False))
+
     @model_validator(mode="after")
     def _check_judges(self) -> EvaluateStageConfig:
         if len(set(self.judges)) != len(self.judges):
             raise ValueError(f"judges must not repeat, got {list(self.judges)}")
-        if "llm" in self.judges and self.backend == "offline":
+        if "llm" in self.judges and self.backend.backend == "offline":
             raise ValueError(
-                "the 'llm' judge needs a server: set backend = 'openai-compatible' or 'ollama' (with model and "
-                "base_url) or a plugin backend, or drop 'llm' from judges (the offline grammar cannot judge)"
+                "the 'llm' judge needs a server: set [evaluate.backend] backend = 'openai-compatible' or 'ollama' "
+                "(with model and base_url) or a plugin backend, or drop 'llm' from judges (the offline grammar "
+                "cannot judge)"
             )
-        if "llm" not in self.judges and self.backend != "offline":
-            raise ValueError(f"backend = {self.backend!r} serves only the LLM judge: add 'llm' to judges")
+        if "llm" not in self.judges and self.backend.backend != "offline":
+            raise ValueError(
+                f"[evaluate.backend] backend = {self.backend.backend!r} serves only the LLM judge: add 'llm' to judges"
+            )
         if self.llm_prompt_variant not in PROMPT_VARIANTS:
             raise ValueError(
                 f"llm_prompt_variant must be one of {list(PROMPT_VARIANTS)}, got {self.llm_prompt_variant!r}"
@@ -271,9 +290,9 @@ def _llm_judge(config: EvaluateStageConfig, layout: MazeLayout, seed: int) -> LL
     """The LLM judge of the configured backend (probed first), or None without ``"llm"`` in the judges."""
     if "llm" not in config.judges:
         return None
-    backend = make_backend(config, seed=seed, table="evaluate")
-    if config.probe:
-        probe_backend(config, table="evaluate", backend=backend)
+    backend = make_backend(config.backend, seed=seed, table="evaluate")
+    if config.backend.probe:
+        probe_backend(config.backend, table="evaluate", backend=backend)
     return LLMJudge(
         backend,
         layout,

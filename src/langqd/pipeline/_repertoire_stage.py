@@ -20,8 +20,9 @@ from langqd._core._validate import check_memory
 from langqd.envs import MazeConfig, MazeLayout, layout_to_json, load_layout, save_layout
 from langqd.errors import ConfigError, InputError
 from langqd.pipeline._executor import EXECUTOR_FIELDS, ExecutorKind, check_executor, stage_executor
-from langqd.pipeline._manifest import StageRun, sha256_file
+from langqd.pipeline._manifest import sha256_file
 from langqd.pipeline._stage_config import StageConfig
+from langqd.pipeline._stage_run import StageRun
 from langqd.pipeline._world import LAYOUT_FILE, EnvSettings
 from langqd.qd import (
     MapElites,

@@ -22,8 +22,9 @@ from langqd.errors import ConfigError, FormatError
 from langqd.evaluate import Deployment
 from langqd.evaluate.human import ScoringItem, ScoringServer, ScoringSession, serve_scoring
 from langqd.pipeline._deploy_stage import deployment_meta, load_deployment
-from langqd.pipeline._manifest import StageInput, StageRun, read_manifest, require_stage
+from langqd.pipeline._manifest import read_manifest, require_stage
 from langqd.pipeline._stage_config import StageConfig
+from langqd.pipeline._stage_run import StageInput, StageRun
 from langqd.pipeline._world import run_world
 
 __all__ = ["SCORES_FILE", "ScoreStageConfig", "open_scoring", "scored_deployment", "scoring_items"]

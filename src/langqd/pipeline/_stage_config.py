@@ -5,7 +5,9 @@ from __future__ import annotations
 import difflib
 import os
 import re
+import sys
 import tomllib
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, ClassVar, Literal, Self, get_args
@@ -26,6 +28,7 @@ __all__ = [
     "StageConfig",
     "check_tables",
     "config_error",
+    "nest_backend",
 ]
 
 #: Every stage's TOML tables, as the registry lists them: ``_registry.py`` (which imports every stage
@@ -79,7 +82,7 @@ def _describe_error(err: Mapping[str, Any], table: str, model: type[BaseModel]) 
     message = str(err.get("msg", "invalid value")).removeprefix("Value error, ")
     if err.get("type") == "extra_forbidden":
         return f"{where}: unknown field; allowed fields are {sorted(_fields_at(model, loc))}"
-    if "input" in err and loc:
+    if "input" in err and loc and not isinstance(err["input"], Mapping | BaseModel):  # a sub-table: its own words
         return f"{where} = {err['input']!r}: {message}"
     return f"{where}: {message}" if loc else message
 
@@ -155,6 +158,10 @@ class StageConfig(BaseModel):
     :class:`~langqd.errors.ConfigError` that names the field, the value and what is allowed.
     A stage may read more top-level tables than its own (:attr:`EXTRA_TABLES`: the repertoire
     stage reads ``[env]`` and ``[map-elites]``).
+
+    One rule for every stage: its own settings are flat keys of ``[<stage>]``; the settings of
+    a separate part it builds (the LLM backend, the model, the trainer) are a nested model
+    field, the sub-table ``[<stage>.<field>]`` (``[describe.backend]``, ``[train.trainer]``).
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -263,6 +270,15 @@ class StageConfig(BaseModel):
                 values[field] = dict(data[extra])
         return cls.from_preset(preset, **values)
 
+    @classmethod
+    def upgrade_recorded(cls, recorded: Mapping[str, Any]) -> dict[str, Any]:
+        """Settings a manifest recorded, in today's layout (what a resume compares with the new ones).
+
+        The base class returns them as they are; a stage whose settings moved (the backend of
+        ``describe`` and ``evaluate``, now ``[<stage>.backend]``) moves them, without a warning.
+        """
+        return dict(recorded)
+
     def to_json(self) -> dict[str, Any]:
         """The settings as JSON-ready data (what manifests record)."""
         return self.model_dump(mode="json")
@@ -284,13 +300,16 @@ class StageConfig(BaseModel):
 class BackendSettings(BaseModel):
     """Which LLM serves a stage (describe, or the LLM judge of evaluate): the offline grammar or a server.
 
+    A stage holds it as its field ``backend``, the TOML sub-table ``[<stage>.backend]`` (a part
+    the stage builds, so its settings are a sub-table, as ``[train.trainer]``).
+
     * ``backend``: ``"offline"`` (:class:`~langqd.llm.TemplateBackend`: no network, no key),
       ``"openai-compatible"`` (OpenAI, vLLM, llama.cpp, LM Studio, ...), ``"ollama"``, or a
       plugin: ``"package.module:Factory"`` or the name of an entry point in the group
       ``langqd.backends`` (see ``docs/extending/llm_backend.md``). A plugin's factory is called
       with ``backend_options`` as keyword arguments (plus ``seed=``, the stage seed, when its
       signature takes a ``seed``) and must return an :class:`~langqd.llm.LLMBackend`.
-    * ``backend_options`` (TOML table ``[<stage>.backend_options]``): a plugin's keyword
+    * ``backend_options`` (TOML table ``[<stage>.backend.backend_options]``): a plugin's keyword
       arguments; recorded in the manifest, so never a secret (name an environment variable).
     * ``base_url``: the server, e.g. ``"http://127.0.0.1:8000/v1"``; required for
       ``openai-compatible``, ``"http://127.0.0.1:11434"`` by default for ``ollama``.
@@ -342,7 +361,7 @@ class BackendSettings(BaseModel):
             if used:
                 raise ValueError(
                     f"backend = {self.backend!r} is a plugin: it does not read {', '.join(used)}; pass what its "
-                    "factory needs in backend_options (e.g. [describe.backend_options])"
+                    "factory needs in backend_options (e.g. [describe.backend.backend_options])"
                 )
             return self
         if self.backend == "offline":
@@ -372,3 +391,50 @@ class BackendSettings(BaseModel):
         if self.base_url is None:
             return "http://127.0.0.1:11434"
         return self.base_url.rstrip("/")
+
+
+def _caller_level() -> int:
+    """The ``stacklevel`` of the first frame outside langqd and pydantic: the code that passed the settings."""
+    here = Path(__file__).resolve().parents[1]
+    frame, level = sys._getframe(1), 1
+    while frame.f_back is not None:
+        name = Path(frame.f_code.co_filename)
+        if not (name.is_relative_to(here) or "pydantic" in name.parts):
+            break
+        frame, level = frame.f_back, level + 1
+    return level
+
+
+def nest_backend(values: Any, stage: str, *, warn: bool = True) -> Any:
+    """``values`` of a stage with a ``backend`` field, the backend's settings moved under ``backend``.
+
+    Until 0.1 the :class:`BackendSettings` fields sat flat in ``[describe]`` / ``[evaluate]``
+    (``backend = "ollama"``, ``model = ...``); they are read for one release, moved into the
+    ``backend`` sub-table with a :class:`DeprecationWarning` naming ``[<stage>.backend]`` (none
+    with ``warn=False``: a manifest recorded before the move). Flat keys beside a
+    ``backend`` table raise a ``ValueError`` (the stage turns it into a :class:`ConfigError`).
+    Anything else (not a mapping, or already nested) is returned as it is.
+    """
+    if not isinstance(values, Mapping):
+        return values
+    nested = values.get("backend")
+    flat = [
+        key for key in BackendSettings.model_fields if key in values and (key != "backend" or isinstance(nested, str))
+    ]
+    if not flat:
+        return values
+    if "backend" in values and "backend" not in flat:
+        raise ValueError(
+            f"the backend is set twice: {', '.join(flat)} in [{stage}] and the table [{stage}.backend]; "
+            f"keep [{stage}.backend] (move {', '.join(flat)} into it)"
+        )
+    if warn:
+        warnings.warn(
+            f"[{stage}] {', '.join(flat)}: the backend's settings moved to the table [{stage}.backend] "
+            f"(Python: backend={{...}}); flat keys in [{stage}] are read until the next release",
+            DeprecationWarning,
+            stacklevel=_caller_level(),
+        )
+    moved = {key: value for key, value in values.items() if key not in flat}
+    moved["backend"] = {key: values[key] for key in flat}
+    return moved

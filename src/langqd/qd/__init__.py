@@ -10,6 +10,8 @@
 * :class:`NoveltySearch`, :class:`MapElites` (configs :class:`NoveltySearchConfig`,
   :class:`MapElitesConfig`): ask/tell QD algorithms; :func:`run` drives one with checkpoints
   and exact resume and returns a :class:`RunResult`; :class:`GenerationStats` per generation.
+  Each composes a descriptor function (what of a rollout is compared; ``descriptor_fn=`` takes
+  your own), an archive and an emitter.
 * :class:`QDAlgorithm` and :func:`check_qd_algorithm`: the extension point for new algorithms.
 * :class:`MLPPolicy`, :func:`genome_size`: the paper's controller; :func:`novelty`,
   :func:`polynomial_bounded_mutation`, :func:`uniform_genomes`: the building blocks.
@@ -37,14 +39,17 @@ from langqd.qd._descriptors import route_descriptors, route_timesteps
 from langqd.qd._evaluate import as_executor, evaluate_genomes
 from langqd.qd._loop import RunResult, run
 from langqd.qd._map_elites import MapElites
-from langqd.qd._minari import from_minari, minari_dataset_exists, minari_descriptions, to_minari
+from langqd.qd._merge import merge
+from langqd.qd._minari import from_minari, minari_descriptions, to_minari
+from langqd.qd._minari_storage import minari_dataset_exists
 from langqd.qd._mlp_policy import DEFAULT_LAYER_SIZES, MLPPolicy, genome_size
 from langqd.qd._novelty import novelty
 from langqd.qd._novelty_search import NoveltySearch
 from langqd.qd._operators import polynomial_bounded_mutation, uniform_genomes
 from langqd.qd._protocols import GenerationStats, QDAlgorithm
-from langqd.qd._repertoire import Elite, Repertoire, RunProvenance, merge, split_rows
+from langqd.qd._repertoire import Elite, Repertoire, RunProvenance
 from langqd.qd._ribs import repertoire_from_ribs, ribs_evaluate, ribs_search, to_ribs_archive
+from langqd.qd._split import split_rows
 
 __all__ = [
     "DEFAULT_LAYER_SIZES",
@@ -86,7 +91,7 @@ __all__ = [
 ]
 
 #: Names deprecated in 0.1, by where they still live (until the next release), and what to use instead.
-_MOVED: dict[str, str] = {"split": "langqd.qd._repertoire"}
+_MOVED: dict[str, str] = {"split": "langqd.qd._split"}
 _ADVICE: dict[str, str] = {
     "split": "use split_rows(len(repertoire), fractions, seed=...) and repertoire.select(rows) for each part"
 }

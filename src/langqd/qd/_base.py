@@ -2,8 +2,11 @@
 
 :class:`AskTellBase` implements the whole :class:`langqd.qd.QDAlgorithm` contract once, so that
 :class:`langqd.qd.NoveltySearch` and :class:`langqd.qd.MapElites` only say how they propose
-genomes and how they integrate evaluated ones (the abstract methods). A new algorithm outside
-langqd needs none of this: it implements the Protocol directly (``docs/extending/qd_algorithm.md``).
+genomes and how they integrate evaluated ones (the abstract methods), which they do by
+composing three parts: a descriptor function (``_descriptors.py``: what of a rollout is compared),
+an archive (``_archives.py``) and an emitter (``_emitters.py``: parent selection and mutation).
+A new algorithm outside langqd needs none of this: it implements the Protocol directly
+(``docs/extending/qd_algorithm.md``).
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ import uuid
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, ClassVar, Generic, Protocol, TypeVar
+from typing import TYPE_CHECKING, Any, ClassVar, Generic, TypeVar
 
 import numpy as np
 from pydantic import BaseModel
@@ -24,124 +27,23 @@ from langqd._core._rng import as_generator
 from langqd._core._types import Float64Array, FloatArray
 from langqd.envs import MazeLayout, Rollouts
 from langqd.errors import ConfigError, FormatError, InputError
-from langqd.qd._descriptors import Descriptor, route_descriptors
+from langqd.qd._descriptors import DescriptorFn, descriptor_function, validated_descriptors
+from langqd.qd._emitters import MutationEmitter
 from langqd.qd._mlp_policy import genome_size
-from langqd.qd._novelty import novelty
-from langqd.qd._operators import polynomial_bounded_mutation, uniform_genomes
 from langqd.qd._protocols import GenerationStats
 from langqd.qd._repertoire import Repertoire
+from langqd.qd._rng_state import rng_from_json, rng_state_to_json
+from langqd.qd._settings import PAPER_BD_BOUNDS, AskTellSettings
 from langqd.qd._store import ColumnStore
 
 if TYPE_CHECKING:
     from typing import Self
 
-__all__ = ["AskTellBase", "AskTellSettings", "rng_from_json", "rng_state_to_json"]
+__all__ = ["AskTellBase"]
 
 _CHECKPOINT_VERSION = 1
 _STATE_FILE = "state.json"
 _ARRAYS_PREFIX = "arrays-"
-_BIT_GENERATORS = ("PCG64", "PCG64DXSM", "MT19937", "Philox", "SFC64")
-#: The behaviour space of the paper's maze, the bounds of an algorithm given neither bounds nor a layout.
-PAPER_BD_BOUNDS: tuple[tuple[float, float], tuple[float, float]] = ((0.0, 0.0), (600.0, 600.0))
-
-
-def rng_state_to_json(rng: np.random.Generator) -> dict[str, Any]:
-    """The bit generator's state as JSON-ready data (``rng.bit_generator.state``, arrays as lists)."""
-
-    def plain(value: Any) -> Any:
-        if isinstance(value, dict):
-            return {str(k): plain(v) for k, v in value.items()}
-        if isinstance(value, np.ndarray):
-            return value.tolist()
-        if isinstance(value, np.integer):
-            return int(value)
-        return value
-
-    state = plain(rng.bit_generator.state)
-    if state.get("bit_generator") not in _BIT_GENERATORS:
-        raise ConfigError(f"cannot save a {state.get('bit_generator')!r} generator; use one of {_BIT_GENERATORS}")
-    return dict(state)
-
-
-def rng_from_json(state: Any, *, source: Path) -> np.random.Generator:
-    """Rebuild a Generator from :func:`rng_state_to_json` output (exactly the same future draws)."""
-    name = state.get("bit_generator") if isinstance(state, dict) else None
-    if name not in _BIT_GENERATORS:
-        raise FormatError(f"{source}: unknown or missing random generator state ({name!r})")
-    bit_generator = getattr(np.random, str(name))()
-    restored = dict(state)
-    if name == "MT19937":
-        inner = dict(restored["state"])
-        inner["key"] = np.asarray(inner["key"], dtype=np.uint32)
-        restored["state"] = inner
-    try:
-        bit_generator.state = restored
-    except (KeyError, TypeError, ValueError) as exc:
-        raise FormatError(f"{source}: invalid random generator state: {exc}") from exc
-    return np.random.Generator(bit_generator)
-
-
-class AskTellSettings(Protocol):
-    """The settings :class:`AskTellBase` reads, so that it reads them typed.
-
-    Both built-in configs have them: the MLP and mutation settings of their shared base
-    (``_EvolutionSettings``) and the novelty estimate's ``k`` and ``exclude_self``, which each
-    declares itself (they come at different places in the two configs' saved JSON). Read-only
-    properties, because the configs are frozen pydantic models.
-    """
-
-    @property
-    def layer_sizes(self) -> tuple[int, ...]:
-        """MLP layer sizes (inputs, hidden..., 2)."""
-        ...
-
-    @property
-    def genome_bounds(self) -> tuple[float, float]:
-        """Every gene stays in [low, high]."""
-        ...
-
-    @property
-    def eta(self) -> float:
-        """Distribution index of the polynomial bounded mutation."""
-        ...
-
-    @property
-    def mutation_prob(self) -> float:
-        """Per-gene mutation probability."""
-        ...
-
-    @property
-    def k(self) -> int:
-        """Nearest neighbours in the novelty estimate."""
-        ...
-
-    @property
-    def exclude_self(self) -> bool:
-        """Whether novelty ignores an individual's zero distance to itself."""
-        ...
-
-    @property
-    def descriptor(self) -> Descriptor:
-        """What the search compares: ``"final"`` (the final position) or ``"route"``."""
-        ...
-
-    @property
-    def route_points(self) -> int:
-        """Positions a ``"route"`` descriptor reads."""
-        ...
-
-    @property
-    def bd_bounds(self) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
-        """``(low, high)`` of the behaviour space the grid covers (None: the layout's)."""
-        ...
-
-    def model_dump(self, *, mode: str = ...) -> dict[str, Any]:
-        """The settings as a dict (pydantic's ``model_dump``; ``mode="json"`` for checkpoints)."""
-        ...
-
-    def model_dump_json(self) -> str:
-        """The settings as JSON (the repertoire's ``config_json`` provenance)."""
-        ...
 
 
 C = TypeVar("C", bound=AskTellSettings)
@@ -154,7 +56,9 @@ class AskTellBase(ABC, Generic[C]):
     ``_CONFIG`` (its config class) and ``_BD_CELLS_HINT`` (where the BD grid's cells come from,
     for error messages) and implements the abstract methods. Both built-ins search a box
     ``[bd_low, bd_high]`` of the behaviour space divided into the grid of :meth:`_bd_cells`;
-    the base checks the box and records it in checkpoints.
+    the base checks the box and records it in checkpoints. The descriptor function is the one
+    part the base holds (``descriptor_fn``, default: the config's ``descriptor``); a subclass
+    builds its archive and its emitter (:meth:`_mutation_emitter`) and composes them.
     """
 
     _KIND: ClassVar[str]
@@ -170,6 +74,7 @@ class AskTellBase(ABC, Generic[C]):
         bd_low: Sequence[float] | None,
         bd_high: Sequence[float] | None,
         layout: MazeLayout | None = None,
+        descriptor_fn: DescriptorFn | None = None,
     ) -> None:
         given: object = config  # checked as an object: a caller may pass any config, typed or not
         if not isinstance(given, self._CONFIG):
@@ -189,6 +94,15 @@ class AskTellBase(ABC, Generic[C]):
         self._layout_name: str | None = None
         self._stats = GenerationStats(0, 0, 0.0, math.nan, math.nan, 0)
         self._bd_low, self._bd_high = self._check_bd_bounds(*self._chosen_bd_bounds(bd_low, bd_high, layout))
+        if descriptor_fn is not None and not callable(descriptor_fn):
+            raise InputError(
+                "descriptor_fn must be a callable (n, T, 3) poses -> (n, d) descriptors, "
+                f"got {type(descriptor_fn).__name__}"
+            )
+        self._custom_descriptor = descriptor_fn is not None
+        self._descriptor_fn: DescriptorFn = (
+            descriptor_fn if descriptor_fn is not None else descriptor_function(config.descriptor, config.route_points)
+        )
 
     def _chosen_bd_bounds(
         self, bd_low: Sequence[float] | None, bd_high: Sequence[float] | None, layout: MazeLayout | None
@@ -237,6 +151,11 @@ class AskTellBase(ABC, Generic[C]):
     def bd_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Copies of the lower and upper BD bounds of the grid (MAP-Elites' cells, Novelty Search's fill)."""
         return self._bd_low.copy(), self._bd_high.copy()
+
+    @property
+    def descriptor_fn(self) -> DescriptorFn:
+        """The descriptor function: what of each rollout (its (T, 3) poses) the search compares."""
+        return self._descriptor_fn
 
     @property
     def config(self) -> C:
@@ -360,6 +279,8 @@ class AskTellBase(ABC, Generic[C]):
                 "bd_low": self._bd_low.tolist(),
                 "bd_high": self._bd_high.tolist(),
                 **{f"has_{prefix}": store is not None for prefix, store in stores.items()},
+                # only for a custom descriptor function, so that a default checkpoint stays as it was
+                **({"descriptor_fn": _callable_name(self._descriptor_fn)} if self._custom_descriptor else {}),
             },
         }
         atomic_write_json(target / _STATE_FILE, header)
@@ -373,8 +294,13 @@ class AskTellBase(ABC, Generic[C]):
         return (Path(directory) / _STATE_FILE).is_file()
 
     @classmethod
-    def load(cls, directory: str | Path) -> Self:
-        """Restore an algorithm written by :meth:`save`; continuing it equals an uninterrupted run."""
+    def load(cls, directory: str | Path, *, descriptor_fn: DescriptorFn | None = None) -> Self:
+        """Restore an algorithm written by :meth:`save`; continuing it equals an uninterrupted run.
+
+        An algorithm made with a custom ``descriptor_fn`` is loaded with the same function again
+        (a function is not saved); :class:`InputError` if one is missing, or given for a
+        checkpoint made with the config's descriptor.
+        """
         source = Path(directory) / _STATE_FILE
         meta = read_versioned_json(
             source,
@@ -383,11 +309,15 @@ class AskTellBase(ABC, Generic[C]):
             what=f"{cls.__name__} checkpoint",
             name="checkpoint",
         )
+        saved_extra = meta.get("extra")
+        saved_fn = saved_extra.get("descriptor_fn") if isinstance(saved_extra, dict) else None
+        _check_descriptor_fn(source, saved_fn, descriptor_fn)
         try:
             config: Any = cls._CONFIG.model_validate(meta["config"])  # Any: __init__ checks its class
             arrays = read_npz(Path(directory) / str(meta["arrays"]), what=f"{cls.__name__} checkpoint arrays")
             extra = meta["extra"]
-            obj = cls(config, seed=0, bd_low=extra["bd_low"], bd_high=extra["bd_high"])
+            parts: dict[str, Any] = {} if descriptor_fn is None else {"descriptor_fn": descriptor_fn}
+            obj = cls(config, seed=0, bd_low=extra["bd_low"], bd_high=extra["bd_high"], **parts)
             obj._rng = rng_from_json(meta["rng"], source=source)
             obj._seed = None if meta["seed"] is None else int(meta["seed"])
             obj._generation = int(meta["generation"])
@@ -408,6 +338,12 @@ class AskTellBase(ABC, Generic[C]):
         except (KeyError, TypeError, ValueError, IndexError) as exc:
             raise FormatError(f"{source} holds an inconsistent {cls.__name__} checkpoint: {exc}") from exc
         return obj
+
+    def _load_like(self, directory: str | Path) -> Self:
+        """:meth:`load` with this algorithm's parts that a checkpoint cannot hold (a custom descriptor function)."""
+        if self._custom_descriptor:
+            return type(self).load(directory, descriptor_fn=self._descriptor_fn)
+        return type(self).load(directory)
 
     # -- helpers ------------------------------------------------------------------------------
     def _check_rollouts(self, rollouts: Rollouts, n: int) -> None:
@@ -439,28 +375,21 @@ class AskTellBase(ABC, Generic[C]):
         self._layout_name = rollouts.layout_name
 
     def _descriptors(self, store: ColumnStore) -> Float64Array:
-        """What the search compares for each row of ``store``: the final position, or positions along the route."""
-        if self._config.descriptor == "route":
-            return route_descriptors(store.column("poses"), self._config.route_points)
-        return np.asarray(store.bds, dtype=np.float64)
+        """What the search compares for each row of ``store``: the descriptor function of its poses."""
+        out = self._descriptor_fn(store.column("poses"))
+        return validated_descriptors(out, len(store), self._descriptor_fn) if self._custom_descriptor else out
 
-    def _novelty_of(self, bds: np.ndarray, reference: np.ndarray) -> Float64Array:
-        """Novelty with the config's ``k`` and ``exclude_self``; 0 where there is nobody to compare with."""
-        exclude_self = self._config.exclude_self
-        if len(reference) - int(exclude_self) < 1:
-            return np.zeros(len(bds), dtype=np.float64)
-        return novelty(bds, reference, self._config.k, exclude_self=exclude_self)
-
-    def _mutate(self, parents: np.ndarray) -> Float64Array:
+    def _mutation_emitter(self, *, initial_size: int, batch_size: int) -> MutationEmitter:
+        """The emitter of the config's genome bounds and mutation (``eta``, ``mutation_prob``)."""
         cfg = self._config
-        low, high = cfg.genome_bounds
-        return polynomial_bounded_mutation(
-            parents, eta=cfg.eta, prob=cfg.mutation_prob, low=low, high=high, rng=self._rng
+        return MutationEmitter(
+            self._genome_size,
+            genome_bounds=cfg.genome_bounds,
+            eta=cfg.eta,
+            mutation_prob=cfg.mutation_prob,
+            initial_size=initial_size,
+            batch_size=batch_size,
         )
-
-    def _random_genomes(self, n: int) -> Float64Array:
-        low, high = self._config.genome_bounds
-        return uniform_genomes(n, self._genome_size, low=low, high=high, rng=self._rng)
 
     def _new_columns(self) -> ColumnStore:
         steps, obs_dim = self._episode if self._episode is not None else (1, self._layer_sizes[0])
@@ -502,3 +431,22 @@ class AskTellBase(ABC, Generic[C]):
     def _fill(self) -> float:
         """``GenerationStats.fill``: the fraction of the BD grid's cells holding an elite."""
         return grid_fill(self._elites().bds, self._bd_low, self._bd_high, self._bd_cells())
+
+
+def _check_descriptor_fn(source: Path, saved: object, given: DescriptorFn | None) -> None:
+    """InputError unless a custom descriptor function is given exactly when the checkpoint was made with one."""
+    if saved is not None and given is None:
+        raise InputError(
+            f"{source} was made with a custom descriptor function ({saved}); pass it again: "
+            "load(directory, descriptor_fn=...), or give qd.run an algorithm built with it"
+        )
+    if saved is None and given is not None:
+        raise InputError(
+            f"{source} was made with the config's descriptor, not a custom descriptor_fn; load it without one"
+        )
+
+
+def _callable_name(fn: object) -> str:
+    """``module.qualname`` of a function or of a callable's class (no memory address: checkpoints stay stable)."""
+    named = fn if hasattr(fn, "__qualname__") else type(fn)
+    return f"{getattr(named, '__module__', '?')}.{getattr(named, '__qualname__', '?')}"

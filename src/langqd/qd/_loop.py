@@ -110,7 +110,10 @@ def _read_checkpoint(directory: Path, algorithm: QDAlgorithm) -> tuple[QDAlgorit
         # killed between writing run.json and the algorithm's first save: nothing to resume from,
         # and a run is a pure function of its seed, so starting again gives the uninterrupted result
         return None
-    restored = type(algorithm).load(directory / _ALGORITHM_DIR)
+    # a built-in algorithm loads with its parts that a checkpoint cannot hold (a custom descriptor function)
+    load_like = getattr(algorithm, "_load_like", None)
+    folder = directory / _ALGORITHM_DIR
+    restored = load_like(folder) if callable(load_like) else type(algorithm).load(folder)
     mine, theirs = getattr(algorithm, "config", None), getattr(restored, "config", None)
     if mine is not None and theirs is not None and mine != theirs:
         raise ConfigError(

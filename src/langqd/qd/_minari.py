@@ -20,22 +20,20 @@ JSON kwargs: the settings (``config``) and, for any layout but the paper's, the 
 episodes came from, a generated or hand-made maze included; the maze is deterministic (no
 observation noise, no random start), so ``reset()`` and then stepping an episode's ``actions``
 gives back its ``observations`` exactly.
+
+Where Minari keeps datasets (ids, folders, a safe replace) is ``_minari_storage.py``; how the
+descriptions given are matched to episodes is ``_minari_texts.py``.
 """
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import importlib
 import json
 import os
-import re
-import shutil
 import warnings
-from collections.abc import Iterator, Mapping, Sequence
-from numbers import Integral
-from pathlib import Path
-from typing import Any, Protocol, TypeAlias, runtime_checkable
+from collections.abc import Iterator, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -50,51 +48,17 @@ from langqd.envs import (
     paper_layout,
 )
 from langqd.errors import ConfigError, FormatError, InputError
-from langqd.qd._repertoire import FORMAT_NAME, FORMAT_VERSION, Repertoire, provenance_json, provenance_kwargs
+from langqd.qd._minari_storage import check_dataset_id, dataset_path, datasets_root, import_minari, replacing
+from langqd.qd._minari_texts import DESCRIPTION, Descriptions, EpisodeText, episode_texts
+from langqd.qd._repertoire import Repertoire, provenance_json, provenance_kwargs
+from langqd.qd._repertoire_files import FORMAT_NAME, FORMAT_VERSION
 
-__all__ = ["from_minari", "minari_dataset_exists", "minari_descriptions", "to_minari"]
+__all__ = ["from_minari", "minari_descriptions", "to_minari"]
 
 _METADATA_KEY = "langqd_repertoire"
-_INSTALL_HINT = "pip install 'langqd[minari]' (or: pip install 'minari[hdf5]')"
 # Minari warns about every optional field left empty; these are the ones we may leave empty on purpose.
 _EMPTY_FIELD_WARNINGS = (r"`(code_permalink|author|author_email|eval_env)` is set to None",)
 _POLICY_ACTIONS = "policy_actions"
-_DESCRIPTION = "description"
-#: Fields of a description record (``langqd.llm.Description``) kept beside its text, by episode-metadata key.
-_DESCRIPTION_FIELDS = {
-    "description_style": "style",
-    "description_backend": "backend",
-    "description_model": "model",
-    "description_prompt_hash": "prompt_hash",
-}
-_ID_SEGMENT = r"[A-Za-z0-9_-]+"
-# Minari's ``(namespace/)name-vN``, in ASCII: segments of [A-Za-z0-9_-] joined by single slashes.
-_DATASET_ID_RE = re.compile(rf"(?:{_ID_SEGMENT}/)*{_ID_SEGMENT}-v[0-9]+")
-
-
-def _minari() -> Any:
-    """Import minari lazily, with an install hint when it (or its storage backend) is missing."""
-    try:
-        return importlib.import_module("minari")
-    except ImportError as exc:
-        raise ImportError(f"langqd's Minari export needs the optional extra minari: {_INSTALL_HINT}") from exc
-
-
-@contextlib.contextmanager
-def _datasets_root(root: str | os.PathLike[str] | None) -> Iterator[None]:
-    """Point Minari at ``root`` (its ``MINARI_DATASETS_PATH``) for the duration of the block."""
-    if root is None:
-        yield
-        return
-    old = os.environ.get("MINARI_DATASETS_PATH")
-    os.environ["MINARI_DATASETS_PATH"] = str(Path(root).resolve())  # Minari breaks on a relative path
-    try:
-        yield
-    finally:
-        if old is None:
-            os.environ.pop("MINARI_DATASETS_PATH", None)
-        else:
-            os.environ["MINARI_DATASETS_PATH"] = old
 
 
 def _final_observations(repertoire: Repertoire, layout: MazeLayout, config: MazeConfig) -> np.ndarray:
@@ -145,180 +109,19 @@ def _env_spec(layout: MazeLayout, config: MazeConfig) -> Any:
     return dataclasses.replace(register_envs(), kwargs=kwargs)
 
 
-def _check_dataset_id(dataset_id: object) -> str:
-    """``dataset_id`` if it is a Minari id ``[namespace/]name-vN`` that names a folder under the root; else ConfigError.
-
-    The grammar is Minari's, kept to ASCII: the name and each namespace segment are made of
-    ``[A-Za-z0-9_-]``, the version is a non-negative integer, and segments are joined by single
-    ``/`` (Minari allows nested namespaces). So no ``..`` or ``.``, no absolute path, no
-    backslash and no empty segment can reach the file system. Checked before any file is made.
-    """
-    if not isinstance(dataset_id, str) or not _DATASET_ID_RE.fullmatch(dataset_id):
-        raise ConfigError(
-            f"invalid Minari dataset id {dataset_id!r}: use [namespace/]name-vN (e.g. langqd/maze-v0), the name and "
-            "namespace made of letters A-Z a-z, digits, '_' and '-' (no '.', no absolute path, no backslash)"
-        )
-    return dataset_id
-
-
-def _datasets_folder() -> Path:
-    """Minari's datasets folder (``$MINARI_DATASETS_PATH``, else ``~/.minari/datasets``), as Minari finds it.
-
-    The same rule as ``minari.storage.get_dataset_path``, without its side effect of creating the folder.
-    """
-    root = os.environ.get("MINARI_DATASETS_PATH")
-    return Path(root) if root is not None else Path.home() / ".minari" / "datasets"
-
-
-def _dataset_path(dataset_id: str) -> Path:
-    """Where Minari keeps (or would keep) ``dataset_id`` under the current ``MINARI_DATASETS_PATH``.
-
-    ConfigError, before any file is made, for an id outside Minari's grammar or one whose folder
-    would resolve (through a symbolic link, say) outside the datasets folder.
-    """
-    _check_dataset_id(dataset_id)
-    root = _datasets_folder().resolve()
-    target = (root / dataset_id).resolve()
-    if target == root or not target.is_relative_to(root):
-        raise ConfigError(
-            f"Minari dataset id {dataset_id!r} resolves to {target}, outside the datasets folder {root} "
-            "(a namespace folder links elsewhere?); choose another dataset id"
-        )
-    root_mod = importlib.import_module("minari.storage.datasets_root_dir")
-    return Path(root_mod.get_dataset_path(dataset_id))
-
-
-@contextlib.contextmanager
-def _replacing(path: Path, overwrite: bool, dataset_id: str) -> Iterator[None]:
-    """Refuse an existing dataset unless ``overwrite``; then replace it only once the new one is complete.
-
-    The old dataset is moved to a hidden sibling (Minari lists no hidden folder), the block
-    writes the new one, and the old one is deleted afterwards; if the block fails, the partial
-    new dataset is removed and the old one moved back, so a failed export never loses data.
-    """
-    if not path.exists():
-        yield
-        return
-    if not overwrite:
-        raise ConfigError(
-            f"the Minari dataset {dataset_id!r} exists already ({path}); pass overwrite=True "
-            "(langqd export minari --overwrite) to replace it, or choose another dataset id"
-        )
-    aside = path.with_name(f".{path.name}.replaced-{os.getpid()}")
-    if aside.exists():
-        shutil.rmtree(aside)
-    path.rename(aside)
-    try:
-        yield
-    except BaseException:
-        if path.exists():
-            shutil.rmtree(path)
-        aside.rename(path)
-        raise
-    shutil.rmtree(aside)
-
-
-def minari_dataset_exists(dataset_id: str, *, root: str | os.PathLike[str] | None = None) -> bool:
-    """Whether the local Minari datasets folder (``root``, else ``$MINARI_DATASETS_PATH``) holds ``dataset_id``."""
-    _minari()
-    with _datasets_root(root):
-        return _dataset_path(dataset_id).exists()
-
-
-@runtime_checkable
-class _TextRecord(Protocol):
-    """A description record: ``langqd.llm.Description`` or anything with its ``trajectory_index`` and ``text``."""
-
-    @property
-    def trajectory_index(self) -> int: ...
-
-    @property
-    def text(self) -> str: ...
-
-
-#: What :func:`to_minari` takes as ``descriptions``.
-Descriptions: TypeAlias = Sequence[str | None] | Sequence[_TextRecord] | Mapping[int, str | None]
-#: One episode's description entries (``description`` and the record's fields), or None for an elite without one.
-_EpisodeText: TypeAlias = dict[str, str] | None
-_DESCRIPTIONS_HELP = (
-    "pass one text (str, or None) per elite, langqd.llm.Description records (matched to rows by "
-    "trajectory_index), or a mapping row -> text"
-)
-
-
-def _text(value: object, where: str) -> str:
-    """``value`` as a stored text: a non-empty str (InputError otherwise: never a repr)."""
-    if not isinstance(value, str):
-        raise InputError(f"{where} is a {type(value).__name__}, not a text; {_DESCRIPTIONS_HELP}")
-    if not value.strip():
-        raise InputError(f"{where} is an empty text; pass None for an elite without a description")
-    return str(value)  # a plain str, also for a subclass (numpy.str_)
-
-
-def _row(value: object, n: int, where: str) -> int:
-    """``value`` as a repertoire row in ``[0, n)`` (InputError otherwise)."""
-    if isinstance(value, bool) or not isinstance(value, Integral):
-        raise InputError(f"{where} must be an integer row of the repertoire, got {value!r}")
-    if not 0 <= int(value) < n:
-        raise InputError(f"{where} is {int(value)}, outside the repertoire's rows 0..{n - 1}")
-    return int(value)
-
-
-def _record_entries(record: _TextRecord, where: str) -> dict[str, str]:
-    """A description record's episode-metadata entries: its text and, when they are texts, its known fields."""
-    entries = {_DESCRIPTION: _text(record.text, f"{where}.text")}
-    for key, name in _DESCRIPTION_FIELDS.items():
-        value = getattr(record, name, None)
-        if isinstance(value, str) and value:
-            entries[key] = str(value)
-    return entries
-
-
-def _episode_texts(descriptions: object, n: int) -> list[_EpisodeText]:
-    """Each of the ``n`` elites' description entries from any form :func:`to_minari` takes; InputError otherwise."""
-    if descriptions is None:
-        return [None] * n
-    out: list[_EpisodeText] = [None] * n
-    if isinstance(descriptions, Mapping):
-        for key, value in descriptions.items():
-            row = _row(key, n, f"descriptions key {key!r}")
-            out[row] = None if value is None else {_DESCRIPTION: _text(value, f"descriptions[{row}]")}
-        return out
-    if isinstance(descriptions, str | bytes) or not isinstance(descriptions, Sequence | np.ndarray):
-        raise InputError(
-            f"descriptions must be a sequence or a mapping, got {type(descriptions).__name__}; {_DESCRIPTIONS_HELP}"
-        )
-    items = list(descriptions)
-    if any(isinstance(item, _TextRecord) for item in items):  # records: matched by trajectory_index
-        for i, item in enumerate(items):
-            if not isinstance(item, _TextRecord):
-                raise InputError(
-                    f"descriptions[{i}] is a {type(item).__name__} among description records; give records only "
-                    "(an elite without one has no record)"
-                )
-            row = _row(item.trajectory_index, n, f"descriptions[{i}].trajectory_index")
-            if out[row] is not None:
-                raise InputError(f"two descriptions have trajectory_index {row}; give one per elite")
-            out[row] = _record_entries(item, f"descriptions[{i}]")
-        return out
-    if len(items) != n:
-        raise InputError(f"descriptions must have one entry per elite ({n}), got {len(items)}")
-    return [None if item is None else {_DESCRIPTION: _text(item, f"descriptions[{i}]")} for i, item in enumerate(items)]
-
-
 def _check_export(
     repertoire: Repertoire,
     descriptions: object,
     layout: MazeLayout | None,
     config: MazeConfig | None,
-) -> tuple[MazeLayout, MazeConfig, list[_EpisodeText]]:
+) -> tuple[MazeLayout, MazeConfig, list[EpisodeText]]:
     """Validate :func:`to_minari`'s inputs; the layout and config to export with (defaults filled in), the texts."""
     if not isinstance(repertoire, Repertoire):
         raise InputError(f"to_minari takes a Repertoire, got {type(repertoire).__name__}")
     n = len(repertoire)
     if n == 0:
         raise InputError("cannot export an empty repertoire: Minari datasets need at least one episode")
-    texts = _episode_texts(descriptions, n)
+    texts = episode_texts(descriptions, n)
     layout = layout_or_paper(layout)
     if layout.name != repertoire.layout_name:
         raise ConfigError(
@@ -379,7 +182,7 @@ def _episode_buffers(
 def _write_metadata(
     dataset: Any,
     repertoire: Repertoire,
-    texts: Sequence[_EpisodeText],
+    texts: Sequence[EpisodeText],
     policy_actions: np.ndarray,
     applied: np.ndarray,
 ) -> None:
@@ -442,9 +245,9 @@ def to_minari(
     ``minari`` (an optional extra) and a Minari storage backend (``h5py``, the default).
     """
     # Long only with its docstring and keyword signature: the code itself is 34 lines.
-    minari = _minari()
+    minari = import_minari()
     buffers_mod = importlib.import_module("minari.data_collector")
-    _check_dataset_id(dataset_id)  # before any work; where it resolves is checked with the root set, below
+    check_dataset_id(dataset_id)  # before any work; where it resolves is checked with the root set, below
     layout, cfg, texts = _check_export(repertoire, descriptions, layout, config)
     n = len(repertoire)
     final_obs = _final_observations(repertoire, layout, cfg)
@@ -452,10 +255,10 @@ def to_minari(
     policy_actions = np.asarray(repertoire.actions)
     applied = np.clip(policy_actions, action_space.low, action_space.high).astype(action_space.dtype)
     env_spec = _env_spec(layout, cfg)
-    with _datasets_root(root), warnings.catch_warnings():
+    with datasets_root(root), warnings.catch_warnings():
         for pattern in _EMPTY_FIELD_WARNINGS:
             warnings.filterwarnings("ignore", message=pattern, category=UserWarning)
-        with _replacing(_dataset_path(dataset_id), overwrite, dataset_id):
+        with replacing(dataset_path(dataset_id), overwrite, dataset_id):
             try:
                 with ProgressBar(total=n, desc="minari", enabled=progress) as bar:
                     dataset = minari.create_dataset_from_buffers(
@@ -481,10 +284,10 @@ def to_minari(
 
 def _load(dataset: Any, root: str | os.PathLike[str] | None) -> Any:
     """``dataset`` itself, or the local Minari dataset of that id (FormatError when there is none)."""
-    minari = _minari()
+    minari = import_minari()
     if isinstance(dataset, str):
-        with _datasets_root(root):
-            _dataset_path(dataset)  # the id's checks, before Minari looks for it
+        with datasets_root(root):
+            dataset_path(dataset)  # the id's checks, before Minari looks for it
             try:
                 return minari.load_dataset(dataset)
             except FileNotFoundError as exc:
@@ -503,7 +306,7 @@ def minari_descriptions(dataset: Any, *, root: str | os.PathLike[str] | None = N
     indices = [int(i) for i in dataset.episode_indices]
     texts: list[str | None] = []
     for meta in dataset.storage.get_episode_metadata(indices):
-        value = meta.get(_DESCRIPTION)
+        value = meta.get(DESCRIPTION)
         texts.append(None if value is None else value.decode() if isinstance(value, bytes) else str(value))
     return texts
 

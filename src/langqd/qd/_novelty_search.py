@@ -8,7 +8,9 @@ import numpy as np
 
 from langqd.envs import MazeLayout, Rollouts
 from langqd.qd._algorithm_config import NoveltySearchConfig
+from langqd.qd._archives import NoveltyArchive
 from langqd.qd._base import AskTellBase
+from langqd.qd._descriptors import DescriptorFn
 from langqd.qd._store import ColumnStore
 
 __all__ = ["NoveltySearch"]
@@ -34,6 +36,11 @@ class NoveltySearch(AskTellBase[NoveltySearchConfig]):
     ``config.bd_bounds``, else those of ``layout`` (the layout the genomes are evaluated on),
     else the paper maze's [0, 600]^2.
 
+    It composes three parts: the descriptor function (``descriptor_fn``: any callable turning
+    (n, T, 3) poses into (n, d) descriptors; default: the config's ``descriptor``), the novelty
+    archive and the emitter (parent selection and mutation). A custom ``descriptor_fn`` is not
+    saved in checkpoints: :meth:`load` takes it again (``qd.run`` passes the algorithm's on resume).
+
     >>> from langqd.qd import NoveltySearchConfig, evaluate_genomes
     >>> from langqd.envs import MazeConfig
     >>> ns = NoveltySearch(NoveltySearchConfig(pop_size=8, offspring=8), seed=0)
@@ -57,12 +64,28 @@ class NoveltySearch(AskTellBase[NoveltySearchConfig]):
         bd_low: Sequence[float] | None = None,
         bd_high: Sequence[float] | None = None,
         layout: MazeLayout | None = None,
+        descriptor_fn: DescriptorFn | None = None,
     ) -> None:
         super().__init__(
-            config if config is not None else NoveltySearchConfig(), seed, bd_low=bd_low, bd_high=bd_high, layout=layout
+            config if config is not None else NoveltySearchConfig(),
+            seed,
+            bd_low=bd_low,
+            bd_high=bd_high,
+            layout=layout,
+            descriptor_fn=descriptor_fn,
         )
+        cfg = self._config
         self._population: ColumnStore | None = None
-        self._archive: ColumnStore | None = None
+        self._emitter = self._mutation_emitter(initial_size=cfg.pop_size, batch_size=cfg.offspring)
+        self._archive = NoveltyArchive(
+            k=cfg.k,
+            exclude_self=cfg.exclude_self,
+            add_count=cfg.archive_add,
+            add_mode=cfg.archive_add_mode,
+            threshold=cfg.novelty_threshold,
+            capacity=cfg.archive_max,
+            removal=cfg.archive_removal,
+        )
 
     @property
     def population(self) -> tuple[np.ndarray, np.ndarray]:
@@ -76,58 +99,35 @@ class NoveltySearch(AskTellBase[NoveltySearchConfig]):
         return self._config.stats_cells
 
     def _propose(self) -> np.ndarray:
-        cfg = self._config
-        if self._population is None:
-            return self._random_genomes(cfg.pop_size)
-        parents = self._rng.integers(0, len(self._population), size=cfg.offspring)
-        return self._mutate(self._population.take(parents)["genomes"])
+        return self._emitter.ask(self._population, self._rng)  # random genomes until there is a population
 
     def _integrate(self, genomes: np.ndarray, rollouts: Rollouts) -> np.ndarray:
         cfg = self._config
         born = ColumnStore.from_rollouts(genomes, rollouts, self._generation)
-        if self._archive is None:
-            self._archive = self._new_columns()
+        if self._archive.store is None:
+            self._archive.store = self._new_columns()
         if self._population is None:  # generation 1: the random population, no archive yet
             combined = born
         else:  # a copy: the population stays intact if anything below raises
             combined = ColumnStore.from_arrays(self._population.arrays())
             combined.append(born.arrays())
-        described = self._descriptors(combined)
-        reference = np.concatenate([described, self._descriptors(self._archive)]) if len(self._archive) else described
-        scores = self._novelty_of(described, reference)
+        scores = self._archive.novelty(self._descriptors(combined), self._descriptors)
         combined.column("novelty")[:] = scores
         if self._population is not None:
-            self._grow_archive(combined, scores)
+            self._archive.add(combined, scores, self._rng)
         order = np.argsort(-scores, kind="stable")[: cfg.pop_size]
         self._population = ColumnStore.from_arrays(combined.take(order))
         return scores
 
-    def _grow_archive(self, combined: ColumnStore, scores: np.ndarray) -> None:
-        cfg = self._config
-        assert self._archive is not None
-        if cfg.archive_add > 0:
-            if cfg.archive_add_mode == "random":
-                chosen = self._rng.choice(len(combined), size=cfg.archive_add, replace=False)
-            else:
-                chosen = np.argsort(-scores, kind="stable")[: cfg.archive_add]
-            chosen = chosen[scores[chosen] > cfg.novelty_threshold]
-            self._archive.append(combined.take(chosen))
-        excess = len(self._archive) - cfg.archive_max
-        if excess > 0:
-            if cfg.archive_removal == "oldest":
-                self._archive.drop_oldest(excess)
-            else:
-                self._archive.drop_rows(self._rng.choice(len(self._archive), size=excess, replace=False))
-
     def _elites(self) -> ColumnStore:
-        return self._archive if self._archive is not None else self._new_columns()
+        return self._archive.store if self._archive.store is not None else self._new_columns()
 
     def _stores(self) -> dict[str, ColumnStore | None]:
-        return {"population": self._population, "archive": self._archive}
+        return {"population": self._population, "archive": self._archive.store}
 
     def _restore(self, stores: dict[str, ColumnStore | None], arrays: dict[str, np.ndarray]) -> None:
-        self._population, self._archive = stores["population"], stores["archive"]
+        self._population, self._archive.store = stores["population"], stores["archive"]
 
     def __repr__(self) -> str:
-        size = 0 if self._archive is None else len(self._archive)
+        size = len(self._archive)
         return f"NoveltySearch(generation={self._generation}, archive={size}, pop_size={self._config.pop_size})"

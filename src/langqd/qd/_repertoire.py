@@ -5,50 +5,45 @@ descriptions, training): one row per elite, with its genome, its observation-act
 trajectory, its (x, y, theta) path, the generation it was found in and its novelty, plus the
 provenance needed to reproduce it. Rows are stored column-wise as read-only arrays, so a
 repertoire of 16 000 trajectories is a handful of arrays rather than 16 000 objects, and
-``save``/``load`` are one ``.npz`` plus a JSON sidecar (``docs/formats.md``). The columns'
-dtypes and shapes are declared once, in ``_columns.py`` (``REPERTOIRE_COLUMNS``), which the
-search algorithms' column store shares.
+``save``/``load`` are one ``.npz`` plus a JSON sidecar (``docs/formats.md``; its checks are in
+``_repertoire_files.py``). The columns' dtypes and shapes are declared once, in ``_columns.py``
+(``REPERTOIRE_COLUMNS``), which the search algorithms' column store shares. Combining and
+cutting repertoires is ``_merge.py`` (:func:`merge`) and ``_split.py`` (:func:`split_rows`).
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
-import math
 import os
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
 from langqd import __version__
-from langqd._core._io import atomic_write_json, atomic_write_npz, check_header, read_json, read_npz
-from langqd._core._rng import as_generator
+from langqd._core._io import atomic_write_json, atomic_write_npz, read_npz
 from langqd._core._types import FloatArray, IntArray
-from langqd._core._validate import check_int, frozen, is_int
+from langqd._core._validate import frozen, is_int
 from langqd.envs import Rollouts, Trajectory
-from langqd.errors import ConfigError, FormatError, InputError
-from langqd.qd._columns import ELITE_COLUMNS, REPERTOIRE_COLUMNS, elite_arrays
+from langqd.errors import FormatError, InputError
+from langqd.qd._columns import REPERTOIRE_COLUMNS, elite_arrays
 from langqd.qd._mlp_policy import genome_size
+from langqd.qd._repertoire_files import (
+    ARRAYS_FILE,
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    SIDECAR_FILE,
+    check_arrays,
+    read_sidecar,
+    sha256_of,
+)
 
-__all__ = [
-    "FORMAT_NAME",
-    "FORMAT_VERSION",
-    "Elite",
-    "Repertoire",
-    "RunProvenance",
-    "merge",
-    "split",
-    "split_rows",
-]
+__all__ = ["MERGED_KEY", "Elite", "Repertoire", "RunProvenance", "provenance_json", "provenance_kwargs"]
 
-FORMAT_NAME = "langqd.repertoire"
-FORMAT_VERSION = 1
-_ARRAYS_FILE = "repertoire.npz"
-_SIDECAR_FILE = "repertoire.json"
-_MERGED_KEY = "merged_runs"
+#: The key of a merged repertoire's ``config_json`` that lists its runs (:func:`langqd.qd.merge` writes it).
+MERGED_KEY = "merged_runs"
 
 
 def _column(value: Any, name: str) -> np.ndarray:
@@ -372,10 +367,10 @@ class Repertoire:
     def runs(self) -> tuple[RunProvenance, ...]:
         """The provenance of each run, indexed by :attr:`source` (one entry unless merged)."""
         parsed = json.loads(self.config_json)
-        if isinstance(parsed, dict) and _MERGED_KEY in parsed:
+        if isinstance(parsed, dict) and MERGED_KEY in parsed:
             return tuple(
                 RunProvenance(str(r["algorithm"]), str(r["config_json"]), _check_seed(r["seed"]))
-                for r in parsed[_MERGED_KEY]
+                for r in parsed[MERGED_KEY]
             )
         return (RunProvenance(self.algorithm, self.config_json, self.seed),)
 
@@ -422,20 +417,20 @@ class Repertoire:
         if directory.exists() and not directory.is_dir():
             raise InputError(f"save() takes a directory, but {directory} is a file; pass a folder path")
         arrays = {name: getattr(self, name) for name in REPERTOIRE_COLUMNS}
-        npz = atomic_write_npz(directory / _ARRAYS_FILE, arrays)
-        digest, size = _sha256(npz)
+        npz = atomic_write_npz(directory / ARRAYS_FILE, arrays)
+        digest, size = sha256_of(npz)
         sidecar = {
             "format": FORMAT_NAME,
             "version": FORMAT_VERSION,
             "langqd_version": __version__,
-            "arrays_file": _ARRAYS_FILE,
+            "arrays_file": ARRAYS_FILE,
             "arrays_sha256": digest,
             "arrays_bytes": size,
             "n_elites": len(self),
             "arrays": {name: {"shape": list(a.shape), "dtype": a.dtype.name} for name, a in arrays.items()},
             "provenance": provenance_json(self),
         }
-        atomic_write_json(directory / _SIDECAR_FILE, sidecar)
+        atomic_write_json(directory / SIDECAR_FILE, sidecar)
         return directory
 
     @classmethod
@@ -447,9 +442,9 @@ class Repertoire:
         modified), or if an array is missing, extra, of the wrong dtype or shape, or an object array.
         """
         directory = Path(path)
-        specs, prov, npz_path = _read_sidecar(directory)
+        specs, prov, npz_path = read_sidecar(directory)
         arrays = read_npz(npz_path, what="repertoire arrays")
-        _check_arrays(arrays, specs, npz_path)
+        check_arrays(arrays, specs, npz_path)
         try:
             columns: dict[str, Any] = {name: frozen(arrays[name], copy=False) for name in REPERTOIRE_COLUMNS}
             return cls(**columns, **provenance_kwargs(prov))
@@ -462,213 +457,3 @@ class Repertoire:
             f"genome_size={self.genome_size}, algorithm={self.algorithm!r}, layout={self.layout_name!r}, "
             f"runs={len(self.runs)})"
         )
-
-
-def _read_sidecar(directory: Path) -> tuple[dict[str, Any], dict[str, Any], Path]:
-    """The sidecar's array specs and provenance, and the path of the npz it vouches for (size and SHA-256 checked)."""
-    sidecar_path = directory / _SIDECAR_FILE
-    header = read_json(sidecar_path, what="repertoire sidecar")
-    if not isinstance(header, dict):
-        raise FormatError(f"{sidecar_path} is not a langqd repertoire sidecar (expected a JSON object)")
-    check_header(header, kind=FORMAT_NAME, versions=(FORMAT_VERSION,), source=sidecar_path)
-    missing = [k for k in ("arrays_file", "arrays_sha256", "arrays_bytes", "arrays", "provenance") if k not in header]
-    if missing:
-        raise FormatError(f"{sidecar_path} lacks the fields {missing}; re-save the repertoire")
-    specs, prov = header["arrays"], header["provenance"]
-    if not isinstance(specs, dict) or not isinstance(prov, dict):
-        raise FormatError(f"{sidecar_path}: 'arrays' and 'provenance' must be JSON objects")
-    npz_path = directory / str(header["arrays_file"])
-    if not npz_path.is_file():
-        raise FormatError(f"repertoire arrays not found: {npz_path} (copy the whole directory)")
-    digest, size = _sha256(npz_path)
-    if size != header["arrays_bytes"]:
-        raise FormatError(
-            f"{npz_path} is {size} bytes but its sidecar says {header['arrays_bytes']}: the file is truncated "
-            "or was replaced; copy it again or re-save the repertoire"
-        )
-    if digest != header["arrays_sha256"]:
-        raise FormatError(
-            f"{npz_path} does not match the SHA-256 in {sidecar_path}: it was modified or corrupted; "
-            "copy it again or re-save the repertoire"
-        )
-    return specs, prov, npz_path
-
-
-def _check_arrays(arrays: dict[str, np.ndarray], specs: dict[str, Any], npz_path: Path) -> None:
-    """Raise FormatError unless the npz holds exactly the repertoire's columns, of the sidecar's dtypes and shapes."""
-    names = set(REPERTOIRE_COLUMNS)
-    if set(arrays) != names or set(specs) != names:
-        raise FormatError(
-            f"{npz_path} must hold exactly the arrays {sorted(names)}; missing "
-            f"{sorted(names - set(arrays))}, unexpected {sorted(set(arrays) - names)}, "
-            f"sidecar lists {sorted(specs)}"
-        )
-    for name, column in REPERTOIRE_COLUMNS.items():
-        dtype = column.dtype
-        arr, spec = arrays[name], specs[name]
-        if not isinstance(spec, dict) or arr.dtype != dtype or spec.get("dtype") != np.dtype(dtype).name:
-            raise FormatError(f"array {name!r} of {npz_path} has dtype {arr.dtype}, expected {np.dtype(dtype).name}")
-        if list(arr.shape) != spec.get("shape"):
-            raise FormatError(
-                f"array {name!r} of {npz_path} has shape {list(arr.shape)} but the sidecar says {spec.get('shape')}"
-            )
-
-
-def _sha256(path: Path) -> tuple[str, int]:
-    """SHA-256 hex digest and size of a file, read in 1 MiB blocks."""
-    h = hashlib.sha256()
-    size = 0
-    with path.open("rb") as handle:
-        while block := handle.read(1 << 20):
-            h.update(block)
-            size += len(block)
-    return h.hexdigest(), size
-
-
-def _dedupe_mask(genomes: np.ndarray, bds: np.ndarray, dedupe: str, bd_tolerance: float) -> np.ndarray:
-    """Which rows to keep: the first of each group of duplicates, in row order."""
-    n = genomes.shape[0]
-    keep = np.ones(n, dtype=bool)
-    if n == 0 or dedupe == "none":
-        return keep
-    if dedupe == "genome":
-        _, first = np.unique(genomes, axis=0, return_index=True)
-        keep[:] = False
-        keep[first] = True
-        return keep
-    from scipy.spatial import cKDTree
-
-    neighbours = cKDTree(bds).query_ball_point(bds, r=bd_tolerance)
-    for i in range(n):
-        if keep[i]:
-            nb = np.asarray(neighbours[i], dtype=np.int64)
-            keep[nb[nb > i]] = False
-    return keep
-
-
-def _check_mergeable(reps: list[Repertoire], dedupe: str, bd_tolerance: float) -> None:
-    """Raise ConfigError unless ``reps`` are repertoires of one architecture, layout and episode length."""
-    if not reps or not all(isinstance(r, Repertoire) for r in reps):
-        raise ConfigError("merge needs a non-empty sequence of Repertoire objects")
-    if dedupe not in ("genome", "behaviour", "none"):
-        raise ConfigError(f"dedupe must be 'genome', 'behaviour' or 'none', got {dedupe!r}")
-    if not (math.isfinite(bd_tolerance) and bd_tolerance >= 0):
-        raise ConfigError(f"bd_tolerance must be a finite number >= 0 (world units), got {bd_tolerance!r}")
-    first = reps[0]
-    for j, r in enumerate(reps[1:], start=1):
-        for what, a, b in (
-            ("layer_sizes", first.layer_sizes, r.layer_sizes),
-            ("layout_name", first.layout_name, r.layout_name),
-            ("trajectory length", first.steps, r.steps),
-            ("observation size", first.obs_dim, r.obs_dim),
-        ):
-            if a != b:
-                raise ConfigError(
-                    f"cannot merge repertoire {j} with repertoire 0: {what} {b!r} differs from {a!r}; "
-                    "merge only runs of the same policy architecture, layout and episode length"
-                )
-
-
-def merge(
-    repertoires: Sequence[Repertoire],
-    *,
-    dedupe: Literal["genome", "behaviour", "none"] = "genome",
-    bd_tolerance: float = 0.0,
-) -> Repertoire:
-    """Concatenate repertoires (e.g. five Novelty Search runs) into one, dropping duplicates.
-
-    ``dedupe="genome"`` drops rows whose genome equals an earlier row's exactly;
-    ``"behaviour"`` drops rows whose BD lies within ``bd_tolerance`` (Euclidean, world
-    units, inclusive) of an earlier *kept* row's (a greedy pass in row order; since the maze
-    is deterministic this also removes duplicate genomes); ``"none"`` keeps everything.
-    The first occurrence always wins, so the result is deterministic.
-
-    Every row's ``source`` becomes the index of its run in the result's :attr:`Repertoire.runs`
-    (runs of already merged inputs are carried over, flattened). The repertoires must share
-    ``layer_sizes``, layout, trajectory length and observation size (ConfigError otherwise).
-    """
-    reps = list(repertoires)
-    _check_mergeable(reps, dedupe, bd_tolerance)
-    first = reps[0]
-    runs: list[RunProvenance] = []
-    sources: list[np.ndarray] = []
-    for r in reps:
-        sources.append(r.source + len(runs))
-        runs.extend(r.runs)
-    columns = {name: np.concatenate([getattr(r, name) for r in reps]) for name in ELITE_COLUMNS}
-    columns["source"] = np.concatenate(sources)
-    keep = _dedupe_mask(columns["genomes"], columns["poses"][:, -1, :2], dedupe, float(bd_tolerance))
-    algorithms = {run.algorithm for run in runs}
-    config = {
-        _MERGED_KEY: [run.to_json_dict() for run in runs],
-        "dedupe": dedupe,
-        "bd_tolerance": float(bd_tolerance),
-    }
-    return Repertoire(
-        **{name: frozen(col[keep], copy=False) for name, col in columns.items()},
-        layer_sizes=first.layer_sizes,
-        algorithm=algorithms.pop() if len(algorithms) == 1 else "mixed",
-        config_json=json.dumps(config, sort_keys=True),
-        seed=runs[0].seed if len(runs) == 1 else None,
-        layout_name=first.layout_name,
-    )
-
-
-def _split_counts(n: int, fractions: Sequence[float] | Sequence[int]) -> list[int]:
-    """Part sizes from counts (ints summing to n) or fractions (floats summing to 1, largest remainder)."""
-    values = list(fractions)
-    if len(values) != 3:
-        raise ConfigError(f"split needs three sizes (train, val, test), got {len(values)}: {fractions!r}")
-    if all(is_int(v, numpy=True) for v in values):
-        counts = [int(v) for v in values]
-        if any(c < 0 for c in counts) or sum(counts) != n:
-            raise ConfigError(f"split counts must be >= 0 and sum to the repertoire size {n}, got {counts}")
-        return counts
-    fr = [float(v) for v in values]
-    if any(not math.isfinite(f) or f < 0 for f in fr) or not math.isclose(sum(fr), 1.0, abs_tol=1e-9):
-        raise ConfigError(f"split fractions must be >= 0 and sum to 1 (or pass three int counts), got {fr}")
-    exact = [f * n for f in fr]
-    counts = [math.floor(e) for e in exact]
-    order = sorted(range(3), key=lambda k: (-(exact[k] - counts[k]), k))
-    for k in order[: n - sum(counts)]:
-        counts[k] += 1
-    return counts
-
-
-def split_rows(
-    n_rows: int,
-    fractions: Sequence[float] | Sequence[int] = (0.9, 0.05, 0.05),
-    *,
-    seed: int | np.random.Generator | None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Sorted, disjoint train / validation / test row indices covering ``range(n_rows)``.
-
-    ``fractions`` are three floats summing to 1 (sizes rounded by the largest-remainder
-    rule) or three ints summing to ``n_rows``; the same ``seed`` gives the same rows.
-    ``repertoire.select(rows)`` cuts one part; keep the rows themselves when other records
-    (descriptions) are indexed by the repertoire's rows. The one split function of
-    :mod:`langqd.qd` (the pipeline's ``split.json`` holds these rows).
-    """
-    n = check_int(n_rows, "n_rows", minimum=0, numpy=True)
-    a, b, _ = _split_counts(n, fractions)
-    perm = as_generator(seed).permutation(n)
-    return np.sort(perm[:a]), np.sort(perm[a : a + b]), np.sort(perm[a + b :])
-
-
-def split(
-    repertoire: Repertoire,
-    fractions: Sequence[float] | Sequence[int] = (0.9, 0.05, 0.05),
-    *,
-    seed: int | np.random.Generator | None,
-) -> tuple[Repertoire, Repertoire, Repertoire]:
-    """Shuffle-split a repertoire into disjoint train, validation and test repertoires covering it.
-
-    ``fractions`` are three floats summing to 1 (sizes rounded by the largest-remainder
-    rule) or three ints summing to ``len(repertoire)``. The same ``seed`` gives the same
-    split; within each part rows keep their original order (see :func:`split_rows`).
-
-    Deprecated as ``langqd.qd.split`` (one release): use :func:`split_rows` and
-    :meth:`Repertoire.select`.
-    """
-    train, val, test = (repertoire.select(rows) for rows in split_rows(len(repertoire), fractions, seed=seed))
-    return train, val, test

@@ -5,9 +5,9 @@
 the networks and trainers they configure, and the ``train`` stage's configuration
 (:class:`langqd.pipeline.TrainStageConfig`) holds them, so ``import langqd.pipeline`` stays free
 of torch. :class:`ActionGrid` (the steering head's action alphabet, NumPy only) is here too, so
-that :meth:`SteeringConfig.grid` needs no import of the model package. This module sits outside the
-``langqd.model`` package because importing any module of the package runs its ``__init__``, which
-imports torch; it imports nothing of langqd but ``_core`` and ``errors``.
+that :meth:`SteeringConfig.grid` needs no torch. The package's ``__init__`` loads its modules lazily
+(PEP 562), so importing this one imports no torch; it imports nothing of langqd but ``_core`` and
+``errors``.
 """
 
 from __future__ import annotations
