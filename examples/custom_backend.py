@@ -8,7 +8,7 @@ then used by the resumable `describe` job over a Novelty Search repertoire; the 
 checks its answers and a figure shows trajectories titled with their descriptions.
 The pipeline's describe stage takes it by name, from this folder:
     [describe.backend]
-    backend = "custom_backend:RuleBasedBackend"      # in describe.toml
+    kind = "custom_backend:RuleBasedBackend"      # in describe.toml
     langqd describe --annotations runs/x/annotate --out runs/x/describe --config describe.toml
     langqd describe --annotations runs/x/annotate --out runs/x/describe --backend custom_backend:RuleBasedBackend
 (docs/extending/llm_backend.md: the request format, factory options, entry points).

@@ -79,7 +79,7 @@ def test_unknown_stage_and_misplaced_preset_are_exit_code_2(capsys: pytest.Captu
         ("repertoire", "[repertoire]\npop_size = -3\n", ["repertoire.pop_size = -3", "greater than or equal to 1"]),
         ("deploy", '[deploy]\npolicy = "gpt"\n', ["deploy.policy = 'gpt'", "'pretrained', 'retrieval' or 'random'"]),
         ("train", "[train.transformer]\nn_embd = 0\n", ["transformer.n_embd = 0", "greater than 0"]),
-        ("describe", '[describe.backend]\nbackend = "ollama"\n', ["needs model"]),
+        ("describe", '[describe.backend]\nkind = "ollama"\n', ["needs model"]),
     ],
 )
 def test_bad_config_value_fails_before_any_work(
@@ -238,7 +238,7 @@ def test_a_missing_api_key_is_exit_code_2_before_any_work(
     monkeypatch.delenv("LANGQD_CLI_TEST_KEY", raising=False)
     cfg = tmp_path / "describe.toml"
     cfg.write_text(
-        '[describe.backend]\nbackend = "openai-compatible"\nbase_url = "http://127.0.0.1:9/v1"\nmodel = "m"\n'
+        '[describe.backend]\nkind = "openai-compatible"\nbase_url = "http://127.0.0.1:9/v1"\nmodel = "m"\n'
         'api_key_env = "LANGQD_CLI_TEST_KEY"\n'
     )
     rep = tmp_path / "rep"

@@ -99,14 +99,14 @@ def test_an_endless_text_file_is_refused_after_a_bounded_read(tmp_path: Path) ->
 
 
 def test_check_memory_states_the_estimate_and_what_is_available(monkeypatch: pytest.MonkeyPatch) -> None:
-    from langqd._core import _checks
+    from langqd._core import _validate
     from langqd.errors import ConfigError, InputError
 
-    monkeypatch.setattr(_checks, "available_memory", lambda: 8 * 2**30)
-    _checks.check_memory(2**30, "one GiB")  # fits
+    monkeypatch.setattr(_validate, "available_memory", lambda: 8 * 2**30)
+    _validate.check_memory(2**30, "one GiB")  # fits
     with pytest.raises(ConfigError, match=r"^pop_size = 1 would need about 220.0 TiB of memory, more than the 8.0 GiB"):
-        _checks.check_memory(220 * 2**40, "pop_size = 1", "use less")
+        _validate.check_memory(220 * 2**40, "pop_size = 1", "use less")
     with pytest.raises(InputError, match=r"use less$"):
-        _checks.check_memory(9 * 2**30, "x", "use less", error=InputError)
-    assert _checks.format_bytes(512) == "512 B" and _checks.format_bytes(1536) == "1.5 KiB"
-    assert _checks.available_memory() > 0
+        _validate.check_memory(9 * 2**30, "x", "use less", error=InputError)
+    assert _validate.format_bytes(512) == "512 B" and _validate.format_bytes(1536) == "1.5 KiB"
+    assert _validate.available_memory() > 0

@@ -75,7 +75,13 @@ def test_a_key_with_control_or_non_ascii_characters_is_refused_up_front(
     assert llm_server.count() == 0
     # the pipeline builds the backend before anything is written (probe = false too): exit 2
     config = DescribeStageConfig.create(
-        backend="openai-compatible", base_url=llm_server.openai_url, model="m", api_key_env=TEST_KEY_ENV, probe=False
+        backend={
+            "kind": "openai-compatible",
+            "base_url": llm_server.openai_url,
+            "model": "m",
+            "api_key_env": TEST_KEY_ENV,
+            "probe": False,
+        }
     )
     with pytest.raises(ConfigError) as again:
         make_backend(config)

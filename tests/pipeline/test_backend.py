@@ -25,7 +25,7 @@ from tests.pipeline.conftest import Chain
 
 def _server(port: int, **extra: object) -> DescribeStageConfig:
     return DescribeStageConfig.create(
-        backend={"backend": "openai-compatible", "base_url": f"http://127.0.0.1:{port}/v1", "model": "m", **extra}
+        backend={"kind": "openai-compatible", "base_url": f"http://127.0.0.1:{port}/v1", "model": "m", **extra}
     )
 
 
@@ -35,7 +35,7 @@ def test_offline_and_server_backends_are_built_from_the_config(monkeypatch: pyte
     monkeypatch.setenv(TEST_KEY_ENV, "sk-test")
     openai = make_backend(_server(1, api_key_env=TEST_KEY_ENV))
     assert isinstance(openai, OpenAICompatibleBackend) and openai.url == "http://127.0.0.1:1/v1/chat/completions"
-    ollama = make_backend(DescribeStageConfig.create(backend={"backend": "ollama", "model": "llama3"}))
+    ollama = make_backend(DescribeStageConfig.create(backend={"kind": "ollama", "model": "llama3"}))
     assert isinstance(ollama, OllamaBackend) and ollama.base_url == "http://127.0.0.1:11434"
 
 
@@ -47,7 +47,7 @@ def test_an_unreachable_server_fails_before_the_job(chain: Chain, closed_port: i
         run_describe(_server(closed_port), chain.annotate, out=out, progress=False)
     assert not out.exists()
     ollama = DescribeStageConfig.create(
-        backend={"backend": "ollama", "model": "m", "base_url": f"http://127.0.0.1:{closed_port}"}
+        backend={"kind": "ollama", "model": "m", "base_url": f"http://127.0.0.1:{closed_port}"}
     )
     with pytest.raises(ConfigError, match="cannot reach the ollama server"):
         run_describe(ollama, chain.annotate, out=out, progress=False)
@@ -60,7 +60,7 @@ def test_a_missing_key_fails_before_the_job(
     monkeypatch.delenv(TEST_KEY_ENV, raising=False)
     config = DescribeStageConfig.create(
         backend={
-            "backend": "openai-compatible",
+            "kind": "openai-compatible",
             "base_url": llm_server.openai_url,
             "model": "m",
             "api_key_env": TEST_KEY_ENV,
@@ -94,7 +94,7 @@ def test_the_probe_reads_auth_failures_and_the_model_list(monkeypatch: pytest.Mo
         probe_backend(config, client=answer(200, {"data": [{"id": "a"}, {"id": "b"}]}))
     probe_backend(config, client=answer(200, {"data": [{"id": "m"}]}))
     probe_backend(config, client=answer(404, {}))  # a live server without /models
-    ollama = DescribeStageConfig.create(backend={"backend": "ollama", "model": "llama3"})
+    ollama = DescribeStageConfig.create(backend={"kind": "ollama", "model": "llama3"})
     probe_backend(ollama, client=answer(200, {"models": [{"name": "llama3:latest"}]}))
     assert seen[-1].url == "http://127.0.0.1:11434/api/tags"
     with pytest.raises(ConfigError, match="ollama pull qwen"):
@@ -107,7 +107,7 @@ def test_describe_through_a_real_openai_compatible_server(
     chain: Chain, llm_server: LLMServer, api_key: str, tmp_path: Path
 ) -> None:
     server = {
-        "backend": "openai-compatible",
+        "kind": "openai-compatible",
         "base_url": llm_server.openai_url,
         "model": "m",
         "api_key_env": TEST_KEY_ENV,
@@ -129,7 +129,7 @@ def test_describe_through_a_real_openai_compatible_server(
 def test_the_llm_judge_through_a_real_server(chain: Chain, llm_server: LLMServer, tmp_path: Path) -> None:
     config = EvaluateStageConfig.create(
         judges=["event", "llm"],
-        backend={"backend": "openai-compatible", "base_url": llm_server.openai_url, "model": "judge"},
+        backend={"kind": "openai-compatible", "base_url": llm_server.openai_url, "model": "judge"},
     )
     out = run_evaluate(config, chain.deploy, out=tmp_path / "e", progress=False)
     judgements = read_judgements(out)

@@ -25,7 +25,7 @@ from langqd.pipeline import (
     run_repertoire,
 )
 
-OLLAMA = {"backend": "ollama", "model": "llama3", "base_url": "http://127.0.0.1:9"}
+OLLAMA = {"kind": "ollama", "model": "llama3", "base_url": "http://127.0.0.1:9"}
 
 
 @pytest.fixture(scope="module")
@@ -40,8 +40,9 @@ def annotated(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _flat(recorded: dict[str, Any]) -> dict[str, Any]:
-    """A configuration as manifests recorded it before the backend moved: its fields flat."""
-    return {**{k: v for k, v in recorded.items() if k != "backend"}, **recorded["backend"]}
+    """A configuration as manifests recorded it before the backend moved: its fields flat (``kind`` as ``backend``)."""
+    backend = {("backend" if k == "kind" else k): v for k, v in recorded["backend"].items()}
+    return {**{k: v for k, v in recorded.items() if k != "backend"}, **backend}
 
 
 def test_the_backend_is_a_nested_table_written_and_read_back() -> None:
@@ -50,7 +51,7 @@ def test_the_backend_is_a_nested_table_written_and_read_back() -> None:
     assert config == DescribeStageConfig.create(backend=BackendSettings(**OLLAMA), temperature=0.5)
     data = tomllib.loads(config.to_toml())
     assert data["describe"]["temperature"] == 0.5 and "model" not in data["describe"]
-    assert data["describe"]["backend"]["backend"] == "ollama"
+    assert data["describe"]["backend"]["kind"] == "ollama"
     assert DescribeStageConfig.from_toml(data) == config
     judge = EvaluateStageConfig.create(judges=["event", "llm"], backend=OLLAMA)
     assert tomllib.loads(judge.to_toml())["evaluate"]["backend"]["model"] == "llama3"
@@ -76,15 +77,15 @@ def test_a_flat_toml_table_is_read_with_a_warning_naming_the_new_table(tmp_path:
     with pytest.warns(DeprecationWarning, match=r"moved to the table \[describe\.backend\]") as caught:
         config = load_config("describe", path)
     assert caught[0].filename == __file__, "the warning should point at the caller"
-    assert config.temperature == 0.3 and config.backend.backend == "ollama" and config.backend.model == "llama3"
+    assert config.temperature == 0.3 and config.backend.kind == "ollama" and config.backend.model == "llama3"
     nested = tmp_path / "nested.toml"
-    nested.write_text('[describe]\ntemperature = 0.3\n\n[describe.backend]\nbackend = "ollama"\nmodel = "llama3"\n')
+    nested.write_text('[describe]\ntemperature = 0.3\n\n[describe.backend]\nkind = "ollama"\nmodel = "llama3"\n')
     assert load_config("describe", nested) == config
 
 
 def test_flat_keys_beside_a_backend_table_are_refused() -> None:
     with pytest.raises(ConfigError) as info:
-        DescribeStageConfig.create(model="llama3", backend={"backend": "ollama"})
+        DescribeStageConfig.create(model="llama3", backend={"kind": "ollama"})
     message = str(info.value)
     assert message.startswith("invalid [describe] config: the backend is set twice: model in [describe]")
     assert "keep [describe.backend]" in message and "\n" not in message
@@ -94,7 +95,7 @@ def test_flat_keys_beside_a_backend_table_are_refused() -> None:
 
 def test_a_bad_backend_value_names_the_sub_table_and_never_echoes_the_table() -> None:
     with pytest.raises(ConfigError) as info:
-        DescribeStageConfig.create(backend={"backend": "ollama", "model": "m", "api_key_env": "sk-live-secret"})
+        DescribeStageConfig.create(backend={"kind": "ollama", "model": "m", "api_key_env": "sk-live-secret"})
     assert "describe.backend: api_key_env must be the NAME" in str(info.value)
     assert "sk-live-secret" not in str(info.value)
     with pytest.raises(
@@ -103,18 +104,31 @@ def test_a_bad_backend_value_names_the_sub_table_and_never_echoes_the_table() ->
         DescribeStageConfig.create(backend={"modle": "m"})
 
 
+def test_a_backend_key_inside_the_table_is_refused_naming_kind(tmp_path: Path) -> None:
+    """``[describe.backend] backend = ...`` (the table's first, unreleased spelling) says to write ``kind``."""
+    path = tmp_path / "describe.toml"
+    path.write_text('[describe.backend]\nbackend = "ollama"\nmodel = "m"\n', encoding="utf-8")
+    with pytest.raises(ConfigError) as info:
+        load_config("describe", path)
+    message = str(info.value)
+    assert message.startswith("invalid [describe] config: describe.backend: no key 'backend' here")
+    assert "the backend's name is `kind` (write kind = 'ollama'" in message and "\n" not in message
+    with pytest.raises(ConfigError, match=r"evaluate\.backend: no key 'backend' here: .*`kind`"):
+        EvaluateStageConfig.create(judges=["event", "llm"], backend={"backend": "ollama", "model": "m"})
+    with pytest.raises(ValueError, match=r"no key 'backend' here: the backend's name is `kind`"):
+        BackendSettings(backend="ollama", model="m")  # type: ignore[call-arg]
+
+
 def test_the_cli_flag_sets_the_backend_of_the_table_keeping_its_other_keys(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     path = tmp_path / "describe.toml"
-    path.write_text('[describe.backend]\nbackend = "ollama"\nmodel = "m"\nbase_url = "http://h:1/v1"\nprobe = false\n')
+    path.write_text('[describe.backend]\nkind = "ollama"\nmodel = "m"\nbase_url = "http://h:1/v1"\nprobe = false\n')
     args = build_parser().parse_args(
         ["describe", "--annotations", "a", "--out", "o", "--config", str(path), "--backend", "openai-compatible"]
     )
     config = _load_stage_config("describe", args)
-    assert config.backend == BackendSettings(
-        backend="openai-compatible", model="m", base_url="http://h:1/v1", probe=False
-    )
+    assert config.backend == BackendSettings(kind="openai-compatible", model="m", base_url="http://h:1/v1", probe=False)
     flat = tmp_path / "flat.toml"
     flat.write_text('[describe]\nbackend = "ollama"\nmodel = "llama3"\n')
     args = build_parser().parse_args(["describe", "--annotations", "a", "--out", "o", "--config", str(flat)])
@@ -154,5 +168,5 @@ def test_upgrade_recorded_moves_flat_keys_without_a_warning() -> None:
 def test_config_show_prints_the_backend_table(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["config", "show", "describe"]) == 0
     text = capsys.readouterr().out
-    assert '\n[describe.backend]\nbackend = "offline"\n' in text
+    assert '\n[describe.backend]\nkind = "offline"\n' in text
     assert "backend" not in tomllib.loads(text)["describe"]["backend"]["backend_options"]

@@ -47,7 +47,7 @@ def test_defaults_are_the_papers_and_cpu_differs_where_documented() -> None:
     assert DeployStageConfig().n_rollouts == 5 and DeployStageConfig().max_cases is None
     assert DeployStageConfig.cpu().max_cases == 100
     assert EvaluateStageConfig().judges == ("event", "path")
-    assert DescribeStageConfig().backend.backend == "offline" and DescribeStageConfig().temperature == 0.2
+    assert DescribeStageConfig().backend.kind == "offline" and DescribeStageConfig().temperature == 0.2
 
 
 def test_nested_tables_override_the_preset_field_by_field(tmp_path: Path) -> None:
@@ -72,8 +72,8 @@ def test_nested_tables_override_the_preset_field_by_field(tmp_path: Path) -> Non
         ("deploy", {"policy": "gpt"}, ["deploy.policy = 'gpt'", "'pretrained', 'retrieval' or 'random'"]),
         (
             "describe",
-            {"backend": {"backend": "openai"}},
-            ["describe.backend.backend = 'openai'", "'offline', 'openai-compatible'"],
+            {"backend": {"kind": "openai"}},
+            ["describe.backend.kind = 'openai'", "'offline', 'openai-compatible'"],
         ),
         ("train", {"transformer": {"n_embd": -3}}, ["transformer.n_embd = -3", "greater than 0"]),
         ("train", {"transformer": {"n_head": 7}}, ["n_head=7 must divide n_embd"]),
@@ -81,17 +81,17 @@ def test_nested_tables_override_the_preset_field_by_field(tmp_path: Path) -> Non
         ("train", {"trainer": {"seed": 1}}, ["trainer.seed cannot be set", "stage seed"]),
         ("train", {"trainer": {"lr_max": 1}}, ["trainer.lr_max: unknown field", "'lr'"]),
         ("train", {"split": [0.5, 0.2, 0.2]}, ["sum to 1", "[0.5, 0.2, 0.2]"]),
-        ("describe", {"backend": {"model": "x"}}, ["backend = 'offline' does not use model"]),
-        ("describe", {"backend": {"backend": "openai-compatible", "model": "m"}}, ["needs base_url"]),
-        ("describe", {"backend": {"backend": "ollama"}}, ["needs model"]),
+        ("describe", {"backend": {"model": "x"}}, ["kind = 'offline' does not use model"]),
+        ("describe", {"backend": {"kind": "openai-compatible", "model": "m"}}, ["needs base_url"]),
+        ("describe", {"backend": {"kind": "ollama"}}, ["needs model"]),
         (
             "describe",
-            {"backend": {"backend": "ollama", "model": "m", "api_key_env": "sk-live-123"}},
+            {"backend": {"kind": "ollama", "model": "m", "api_key_env": "sk-live-123"}},
             ["NAME of an environment variable", "never the key itself"],
         ),
         ("describe", {"style_weights": [1.0, 2.0]}, ["one weight per style"]),
         ("evaluate", {"judges": ["llm"]}, ["'llm' judge needs a server"]),
-        ("evaluate", {"backend": {"backend": "ollama", "model": "m"}}, ["serves only the LLM judge"]),
+        ("evaluate", {"backend": {"kind": "ollama", "model": "m"}}, ["serves only the LLM judge"]),
         ("evaluate", {"judges": ["event", "event"]}, ["must not repeat"]),
         ("evaluate", {"llm_prompt_variant": "nope"}, ["llm_prompt_variant must be one of"]),
     ],
@@ -109,7 +109,7 @@ def test_bad_values_name_the_field_the_value_and_what_is_allowed(
 
 def test_the_key_itself_never_appears_in_an_error() -> None:
     with pytest.raises(ConfigError) as info:
-        DescribeStageConfig.create(backend={"backend": "ollama", "model": "m", "api_key_env": "sk-live-secret"})
+        DescribeStageConfig.create(backend={"kind": "ollama", "model": "m", "api_key_env": "sk-live-secret"})
     assert "sk-live-secret" not in str(info.value)
 
 

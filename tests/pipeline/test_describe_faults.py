@@ -48,7 +48,7 @@ def annotated(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _config(tmp_path: Path, server: LLMServer, **extra: Any) -> Path:
-    backend = {"backend": "openai-compatible", "base_url": server.openai_url, "model": "test-model", "timeout_s": 5.0}
+    backend = {"kind": "openai-compatible", "base_url": server.openai_url, "model": "test-model", "timeout_s": 5.0}
     values = {
         "concurrency": 2,
         "retry_delay_s": 0.005,

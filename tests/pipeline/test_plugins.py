@@ -250,13 +250,13 @@ def test_an_installed_entry_point_is_found_by_name(plugins: str, tmp_path: Path)
     factory = resolve("backends", "path-reader", {"offline": None})
     assert factory.__name__ == "PathBackend"
     config = DescribeStageConfig.create(
-        backend={"backend": "path-reader", "backend_options": {"word": "route"}}
+        backend={"kind": "path-reader", "backend_options": {"word": "route"}}
     )  # checked on read
     assert make_backend(config).name == "path-reader:route"
     with pytest.raises(ConfigError) as info:
-        DescribeStageConfig.create(backend={"backend": "path-raeder"})
+        DescribeStageConfig.create(backend={"kind": "path-raeder"})
     message = _one_line(info)
-    assert "describe.backend.backend = 'path-raeder'" in message and "(did you mean 'path-reader'?)" in message
+    assert "describe.backend.kind = 'path-raeder'" in message and "(did you mean 'path-reader'?)" in message
     assert "plugins: 'path-reader'" in message
 
 
@@ -286,14 +286,14 @@ def test_a_failing_entry_point_load_names_it(monkeypatch: pytest.MonkeyPatch) ->
 
 def test_a_plugin_backend_gets_its_options_and_the_seed_it_asks_for(plugins: str) -> None:
     config = DescribeStageConfig.create(
-        backend={"backend": f"{plugins}:PathBackend", "backend_options": {"word": "route"}}
+        backend={"kind": f"{plugins}:PathBackend", "backend_options": {"word": "route"}}
     )
     assert make_backend(config, seed=5).name == "path-reader:route"
-    assert make_backend(DescribeStageConfig.create(backend={"backend": f"{plugins}:SeededBackend"}), seed=5).name == (
+    assert make_backend(DescribeStageConfig.create(backend={"kind": f"{plugins}:SeededBackend"}), seed=5).name == (
         "path-reader:seed5"
     )
     with pytest.raises(ConfigError, match="does not read base_url, model"):
-        DescribeStageConfig.create(backend={"backend": f"{plugins}:PathBackend", "model": "m", "base_url": "http://x"})
+        DescribeStageConfig.create(backend={"kind": f"{plugins}:PathBackend", "model": "m", "base_url": "http://x"})
     with pytest.raises(ConfigError, match="backend_options are the keyword arguments of a plugin"):
         DescribeStageConfig.create(backend={"backend_options": {"word": "x"}})
 
@@ -310,11 +310,11 @@ def test_a_plugin_backend_gets_its_options_and_the_seed_it_asks_for(plugins: str
 def test_a_backend_that_cannot_be_built_is_one_line(
     plugins: str, spec: str, options: dict[str, object], expected: str
 ) -> None:
-    config = DescribeStageConfig.create(backend={"backend": f"{plugins}:{spec}", "backend_options": options})
+    config = DescribeStageConfig.create(backend={"kind": f"{plugins}:{spec}", "backend_options": options})
     with pytest.raises(ConfigError) as info:
         make_backend(config, table="describe")
     message = _one_line(info)
-    assert message.startswith(f"[describe] backend = '{plugins}:{spec}'") and expected in message
+    assert message.startswith(f"[describe.backend] kind = '{plugins}:{spec}'") and expected in message
 
 
 def test_plugin_judges_get_the_layout_and_keep_their_names_apart(plugins: str) -> None:
@@ -350,8 +350,7 @@ def test_a_plugin_planner_grounds_planned_targets_only(plugins: str) -> None:
 def test_the_describe_stage_runs_a_user_backend_named_in_toml(plugins: str, annotated: Path, tmp_path: Path) -> None:
     toml = tmp_path / "describe.toml"
     toml.write_text(
-        f'[describe.backend]\nbackend = "{plugins}:PathBackend"\n\n'
-        '[describe.backend.backend_options]\nword = "route"\n',
+        f'[describe.backend]\nkind = "{plugins}:PathBackend"\n\n[describe.backend.backend_options]\nword = "route"\n',
         encoding="utf-8",
     )
     config = DescribeStageConfig.from_toml(toml)
@@ -361,7 +360,7 @@ def test_the_describe_stage_runs_a_user_backend_named_in_toml(plugins: str, anno
     manifest = read_manifest(out)
     assert manifest.complete and manifest.summary["backend"] == "path-reader:route"
     recorded = manifest.config["backend"]
-    assert recorded["backend"] == f"{plugins}:PathBackend" and recorded["backend_options"] == {"word": "route"}
+    assert recorded["kind"] == f"{plugins}:PathBackend" and recorded["backend_options"] == {"word": "route"}
     assert manifest.summary["descriptions"] == manifest.summary["requests"] > 0
     assert manifest.summary["examples"][0]["text"].startswith("The robot follows a route of 2 points and ")  # t = 0, 39
     assert run_describe(config, annotated, out=out, resume=True, progress=False) == out  # complete: nothing sent
@@ -412,7 +411,7 @@ def test_the_cli_takes_the_same_strings_and_exits_2_on_a_bad_spec(
     argv = ["describe", "--annotations", str(annotated), "--quiet"]
     assert main([*argv, "--out", str(tmp_path / "a"), "--backend", "no_such_pkg_q:Backend"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "[describe] backend = 'no_such_pkg_q:Backend': no module named" in err
+    assert err.count("\n") == 1 and "[describe.backend] kind = 'no_such_pkg_q:Backend': no module named" in err
     assert main([*argv, "--out", str(tmp_path / "b"), "--backend", "a:b:c"]) == 2
     assert "not of the form 'package.module:Attr'" in capsys.readouterr().err
     assert main([*argv, "--out", str(tmp_path / "c"), "--backend", f"{plugins}:TileJudge"]) == 2
@@ -437,8 +436,8 @@ def test_the_default_check_backend_request_is_a_describers() -> None:
 def test_a_plugin_whose_name_is_empty_is_one_line_naming_its_kind(plugins: str) -> None:
     spec = f"{plugins}:Nameless"
     with pytest.raises(ConfigError) as info:
-        make_backend(DescribeStageConfig.create(backend={"backend": spec}), table="describe")
-    assert _one_line(info) == f"[describe] backend = {spec!r}: its backend's name must be a non-empty str, got ' '"
+        make_backend(DescribeStageConfig.create(backend={"kind": spec}), table="describe")
+    assert _one_line(info) == f"[describe.backend] kind = {spec!r}: its backend's name must be a non-empty str, got ' '"
     with pytest.raises(ConfigError) as info:
         plugin_judges(EvaluateStageConfig.create(judges=[spec]), paper_layout())
     assert _one_line(info) == f"[evaluate] judges = {spec!r}: its judge's name must be a non-empty str, got ' '"

@@ -122,7 +122,7 @@ def check_spec(kind: str, spec: object, builtins: Collection[str], *, setting: s
 
     Nothing is imported (a configuration is read long before a stage runs): a missing module
     or attribute is found by :func:`resolve`. ``setting`` names the field in the message
-    (``"[describe] backend"``; None: a pydantic validator, which names the field itself).
+    (``"[describe.backend] kind"``; None: a pydantic validator, which names the field itself).
     Raises :class:`ConfigError` (a ``ValueError``) listing the choices.
     """
     _kind(kind)

@@ -116,14 +116,14 @@ def _runner(stage: str) -> Callable[..., Path]:
 
 
 #: The plugin flags of each stage command: ``(flag, config field, help)``; a dotted field is one of a
-#: sub-table (``backend.backend``: ``backend`` of ``[<stage>.backend]``). The value is a spec: a built-in name,
+#: sub-table (``backend.kind``: ``kind`` of ``[<stage>.backend]``). The value is a spec: a built-in name,
 #: ``package.module:Attr`` or an installed entry point; see docs/extending/).
 PLUGIN_FLAGS: dict[str, tuple[tuple[str, str, str], ...]] = {
     "repertoire": (("--algorithm", "algorithm", "the QD algorithm: novelty-search, map-elites or a plugin"),),
-    "describe": (("--backend", "backend.backend", "the LLM backend: offline, openai-compatible, ollama or a plugin"),),
+    "describe": (("--backend", "backend.kind", "the LLM backend: offline, openai-compatible, ollama or a plugin"),),
     "deploy": (("--planner", "planner", "who grounds the prompts of targets = 'planned': rule or a plugin"),),
     "evaluate": (
-        ("--backend", "backend.backend", "the LLM judge's backend: openai-compatible, ollama or a plugin"),
+        ("--backend", "backend.kind", "the LLM judge's backend: openai-compatible, ollama or a plugin"),
         ("--judge", "judges", "a judge, repeated for several: event, path, llm or a plugin"),
     ),
 }
@@ -160,7 +160,7 @@ def _read_stage_config(stage: str, args: argparse.Namespace) -> Any:
     overrides = {k: v for k, v in overrides.items() if v is not None}
     if overrides:
         values = config.to_json()
-        for field, value in overrides.items():  # "backend.backend": into the sub-table, beside its other keys
+        for field, value in overrides.items():  # "backend.kind": into the sub-table, beside its other keys
             *tables, key = field.split(".")
             target = values
             for table in tables:

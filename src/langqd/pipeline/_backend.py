@@ -67,14 +67,14 @@ def make_backend(
     plus ``seed=seed`` when its signature takes a ``seed``; the result must be an
     :class:`~langqd.llm.LLMBackend` with a non-empty ``name``. Every failure (module or
     attribute missing, arguments refused, the factory raising, a result of another kind) is a
-    one-line :class:`ConfigError` naming ``[table] backend``.
+    one-line :class:`ConfigError` naming ``[table.backend] kind``.
     """
     settings = _backend_settings(settings)
-    setting = f"[{table}] backend"
-    chosen = resolve("backends", settings.backend, _BUILTINS, setting=setting)
-    if settings.backend == "offline":
+    setting = f"[{table}.backend] kind"
+    chosen = resolve("backends", settings.kind, _BUILTINS, setting=setting)
+    if settings.kind == "offline":
         return TemplateBackend(seed=seed, wording=wording)
-    if settings.backend in BUILTIN_BACKENDS:
+    if settings.kind in BUILTIN_BACKENDS:
         return _server_backend(settings, table=table, retry=retry)
     return _plugin_backend(chosen, settings, seed=seed, setting=setting)
 
@@ -85,7 +85,7 @@ def _plugin_backend(
     """The backend a plugin ``factory`` builds from ``settings.backend_options`` (and ``seed``), checked."""
     backend: LLMBackend = build(
         factory,
-        spec=settings.backend,
+        spec=settings.kind,
         setting=setting,
         protocol=LLMBackend,
         what="langqd.llm.LLMBackend (it needs a `name` property and `complete(request)`)",
@@ -106,7 +106,7 @@ def _server_backend(
     url, model = settings.server_url, settings.model
     assert url is not None and model is not None  # checked by BackendSettings
     try:
-        if settings.backend == "openai-compatible":
+        if settings.kind == "openai-compatible":
             return OpenAICompatibleBackend(
                 url, model, api_key_env=settings.api_key_env, timeout=settings.timeout_s, retry=retry, client=client
             )
@@ -114,7 +114,7 @@ def _server_backend(
             url, model, api_key_env=settings.api_key_env, timeout=settings.timeout_s, retry=retry, client=client
         )
     except LLMError as exc:
-        raise ConfigError(f"[{table}] backend = {settings.backend!r}: {exc}") from None
+        raise ConfigError(f"[{table}.backend] kind = {settings.kind!r}: {exc}") from None
 
 
 def probe_backend(
@@ -136,7 +136,7 @@ def probe_backend(
     :class:`ConfigError`. ``settings`` is as :func:`make_backend` takes it.
     """
     settings = _backend_settings(settings)
-    if settings.backend == "offline":
+    if settings.kind == "offline":
         return
     if settings.plugin_backend:
         probe = getattr(backend, "probe", None)
@@ -144,7 +144,7 @@ def probe_backend(
             try:
                 probe()
             except LLMError as exc:
-                raise ConfigError(f"[{table}] backend = {settings.backend!r}: {exc}") from None
+                raise ConfigError(f"[{table}.backend] kind = {settings.kind!r}: {exc}") from None
         return
     with _server_backend(settings, table=table, client=client) as backend:
         try:

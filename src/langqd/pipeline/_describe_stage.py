@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import os
 from collections import Counter
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, ClassVar
 
-from pydantic import Field, model_validator
+from pydantic import Field
 
 from langqd.errors import IncompleteStageError
 from langqd.llm import DescribeConfig, RetryPolicy, describe
@@ -17,18 +16,18 @@ from langqd.llm.describer import DescribeResult
 from langqd.pipeline._annotate_stage import read_annotations
 from langqd.pipeline._backend import close_backend, make_backend, probe_backend
 from langqd.pipeline._manifest import require_stage
-from langqd.pipeline._stage_config import BackendSettings, StageConfig, nest_backend
+from langqd.pipeline._stage_config import BackendSettings, BackendStage, StageConfig
 from langqd.pipeline._stage_run import StageInput, StageRun
 from langqd.pipeline._world import run_world
 
 __all__ = ["DescribeStageConfig", "run_describe"]
 
 
-class DescribeStageConfig(StageConfig, DescribeConfig):
+class DescribeStageConfig(BackendStage, StageConfig, DescribeConfig):
     """Settings of the ``describe`` stage: the job (flat keys of ``[describe]``) and the backend.
 
     ``backend`` (:class:`BackendSettings`, the sub-table ``[describe.backend]``) names the LLM:
-    ``backend.backend`` is a built-in name or a plugin (``"package.module:Factory"``, or an
+    ``backend.kind`` is a built-in name or a plugin (``"package.module:Factory"``, or an
     entry point of the group ``langqd.backends``) built with ``backend.backend_options``; see
     ``docs/extending/llm_backend.md`` for the requests a describer sends. The backend's keys
     written flat in ``[describe]`` (before 0.1) are still read, with a :class:`DeprecationWarning`.
@@ -59,16 +58,6 @@ class DescribeStageConfig(StageConfig, DescribeConfig):
         120.0, gt=0, allow_inf_nan=False, description="no retry wait ends later than this after the first attempt"
     )
     wording: Wording = Field("train", description="offline grammar phrasing split")
-
-    @model_validator(mode="before")
-    @classmethod
-    def _nest_flat_backend_keys(cls, data: Any) -> Any:
-        return nest_backend(data, cls.stage)
-
-    @classmethod
-    def upgrade_recorded(cls, recorded: Mapping[str, Any]) -> dict[str, Any]:
-        """The recorded settings with a flat backend (a manifest written before 0.1) moved to ``backend``."""
-        return dict(nest_backend(recorded, cls.stage, warn=False))
 
     def job(self) -> DescribeConfig:
         """The :class:`~langqd.llm.DescribeConfig` of the job (its fields, without the stage's own)."""

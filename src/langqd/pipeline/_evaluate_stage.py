@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, ClassVar, Literal, get_args
 
@@ -32,7 +32,7 @@ from langqd.pipeline._annotate_stage import load_repertoire, write_annotations
 from langqd.pipeline._backend import close_backend, make_backend, probe_backend
 from langqd.pipeline._deploy_stage import deployment_meta, load_deployment
 from langqd.pipeline._manifest import find_upstream, require_stage
-from langqd.pipeline._stage_config import BackendSettings, StageConfig, nest_backend
+from langqd.pipeline._stage_config import BackendSettings, BackendStage, StageConfig
 from langqd.pipeline._stage_run import StageInput, StageRun
 from langqd.pipeline._world import repertoire_files, run_world
 
@@ -44,7 +44,7 @@ JudgeName = Literal["event", "path", "llm"]
 BUILTIN_JUDGES: tuple[str, ...] = get_args(JudgeName)
 
 
-class EvaluateStageConfig(StageConfig):
+class EvaluateStageConfig(BackendStage, StageConfig):
     """Settings of the ``evaluate`` stage.
 
     * ``judges``: which judges score each case's best rollout: ``"event"``
@@ -57,7 +57,7 @@ class EvaluateStageConfig(StageConfig):
       asked ``judge(prompt, annotation, reference=...)`` with the case's reference trajectory;
     * ``path_d_th``: the path judge's success radius (annotation units; 15 = 45 world units);
     * ``backend`` (:class:`BackendSettings`, the sub-table ``[evaluate.backend]``) serves the
-      LLM judge only: ``"llm"`` needs ``backend = "openai-compatible"``, ``"ollama"`` or a plugin
+      LLM judge only: ``"llm"`` needs ``kind = "openai-compatible"``, ``"ollama"`` or a plugin
       backend there (the keys written flat in ``[evaluate]`` before 0.1 are still read, with a
       :class:`DeprecationWarning`);
     * ``llm_prompt_variant``, ``llm_temperature``, ``llm_concurrency``, ``llm_on_error``
@@ -85,29 +85,19 @@ class EvaluateStageConfig(StageConfig):
             check_spec("judges", spec, BUILTIN_JUDGES, setting=f"judges[{i}]")
         return value
 
-    @model_validator(mode="before")
-    @classmethod
-    def _nest_flat_backend_keys(cls, data: Any) -> Any:
-        return nest_backend(data, cls.stage)
-
-    @classmethod
-    def upgrade_recorded(cls, recorded: Mapping[str, Any]) -> dict[str, Any]:
-        """The recorded settings with a flat backend (a manifest written before 0.1) moved to ``backend``."""
-        return dict(nest_backend(recorded, cls.stage, warn=False))
-
     @model_validator(mode="after")
     def _check_judges(self) -> EvaluateStageConfig:
         if len(set(self.judges)) != len(self.judges):
             raise ValueError(f"judges must not repeat, got {list(self.judges)}")
-        if "llm" in self.judges and self.backend.backend == "offline":
+        if "llm" in self.judges and self.backend.kind == "offline":
             raise ValueError(
-                "the 'llm' judge needs a server: set [evaluate.backend] backend = 'openai-compatible' or 'ollama' "
+                "the 'llm' judge needs a server: set [evaluate.backend] kind = 'openai-compatible' or 'ollama' "
                 "(with model and base_url) or a plugin backend, or drop 'llm' from judges (the offline grammar "
                 "cannot judge)"
             )
-        if "llm" not in self.judges and self.backend.backend != "offline":
+        if "llm" not in self.judges and self.backend.kind != "offline":
             raise ValueError(
-                f"[evaluate.backend] backend = {self.backend.backend!r} serves only the LLM judge: add 'llm' to judges"
+                f"[evaluate.backend] kind = {self.backend.kind!r} serves only the LLM judge: add 'llm' to judges"
             )
         if self.llm_prompt_variant not in PROMPT_VARIANTS:
             raise ValueError(

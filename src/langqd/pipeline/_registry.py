@@ -13,7 +13,7 @@ from langqd.pipeline._evaluate_stage import EvaluateStageConfig
 from langqd.pipeline._repertoire_stage import RepertoireStageConfig
 from langqd.pipeline._report_stage import ReportStageConfig
 from langqd.pipeline._stage_config import StageConfig, register_table_lister
-from langqd.pipeline._train_config import TrainStageConfig
+from langqd.pipeline._train_stage_config import TrainStageConfig
 
 __all__ = ["STAGES", "known_tables", "load_config"]
 

@@ -24,6 +24,7 @@ __all__ = [
     "PRESETS",
     "BackendKind",
     "BackendSettings",
+    "BackendStage",
     "Preset",
     "StageConfig",
     "check_tables",
@@ -52,7 +53,7 @@ Preset = Literal["paper", "cpu"]
 #: The presets every stage configuration offers (:meth:`StageConfig.preset`).
 PRESETS: tuple[Preset, ...] = ("paper", "cpu")
 
-#: The built-in backend names; ``backend`` also takes a plugin (``"package.module:Factory"`` or an entry point).
+#: The built-in backend names; ``kind`` also takes a plugin (``"package.module:Factory"`` or an entry point).
 BackendKind = Literal["offline", "openai-compatible", "ollama"]
 #: :data:`BackendKind` as a tuple.
 BUILTIN_BACKENDS: tuple[str, ...] = get_args(BackendKind)
@@ -303,7 +304,7 @@ class BackendSettings(BaseModel):
     A stage holds it as its field ``backend``, the TOML sub-table ``[<stage>.backend]`` (a part
     the stage builds, so its settings are a sub-table, as ``[train.trainer]``).
 
-    * ``backend``: ``"offline"`` (:class:`~langqd.llm.TemplateBackend`: no network, no key),
+    * ``kind``: ``"offline"`` (:class:`~langqd.llm.TemplateBackend`: no network, no key),
       ``"openai-compatible"`` (OpenAI, vLLM, llama.cpp, LM Studio, ...), ``"ollama"``, or a
       plugin: ``"package.module:Factory"`` or the name of an entry point in the group
       ``langqd.backends`` (see ``docs/extending/llm_backend.md``). A plugin's factory is called
@@ -322,7 +323,7 @@ class BackendSettings(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    backend: str = Field(
+    kind: str = Field(
         "offline", description="offline, openai-compatible, ollama, a plugin name or 'package.module:Factory'"
     )
     backend_options: dict[str, Any] = Field(
@@ -334,15 +335,25 @@ class BackendSettings(BaseModel):
     timeout_s: float = Field(120.0, gt=0, allow_inf_nan=False, description="per-request timeout in seconds")
     probe: bool = Field(True, description="check the server before the job starts")
 
-    @field_validator("backend")
+    @model_validator(mode="before")
+    @classmethod
+    def _refuse_backend_key(cls, data: Any) -> Any:
+        if isinstance(data, Mapping) and "backend" in data:
+            raise ValueError(
+                f"no key 'backend' here: the backend's name is `kind` (write kind = {data['backend']!r}, "
+                f"not backend = {data['backend']!r})"
+            )
+        return data
+
+    @field_validator("kind")
     @classmethod
     def _check_backend_spec(cls, value: str) -> str:
         return check_spec("backends", value, BUILTIN_BACKENDS)
 
     @property
     def plugin_backend(self) -> bool:
-        """Whether ``backend`` names a plugin (not one of :data:`BUILTIN_BACKENDS`)."""
-        return self.backend not in BUILTIN_BACKENDS
+        """Whether ``kind`` names a plugin (not one of :data:`BUILTIN_BACKENDS`)."""
+        return self.kind not in BUILTIN_BACKENDS
 
     @model_validator(mode="after")
     def _check_backend(self) -> Self:
@@ -353,30 +364,30 @@ class BackendSettings(BaseModel):
             )
         if self.backend_options and not self.plugin_backend:
             raise ValueError(
-                f"backend_options are the keyword arguments of a plugin backend's factory; backend = {self.backend!r} "
+                f"backend_options are the keyword arguments of a plugin backend's factory; kind = {self.kind!r} "
                 "takes base_url, model, api_key_env and timeout_s instead: remove backend_options"
             )
         if self.plugin_backend:
             used = [f for f in ("base_url", "model", "api_key_env") if getattr(self, f) is not None]
             if used:
                 raise ValueError(
-                    f"backend = {self.backend!r} is a plugin: it does not read {', '.join(used)}; pass what its "
+                    f"kind = {self.kind!r} is a plugin: it does not read {', '.join(used)}; pass what its "
                     "factory needs in backend_options (e.g. [describe.backend.backend_options])"
                 )
             return self
-        if self.backend == "offline":
+        if self.kind == "offline":
             used = [f for f in ("base_url", "model", "api_key_env") if getattr(self, f) is not None]
             if used:
                 raise ValueError(
-                    f"backend = 'offline' does not use {', '.join(used)}; set backend = 'openai-compatible' "
+                    f"kind = 'offline' does not use {', '.join(used)}; set kind = 'openai-compatible' "
                     "or 'ollama' to talk to a server, or remove them"
                 )
             return self
         if not self.model or not self.model.strip():
-            raise ValueError(f"backend = {self.backend!r} needs model = '<name of the model on the server>'")
-        if self.backend == "openai-compatible" and not self.base_url:
+            raise ValueError(f"kind = {self.kind!r} needs model = '<name of the model on the server>'")
+        if self.kind == "openai-compatible" and not self.base_url:
             raise ValueError(
-                "backend = 'openai-compatible' needs base_url, e.g. 'https://api.openai.com/v1' or "
+                "kind = 'openai-compatible' needs base_url, e.g. 'https://api.openai.com/v1' or "
                 "'http://127.0.0.1:8000/v1' (a local vLLM server)"
             )
         if self.base_url is not None and not self.base_url.startswith(("http://", "https://")):
@@ -386,7 +397,7 @@ class BackendSettings(BaseModel):
     @property
     def server_url(self) -> str | None:
         """The server's base URL (with the Ollama default), or None for the offline backend."""
-        if self.backend == "offline" or self.plugin_backend:
+        if self.kind == "offline" or self.plugin_backend:
             return None
         if self.base_url is None:
             return "http://127.0.0.1:11434"
@@ -405,22 +416,50 @@ def _caller_level() -> int:
     return level
 
 
+#: The backend's keys as they sat flat in ``[describe]`` / ``[evaluate]`` before 0.1, with the
+#: :class:`BackendSettings` field each is now (``backend``, the backend's name, is ``kind``).
+_FLAT_BACKEND_KEYS: dict[str, str] = {
+    "backend": "kind",
+    **{key: key for key in ("backend_options", "base_url", "model", "api_key_env", "timeout_s", "probe")},
+}
+
+
+class BackendStage(BaseModel):
+    """A stage that builds an LLM backend: the flat backend keys of before 0.1 read into its ``backend`` table.
+
+    Put it first among the bases (``class S(BackendStage, StageConfig, ...)``) so that its
+    :meth:`upgrade_recorded` replaces the base's; the stage declares its own ``backend`` field.
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    stage: ClassVar[str]
+
+    @model_validator(mode="before")
+    @classmethod
+    def _nest_flat_backend_keys(cls, data: Any) -> Any:
+        return nest_backend(data, cls.stage)
+
+    @classmethod
+    def upgrade_recorded(cls, recorded: Mapping[str, Any]) -> dict[str, Any]:
+        """The recorded settings with a flat backend (a manifest written before 0.1) moved to ``backend``."""
+        return dict(nest_backend(recorded, cls.stage, warn=False))
+
+
 def nest_backend(values: Any, stage: str, *, warn: bool = True) -> Any:
     """``values`` of a stage with a ``backend`` field, the backend's settings moved under ``backend``.
 
     Until 0.1 the :class:`BackendSettings` fields sat flat in ``[describe]`` / ``[evaluate]``
     (``backend = "ollama"``, ``model = ...``); they are read for one release, moved into the
-    ``backend`` sub-table with a :class:`DeprecationWarning` naming ``[<stage>.backend]`` (none
-    with ``warn=False``: a manifest recorded before the move). Flat keys beside a
-    ``backend`` table raise a ``ValueError`` (the stage turns it into a :class:`ConfigError`).
-    Anything else (not a mapping, or already nested) is returned as it is.
+    ``backend`` sub-table (the flat ``backend``, the backend's name, becoming its ``kind``) with
+    a :class:`DeprecationWarning` naming ``[<stage>.backend]`` (none with ``warn=False``: a
+    manifest recorded before the move). Flat keys beside a ``backend`` table raise a
+    ``ValueError`` (the stage turns it into a :class:`ConfigError`). Anything else (not a
+    mapping, or already nested) is returned as it is.
     """
     if not isinstance(values, Mapping):
         return values
     nested = values.get("backend")
-    flat = [
-        key for key in BackendSettings.model_fields if key in values and (key != "backend" or isinstance(nested, str))
-    ]
+    flat = [key for key in _FLAT_BACKEND_KEYS if key in values and (key != "backend" or isinstance(nested, str))]
     if not flat:
         return values
     if "backend" in values and "backend" not in flat:
@@ -431,10 +470,11 @@ def nest_backend(values: Any, stage: str, *, warn: bool = True) -> Any:
     if warn:
         warnings.warn(
             f"[{stage}] {', '.join(flat)}: the backend's settings moved to the table [{stage}.backend] "
-            f"(Python: backend={{...}}); flat keys in [{stage}] are read until the next release",
+            f'(backend = ... is now its kind = ...; Python: backend={{"kind": ...}}); flat keys in [{stage}] '
+            "are read until the next release",
             DeprecationWarning,
             stacklevel=_caller_level(),
         )
     moved = {key: value for key, value in values.items() if key not in flat}
-    moved["backend"] = {key: values[key] for key in flat}
+    moved["backend"] = {_FLAT_BACKEND_KEYS[key]: values[key] for key in flat}
     return moved

@@ -36,7 +36,7 @@ from langqd.errors import ConfigError
 if TYPE_CHECKING:
     from langqd.model import LanguageBDTransformer, SteeringModel
     from langqd.model._dist import DistContext
-    from langqd.pipeline._train_config import TrainStageConfig
+    from langqd.pipeline._train_stage_config import TrainStageConfig
 
 __all__ = [
     "check_processes",

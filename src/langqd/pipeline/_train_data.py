@@ -14,7 +14,7 @@ from langqd.errors import ConfigError
 from langqd.llm import Description, read_descriptions
 from langqd.model._configs import SteeringConfig
 from langqd.pipeline._manifest import find_upstream, require_stage
-from langqd.pipeline._train_config import _FROM_DATA, TrainStageConfig
+from langqd.pipeline._train_stage_config import _FROM_DATA, TrainStageConfig
 from langqd.pipeline._world import RunWorld, same_world
 from langqd.qd import Repertoire
 

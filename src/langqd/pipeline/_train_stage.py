@@ -18,7 +18,6 @@ from langqd.pipeline._annotate_stage import load_repertoire
 from langqd.pipeline._manifest import require_stage
 from langqd.pipeline._stage_run import StageInput, StageRun
 from langqd.pipeline._torchrun import stage_processes, write_rank_report
-from langqd.pipeline._train_config import TrainStageConfig
 from langqd.pipeline._train_data import (
     StageData,
     descriptions_of,
@@ -30,6 +29,7 @@ from langqd.pipeline._train_data import (
     train_inputs,
     write_split,
 )
+from langqd.pipeline._train_stage_config import TrainStageConfig
 from langqd.pipeline._world import repertoire_files
 from langqd.qd import split_rows
 
