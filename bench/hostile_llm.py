@@ -48,12 +48,12 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
 
+from langqd._core._jsonl import read_jsonl
 from langqd.annotate import synthetic_annotations
 from langqd.envs import paper_layout
 from langqd.errors import LangQDError
 from langqd.evaluate import LLMJudge
 from langqd.llm import DescribeConfig, OpenAICompatibleBackend, RetryPolicy, describe
-from langqd.llm._cache import read_jsonl
 from langqd.plan import LLMPlanner
 
 __all__ = ["MODES", "TARGETS", "Budget", "Cell", "main", "run", "run_cell", "table"]

@@ -133,6 +133,31 @@ def _defined_at_top(path: Path) -> set[str]:
     return names
 
 
+def _declared_all(path: Path) -> list[str] | None:
+    for node in ast.parse(path.read_text(encoding="utf-8")).body:
+        target = (
+            node.targets[0]
+            if isinstance(node, ast.Assign) and len(node.targets) == 1
+            else getattr(node, "target", None)
+        )
+        if isinstance(target, ast.Name) and target.id == "__all__" and isinstance(node.value, ast.List | ast.Tuple):
+            return [e.value for e in node.value.elts if isinstance(e, ast.Constant) and isinstance(e.value, str)]
+    return None
+
+
+def test_a_private_module_lists_only_what_it_defines() -> None:
+    """A private module's ``__all__`` is what it defines: a name is imported from its home, never through a relay."""
+    relays = {}
+    for path in sorted(SRC.rglob("_*.py")):
+        if path.name in ("__init__.py", "__main__.py"):
+            continue
+        declared = _declared_all(path)
+        passed_on = sorted(set(declared or ()) - _defined_at_top(path))
+        if passed_on:
+            relays[path.relative_to(SRC).as_posix()] = passed_on
+    assert not relays, f"private modules re-export names defined elsewhere (import them from their homes): {relays}"
+
+
 @pytest.mark.parametrize("name", SUBMODULES)
 def test_a_submodules_all_is_importable_and_documented(name: str) -> None:
     module = importlib.import_module(name)

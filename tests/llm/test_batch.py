@@ -8,9 +8,9 @@ from typing import Any
 
 import pytest
 
+from langqd._core._jsonl import read_jsonl
 from langqd.errors import ConfigError, FormatError
 from langqd.llm import DescribeConfig, TemplateBackend, describe, export_batch, import_batch, read_descriptions
-from langqd.llm._cache import read_jsonl
 from tests.llm.test_offline import synthetic_annotations
 
 

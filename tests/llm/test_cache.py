@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from langqd._core._jsonl import JsonlLog, read_jsonl
 from langqd.errors import ConfigError, FormatError
 from langqd.llm import (
     CachedBackend,
@@ -19,7 +20,6 @@ from langqd.llm import (
     check_backend,
     describe,
 )
-from langqd.llm._cache import JsonlLog, read_jsonl
 from langqd.llm.errors import LLMServerError
 from tests.llm.conftest import TEST_KEY, TEST_KEY_ENV, LLMServer
 from tests.llm.test_offline import synthetic_annotations

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from langqd._core._jsonl import read_jsonl
 from langqd.annotate import Annotation
 from langqd.envs import paper_layout
 from langqd.errors import ConfigError, FormatError, InputError
@@ -29,7 +30,6 @@ from langqd.llm import (
     describe,
     read_descriptions,
 )
-from langqd.llm._cache import read_jsonl
 from langqd.llm.errors import LLMBadRequest, LLMServerError
 from tests.llm.test_offline import synthetic_annotations
 

@@ -8,8 +8,8 @@ from typing import Any
 
 import httpx
 
+from langqd._core._jsonl import read_jsonl
 from langqd.llm import DescribeConfig, OpenAICompatibleBackend, RetryPolicy, describe, read_descriptions
-from langqd.llm._cache import read_jsonl
 from langqd.llm.describer import MAX_TOKENS_CAP
 from tests.llm.conftest import FaultMix, LLMServer, Reply
 from tests.llm.test_offline import synthetic_annotations

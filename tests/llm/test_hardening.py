@@ -12,10 +12,10 @@ from pathlib import Path
 
 import pytest
 
+from langqd._core._jsonl import JsonlLog, read_jsonl
 from langqd.annotate import synthetic_annotations
 from langqd.errors import ConfigError
 from langqd.llm import CompletionRequest, DescribeConfig, OpenAICompatibleBackend, RetryPolicy, describe
-from langqd.llm._cache import JsonlLog, read_jsonl
 from langqd.llm._redact import redact, sanitise_text
 from langqd.llm.errors import LLMBadRequest, LLMError, LLMTimeout
 from langqd.pipeline import DescribeStageConfig, make_backend

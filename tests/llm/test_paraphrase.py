@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
+from langqd._core._jsonl import read_jsonl
 from langqd.envs import paper_layout
 from langqd.llm import Completion, CompletionRequest, TemplateBackend, Validator, describe, paraphrase
-from langqd.llm._cache import read_jsonl
 from langqd.llm._paraphrase import same_order
 from langqd.llm.errors import LLMTimeout
 from tests.llm.test_offline import synthetic_annotations

@@ -20,7 +20,7 @@ from langqd.errors import ConfigError, InputError
 from langqd.evaluate._judgement import Judgement, quantise_score
 from langqd.evaluate._prompt_parser import ParsedPrompt, Place, _lexicon, parse_prompt
 
-__all__ = ["EventJudge", "ParsedPrompt", "Place", "parse_prompt", "route_places"]
+__all__ = ["EventJudge", "route_places"]
 
 
 # -- scoring -------------------------------------------------------------------------------

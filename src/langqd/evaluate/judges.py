@@ -34,10 +34,11 @@ import numpy as np
 from langqd.annotate import Annotation, Annotator
 from langqd.envs import Trajectory, paper_layout
 from langqd.errors import InputError
-from langqd.evaluate._event_judge import EventJudge, ParsedPrompt, Place, parse_prompt, route_places
+from langqd.evaluate._event_judge import EventJudge, route_places
 from langqd.evaluate._judgement import SCORES, Judgement, is_score, quantise_score
 from langqd.evaluate._llm_judge import JUDGE_PROMPT_VERSION, JUDGE_RESPONSE_SCHEMA, PROMPT_VARIANTS, LLMJudge
 from langqd.evaluate._path_metrics import PathJudge, PathScores, cls_score, dtw, ndtw, path_scores, sdtw
+from langqd.evaluate._prompt_parser import ParsedPrompt, Place, parse_prompt
 from langqd.evaluate._protocols import Judge
 from langqd.evaluate._score_parse import parse_score, read_score_value
 

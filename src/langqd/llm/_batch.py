@@ -26,11 +26,11 @@ from typing import Any, Literal
 import numpy as np
 
 from langqd._core._io import atomic_write_text
+from langqd._core._jsonl import read_jsonl
 from langqd._core._validate import is_int
 from langqd.annotate import Annotation
 from langqd.envs import SemanticLayout, layout_or_paper
 from langqd.errors import ConfigError, FormatError
-from langqd.llm._cache import read_jsonl
 from langqd.llm._describe_job import (
     _open_job,
     _pending,

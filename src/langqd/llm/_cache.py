@@ -19,13 +19,13 @@ import os
 import threading
 from pathlib import Path
 
-from langqd._core._jsonl import DURABILITIES, Durability, JsonlLog, read_jsonl
+from langqd._core._jsonl import Durability, JsonlLog, read_jsonl
 from langqd.errors import ConfigError, FormatError
 from langqd.llm._protocols import LLMBackend
 from langqd.llm._records import Completion, CompletionRequest
 from langqd.llm.errors import LLMBadRequest
 
-__all__ = ["DURABILITIES", "CachedBackend", "Durability", "JsonlLog", "ResponseCache", "read_jsonl"]
+__all__ = ["CachedBackend", "ResponseCache"]
 
 CACHE_FORMAT = "langqd-llm-cache"
 CACHE_VERSION = 1

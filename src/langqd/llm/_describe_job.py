@@ -13,11 +13,11 @@ from typing import Any
 
 import numpy as np
 
+from langqd._core._jsonl import JsonlLog, read_jsonl
 from langqd._core._rng import as_generator, derive_seed
 from langqd.annotate import Annotation, EventProgram, event_program
 from langqd.envs import SemanticLayout
 from langqd.errors import ConfigError, FormatError, InputError
-from langqd.llm._cache import JsonlLog, read_jsonl
 from langqd.llm._describe_records import DescribeConfig, DescribeFailure, DescribeResult, DescribeStats, Description
 from langqd.llm._records import ChatMessage, Completion, CompletionRequest
 from langqd.llm._redact import sanitise_text

@@ -9,8 +9,8 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from langqd._core._jsonl import Durability
 from langqd.errors import FormatError, InputError
-from langqd.llm._cache import Durability
 from langqd.llm._vocabulary import STYLES, Style
 from langqd.llm.validation import HallucinationReport, ValidationIssue
 

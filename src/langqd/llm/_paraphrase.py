@@ -21,10 +21,10 @@ from typing import Any
 
 import numpy as np
 
+from langqd._core._jsonl import Durability, JsonlLog, read_jsonl
 from langqd.annotate import Annotation
 from langqd.envs import SemanticLayout, layout_or_paper
 from langqd.errors import ConfigError, FormatError, InputError
-from langqd.llm._cache import Durability, JsonlLog, read_jsonl
 from langqd.llm._concurrency import complete_many
 from langqd.llm._describe_job import _base_seed, _clean
 from langqd.llm._describe_records import Description

@@ -45,12 +45,13 @@ from typing import Any
 
 import numpy as np
 
+from langqd._core._jsonl import read_jsonl
 from langqd._core._progress import ProgressBar
 from langqd.annotate import Annotation
 from langqd.envs import SemanticLayout, layout_or_paper
 from langqd.errors import ConfigError, FormatError
 from langqd.llm._batch import BatchExport, export_batch, import_batch
-from langqd.llm._cache import CachedBackend, ResponseCache, read_jsonl
+from langqd.llm._cache import CachedBackend, ResponseCache
 from langqd.llm._concurrency import complete_many
 from langqd.llm._describe_job import (
     DESCRIPTIONS_FORMAT,

@@ -13,9 +13,9 @@ import torch
 from torch.utils.data import DataLoader, Dataset, DistributedSampler
 
 from langqd.errors import ConfigError
+from langqd.model._configs import TrainConfig
 from langqd.model._dataset import collate as default_collate
 from langqd.model._dist import DistContext
-from langqd.model._train_config import TrainConfig
 
 __all__ = ["Batches", "collate_of", "dataset_len"]
 

@@ -45,9 +45,10 @@ import torch.distributed as dist
 
 from langqd._core._io import read_json
 from langqd.errors import ConfigError
+from langqd.model._configs import TrainConfig
 from langqd.model._cpu import physical_cores
 from langqd.model._dist import DistContext, barrier, dist_context
-from langqd.model._train_config import DDPJob, TrainConfig
+from langqd.model._train_config import DDPJob
 from langqd.model.training import Trainer
 
 __all__ = ["join_process_group", "main", "process_group", "torchrun", "weights_digest"]

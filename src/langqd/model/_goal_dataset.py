@@ -34,8 +34,8 @@ from langqd._core._validate import is_number
 from langqd.envs import MazeConfig, MazeLayout, dead_reckon
 from langqd.errors import ConfigError, InputError
 from langqd.llm import Description
+from langqd.model._configs import ActionGrid, SteeringConfig
 from langqd.model._dataset import check_repertoire_and_tokenizer, described_rows, encode_described
-from langqd.model._steering import ActionGrid, SteeringConfig
 from langqd.model._tokenizer import TextTokenizer
 from langqd.qd import Repertoire
 

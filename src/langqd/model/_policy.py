@@ -31,7 +31,7 @@ from langqd.model._transformer import LanguageBDTransformer
 if TYPE_CHECKING:
     from langqd.model._checkpoint import LoadedCheckpoint
 
-__all__ = ["ConditionedPolicy", "ConditionedRobots", "Sampling", "TransformerPolicy", "check_targets", "encode_prompts"]
+__all__ = ["ConditionedPolicy", "ConditionedRobots", "TransformerPolicy", "check_targets", "encode_prompts"]
 
 Overflow = Literal["error", "truncate"]
 

@@ -6,9 +6,9 @@ import math
 
 import torch
 
-from langqd.model._configs import Schedule, check_schedule
+from langqd.model._configs import Schedule
 
-__all__ = ["Schedule", "check_schedule", "lr_at", "set_lr"]
+__all__ = ["lr_at", "set_lr"]
 
 
 def lr_at(config: Schedule, step: int) -> float:

@@ -31,9 +31,9 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from langqd.errors import InputError
-from langqd.model._configs import ActionGrid, SteeringConfig
+from langqd.model._configs import SteeringConfig
 
-__all__ = ["ActionGrid", "PromptMemory", "SteeringConfig", "SteeringModel", "goal_features"]
+__all__ = ["PromptMemory", "SteeringModel", "goal_features"]
 
 
 def _fourier(values: Tensor, frequencies: int) -> Tensor:

@@ -75,7 +75,7 @@ from langqd.model._steering_checkpoint import save_steering_checkpoint
 from langqd.model._steering_policy import SteeringConditioned, SteeringPolicy
 from langqd.model._tokenizer import TextTokenizer
 
-__all__ = ["SteeringTrainConfig", "SteeringTrainResult", "SteeringTrainer", "closed_loop_errors"]
+__all__ = ["SteeringTrainResult", "SteeringTrainer", "closed_loop_errors"]
 
 _OPTIM = "optimizer.safetensors"
 _STATE_FORMAT = "langqd.steering_train_state"

@@ -12,7 +12,7 @@ from langqd.model._configs import TrainConfig
 from langqd.model._tokenizer import TextTokenizer
 from langqd.model._transformer import LanguageBDTransformer
 
-__all__ = ["DDPJob", "TrainConfig"]
+__all__ = ["DDPJob"]
 
 
 @dataclass(frozen=True, slots=True)

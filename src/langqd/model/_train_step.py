@@ -12,9 +12,9 @@ from torch.utils.data import Dataset
 
 from langqd.errors import ConfigError
 from langqd.model._batches import collate_of, dataset_len
+from langqd.model._configs import TrainConfig
 from langqd.model._dist import DistContext, all_reduce_sum
 from langqd.model._loss import action_loss, validation_criterion
-from langqd.model._train_config import TrainConfig
 
 __all__ = ["Losses", "forward", "train_loss", "validation_loss"]
 

@@ -64,6 +64,7 @@ from langqd.errors import ConfigError, FormatError
 from langqd.model._action_codec import KMeansActionCodec
 from langqd.model._batches import Batches
 from langqd.model._checkpoint import config_differences, model_config_of, save_checkpoint, save_tensors
+from langqd.model._configs import TrainConfig
 from langqd.model._cpu import physical_cores, torch_threads
 from langqd.model._dist import (
     DistContext,
@@ -97,7 +98,7 @@ from langqd.model._run_dir import (
 )
 from langqd.model._schedule import lr_at, set_lr
 from langqd.model._tokenizer import TextTokenizer
-from langqd.model._train_config import DDPJob, TrainConfig
+from langqd.model._train_config import DDPJob
 from langqd.model._train_records import TrainRecord, TrainResult
 from langqd.model._train_step import Losses, train_loss, validation_loss
 from langqd.model._transformer import LanguageBDTransformer

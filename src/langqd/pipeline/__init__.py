@@ -52,7 +52,8 @@ from langqd.pipeline._report_stage import PIPELINE_REPORT_FORMAT, ReportStageCon
 from langqd.pipeline._score_stage import ScoreStageConfig, open_scoring
 from langqd.pipeline._stage_config import PRESETS, BackendSettings, StageConfig
 from langqd.pipeline._stage_run import StageInput, StageRun
-from langqd.pipeline._train_stage import TrainStageConfig, read_split, run_train
+from langqd.pipeline._train_stage import read_split, run_train
+from langqd.pipeline._train_stage_config import TrainStageConfig
 from langqd.pipeline._world import LAYOUT_FILE, EnvSettings, GeneratorSettings, RunWorld, run_world, same_world
 
 __all__ = [

@@ -36,7 +36,7 @@ from langqd.qd import split_rows
 if TYPE_CHECKING:
     from langqd.model._dist import DistContext
 
-__all__ = ["TrainStageConfig", "checkpoint_dir", "read_split", "run_train"]
+__all__ = ["checkpoint_dir", "read_split", "run_train"]
 
 
 def read_split(train_dir: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
